@@ -1,0 +1,66 @@
+"""Shared fixtures: small synthetic experiment logs written as real Parquet files."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+import pytest
+
+from toolkit.schemas import EXPERIMENTS
+
+
+def synthetic_experiments(
+    amplitudes: np.ndarray | None = None,
+    durations: np.ndarray | None = None,
+    reps: int = 10,
+    seed: int = 0,
+    trajectories: bool = False,
+    sample_period: float = 0.001,
+) -> pa.Table:
+    """A rectangular-pulse campaign on a toy response model (not the bundled rig).
+
+    Displacement grows like A·(|A| − 5)·τ² above a 5 N·m breakaway, with scatter proportional to it
+    plus up to a count; positive torque moves in negative counts, as in the paper's Table 2.
+    """
+    rng = np.random.default_rng(seed)
+    amplitudes = np.arange(-20.0, 21.0, 1.0) if amplitudes is None else amplitudes
+    durations = np.arange(0, 11) * 1e-3 if durations is None else durations
+    a, d = np.meshgrid(amplitudes, durations, indexing="ij")
+    a = np.repeat(a.ravel(), reps)
+    d = np.repeat(d.ravel(), reps)
+    mean = -np.sign(a) * np.maximum(np.abs(a) - 5.0, 0.0) * np.abs(a) * (d * 1e3) ** 2 * 0.35
+    noise = rng.uniform(-1, 1, len(a)) * (0.12 * np.abs(mean) + 1.0)
+    disp = np.rint(mean + noise).astype(np.int64)
+    disp[(a == 0) | (d == 0)] = 0
+    initial = rng.integers(-500_000, 500_000, len(a))
+    n = len(a)
+    columns: dict[str, pa.Array] = {
+        "experiment_id": pa.array([f"syn-{seed}-{i:06d}" for i in range(n)]),
+        "amplitude": pa.array(a),
+        "duration": pa.array(d),
+        "initial_position": pa.array(initial),
+        "final_position": pa.array(initial + disp),
+        "torque": pa.nulls(n, pa.list_(pa.float64())),
+        "position": pa.nulls(n, pa.list_(pa.int64())),
+        "sample_period": pa.array(np.full(n, sample_period)),
+        "rig": pa.array(["synthetic"] * n),
+    }
+    if trajectories:
+        steps = 100
+        frac = np.minimum(np.arange(steps) / 30.0, 1.0)
+        traj = initial[:, None] + np.rint(frac[None, :] * disp[:, None]).astype(np.int64)
+        columns["position"] = pa.array(list(traj), type=pa.list_(pa.int64()))
+        columns["final_position"] = pa.nulls(n, pa.int64())
+    return pa.Table.from_pydict(columns, schema=EXPERIMENTS)
+
+
+@pytest.fixture
+def experiments_file(tmp_path: Path) -> Path:
+    """A small valid campaign (durations 0..5 ms, amplitudes -12..12 N·m, 10 repeats)."""
+    path = tmp_path / "experiments.parquet"
+    table = synthetic_experiments(np.arange(-12.0, 13.0, 1.0), np.arange(0, 6) * 1e-3)
+    pq.write_table(table, path)
+    return path

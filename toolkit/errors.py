@@ -1,0 +1,64 @@
+"""Exception classes of the toolkit.
+
+Each subclasses the builtin a caller would expect (bad data is a ``ValueError``, a missing file a
+``FileNotFoundError``), so library users can catch either. The CLI turns them into one line and an
+exit code: 2 for usage and data errors, 1 for a well-posed problem without a solution.
+"""
+
+from __future__ import annotations
+
+
+class ToolkitError(Exception):
+    """Base class of every error the toolkit raises on purpose."""
+
+    exit_code: int = 2
+
+
+class DataError(ToolkitError, ValueError):
+    """Input data that breaks its contract; says the file, the column and, if any, the row.
+
+    Parameters
+    ----------
+    message : str
+        What is wrong, in words a rig operator understands.
+    file : str, optional
+        The file the bad data came from.
+    column : str, optional
+        The offending column.
+    row : int, optional
+        Zero-based row index within the file.
+    """
+
+    def __init__(
+        self,
+        message: str,
+        *,
+        file: str | None = None,
+        column: str | None = None,
+        row: int | None = None,
+    ) -> None:
+        self.message = message
+        self.file = file
+        self.column = column
+        self.row = row
+        super().__init__(str(self))
+
+    def __str__(self) -> str:
+        where = []
+        if self.file is not None:
+            where.append(str(self.file))
+        if self.column is not None:
+            where.append(f"column '{self.column}'")
+        if self.row is not None:
+            where.append(f"row {self.row}")
+        return f"{': '.join([', '.join(where), self.message]) if where else self.message}"
+
+
+class UsageError(ToolkitError, ValueError):
+    """An option or argument out of its domain (alpha outside (0, 1), an unknown name, ...)."""
+
+
+class InfeasibleDesign(ToolkitError, ValueError):
+    """No node set satisfies condition (10) at the requested alpha and deadzone."""
+
+    exit_code = 1

@@ -1,0 +1,683 @@
+"""Reading pulse-response experiments: validation, steady state, and pulse-shape matching.
+
+The first stage of the pipeline (DESIGN.md): experiment logs in (Parquet files or directory
+datasets, one row per pulse applied from rest, ``schemas/experiments.schema.json``), the response
+statistics per pulse shape out (:mod:`toolkit.response`). Nothing here assumes a sign convention.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+import pyarrow.compute as pc
+import pyarrow.parquet as pq
+
+from toolkit.errors import DataError, UsageError
+from toolkit.schemas import EXPERIMENTS_COLUMNS, conform
+
+if TYPE_CHECKING:
+    from toolkit.response import Response
+
+#: Rectangular pulses match when their amplitudes agree to this many decimals [N·m].
+AMPLITUDE_DECIMALS = 6
+#: ... and their durations to this many decimals [s] (0.1 µs).
+DURATION_DECIMALS = 7
+#: A trajectory has settled when its last samples over this window stay within the band [s].
+SETTLE_WINDOW = 0.02
+
+
+@dataclass(frozen=True)
+class SourceFile:
+    """One Parquet file that was read."""
+
+    path: str
+    rows: int
+    sha256: str
+
+
+@dataclass
+class Experiments:
+    """Validated experiments of one or more files, in the canonical schema.
+
+    Attributes
+    ----------
+    table : pyarrow.Table
+        All rows, in the order of the files, cast to ``toolkit.schemas.EXPERIMENTS``.
+    files : list of SourceFile
+        The files read, in order.
+    file_index, file_row : ndarray
+        For every row, the index of its file in ``files`` and its row within that file.
+    displacement : ndarray of int64
+        Steady-state displacement, final − initial position [counts] (0 where not settled).
+    settling_time : ndarray of float64
+        Time from the pulse start to rest [s]; NaN where no trajectory was logged.
+    settled : ndarray of bool
+        False for experiments whose trajectory had not come to rest by the end of its record.
+    """
+
+    table: pa.Table
+    files: list[SourceFile]
+    file_index: np.ndarray
+    file_row: np.ndarray
+    displacement: np.ndarray
+    settling_time: np.ndarray
+    settled: np.ndarray
+    notes: list[str] = field(default_factory=list)
+
+    def where(self, row: int) -> tuple[str, int]:
+        """File and row within that file of a row of :attr:`table`."""
+        return self.files[int(self.file_index[row])].path, int(self.file_row[row])
+
+    def excluded(self) -> pd.DataFrame:
+        """The experiments left out of the statistics, with the file, the row and the reason."""
+        rows = np.flatnonzero(~self.settled)
+        ids = self.table.column("experiment_id").take(pa.array(rows)).to_pylist()
+        return pd.DataFrame(
+            {
+                "experiment_id": ids,
+                "file": [self.files[i].path for i in self.file_index[rows]],
+                "row": self.file_row[rows].astype(np.int64),
+                "reason": "not at rest by the end of its position record",
+            }
+        )
+
+
+def _sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with path.open("rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def _expand(paths: Sequence[str | Path]) -> list[Path]:
+    """Files to read: each argument a Parquet file or a directory dataset of them."""
+    out: list[Path] = []
+    for p in paths:
+        path = Path(p)
+        if path.is_dir():
+            files = sorted(f for f in path.rglob("*.parquet") if f.is_file())
+            if not files:
+                raise DataError("directory holds no *.parquet files", file=str(path))
+            out.extend(files)
+        elif path.exists():
+            out.append(path)
+        else:
+            raise DataError("no such file or directory", file=str(path))
+    if not out:
+        raise UsageError("no experiment files given")
+    return out
+
+
+def _read_one(path: Path, mapping: Mapping[str, str]) -> pa.Table:
+    if path.stat().st_size == 0:
+        raise DataError("file is empty", file=str(path))
+    try:
+        table = pq.read_table(path)
+    except (pa.ArrowInvalid, OSError) as err:
+        raise DataError(f"not a readable Parquet file ({err})", file=str(path)) from None
+    if table.num_rows == 0:
+        raise DataError("file holds no experiments (0 rows)", file=str(path))
+    if mapping:
+        names = list(table.column_names)
+        for canonical, source in mapping.items():
+            if source not in names:
+                raise DataError(
+                    f"mapped column not found (--map {canonical}={source})",
+                    file=str(path),
+                    column=source,
+                )
+            if canonical in names and canonical != source:
+                raise DataError(
+                    f"file has both '{canonical}' and the column mapped to it, '{source}'",
+                    file=str(path),
+                    column=canonical,
+                )
+        rename = {source: canonical for canonical, source in mapping.items()}
+        table = table.rename_columns([rename.get(n, n) for n in names])
+    return conform(table, EXPERIMENTS_COLUMNS, str(path))
+
+
+def parse_mapping(items: Sequence[str]) -> dict[str, str]:
+    """Parse ``canonical=source`` column mappings (``final_position=theta_end``)."""
+    known = {c.name for c in EXPERIMENTS_COLUMNS}
+    mapping: dict[str, str] = {}
+    for item in items:
+        canonical, sep, source = item.partition("=")
+        canonical, source = canonical.strip(), source.strip()
+        if not sep or not canonical or not source:
+            raise UsageError(
+                f"--map {item!r}: expected CANONICAL=SOURCE, e.g. final_position=theta"
+            )
+        if canonical not in known:
+            raise UsageError(
+                f"--map {item!r}: '{canonical}' is not a column of the experiments schema "
+                f"({', '.join(sorted(known))})"
+            )
+        mapping[canonical] = source
+    return mapping
+
+
+def read_experiments(
+    paths: str | Path | Sequence[str | Path],
+    *,
+    mapping: Mapping[str, str] | None = None,
+    settle_window: float = SETTLE_WINDOW,
+    settle_band: int = 0,
+) -> Experiments:
+    """Read and validate experiment files, and compute each experiment's steady-state displacement.
+
+    Parameters
+    ----------
+    paths : path or sequence of paths
+        Parquet files, or directories holding them (read recursively, in sorted order).
+    mapping : mapping, optional
+        Canonical column name -> the name the rig logs (``{"final_position": "theta_end"}``).
+    settle_window : float
+        A logged trajectory is at rest when its samples over the last ``settle_window`` [s] stay
+        within ``settle_band``; experiments not at rest are excluded and reported.
+    settle_band : int
+        Largest spread of the final window still counted as rest [counts].
+
+    Returns
+    -------
+    Experiments
+
+    Raises
+    ------
+    DataError
+        For the first contract violation, naming the file, the column and the row.
+    """
+    if isinstance(paths, (str, Path)):
+        paths = [paths]
+    if settle_window <= 0:
+        raise UsageError(f"settle window must be positive, got {settle_window} s")
+    if settle_band < 0:
+        raise UsageError(f"settle band must be >= 0 counts, got {settle_band}")
+    files, tables = [], []
+    for path in _expand(paths):
+        table = _read_one(path, mapping or {})
+        tables.append(table)
+        files.append(SourceFile(str(path), table.num_rows, _sha256(path)))
+    table = pa.concat_tables(tables) if len(tables) > 1 else tables[0]
+    file_index = np.repeat(np.arange(len(files)), [f.rows for f in files])
+    file_row = np.concatenate([np.arange(f.rows) for f in files])
+    experiments = Experiments(
+        table=table,
+        files=files,
+        file_index=file_index,
+        file_row=file_row,
+        displacement=np.zeros(table.num_rows, dtype=np.int64),
+        settling_time=np.full(table.num_rows, np.nan),
+        settled=np.ones(table.num_rows, dtype=bool),
+    )
+    _check_rows(experiments)
+    _steady_state(experiments, settle_window, settle_band)
+    return experiments
+
+
+def _fail(exp: Experiments, mask: np.ndarray, column: str, message: str) -> None:
+    """Raise a DataError for the first row of ``mask``, if any."""
+    if mask.any():
+        file, row = exp.where(int(np.flatnonzero(mask)[0]))
+        raise DataError(message, file=file, column=column, row=row)
+
+
+def _null(table: pa.Table, name: str) -> np.ndarray:
+    return np.asarray(table.column(name).is_null().to_numpy(zero_copy_only=False))
+
+
+def _check_rows(exp: Experiments) -> None:
+    """Row rules of the experiments contract beyond column types."""
+    t = exp.table
+    ids = t.column("experiment_id").combine_chunks()
+    dup = _first_duplicate(ids)
+    if dup is not None:
+        value = ids[dup].as_py()
+        file, row = exp.where(dup)
+        earlier = exp.where(
+            int(np.flatnonzero(pc.equal(ids, value).to_numpy(zero_copy_only=False))[0])
+        )
+        raise DataError(
+            f"duplicate experiment_id {value!r} (first seen in {earlier[0]} row {earlier[1]})",
+            file=file,
+            column="experiment_id",
+            row=row,
+        )
+    amp_null, dur_null = _null(t, "amplitude"), _null(t, "duration")
+    torque_null, pos_null = _null(t, "torque"), _null(t, "position")
+    period_null = _null(t, "sample_period")
+    duration = t.column("duration").to_numpy()
+    _fail(exp, ~dur_null & (duration < 0), "duration", "negative duration")
+    _fail(
+        exp,
+        amp_null != dur_null,
+        "amplitude" if amp_null.any() else "duration",
+        "a rectangular pulse needs both amplitude and duration",
+    )
+    _fail(
+        exp,
+        amp_null & torque_null,
+        "amplitude",
+        "no pulse: give amplitude and duration, or torque samples",
+    )
+    _fail(exp, ~torque_null & period_null, "sample_period", "torque samples need a sample_period")
+    _fail(exp, ~pos_null & period_null, "sample_period", "a position record needs a sample_period")
+    period = t.column("sample_period").to_numpy()
+    _fail(exp, ~period_null & ~(period > 0), "sample_period", "sample_period must be positive")
+    _fail(
+        exp,
+        _null(t, "final_position") & pos_null,
+        "final_position",
+        "final_position is missing and no position record to compute it from",
+    )
+    if not pos_null.all():
+        first = _list_first(t.column("position"))
+        initial = t.column("initial_position").to_numpy()
+        _fail(
+            exp,
+            ~pos_null & (first != initial),
+            "position",
+            "position record does not start at initial_position",
+        )
+    both = ~torque_null & ~amp_null
+    if both.any():
+        _check_agree(exp, np.flatnonzero(both))
+
+
+def _string_hashes(ids: pa.StringArray) -> np.ndarray:
+    """A 64-bit hash of every string, computed on the Arrow buffers in bulk."""
+    offsets = np.frombuffer(ids.buffers()[1], dtype=np.int32)[
+        ids.offset : ids.offset + len(ids) + 1
+    ]
+    offsets = offsets.astype(np.int64)
+    data = np.frombuffer(ids.buffers()[2], dtype=np.uint8)
+    lengths = np.diff(offsets)
+    longest = int(lengths.max(initial=0))
+    width = max(-(-longest // 8) * 8, 8)
+    matrix = np.zeros((len(ids), width), dtype=np.uint8)
+    if longest and (lengths == longest).all():  # fixed width: the buffer is already a matrix
+        matrix[:, :longest] = data[offsets[0] : offsets[-1]].reshape(len(ids), longest)
+    elif longest:
+        index = offsets[:-1, None] + np.arange(longest)
+        matrix[:, :longest] = np.take(data, index, mode="clip")
+        matrix[np.arange(width)[None, :] >= lengths[:, None]] = 0
+    words = matrix.view(np.uint64)
+    h = lengths.astype(np.uint64) * np.uint64(0x9E3779B97F4A7C15)
+    for w in range(words.shape[1]):
+        h = (h ^ words[:, w]) * np.uint64(0xBF58476D1CE4E5B9)
+        h ^= h >> np.uint64(29)
+    return h
+
+
+def _first_duplicate(ids: pa.StringArray) -> int | None:
+    """Index of the first string equal to an earlier one, or None when all are unique."""
+    h = _string_hashes(ids)
+    sorted_h = np.sort(h)
+    if not (sorted_h[1:] == sorted_h[:-1]).any():
+        return None
+    order = np.argsort(h, kind="stable")
+    same = h[order][1:] == h[order][:-1]
+    # Equal hashes: compare the strings themselves (collisions are possible, if unlikely).
+    candidates = np.unique(np.concatenate([order[1:][same], order[:-1][same]]))
+    values = ids.take(pa.array(candidates)).to_pylist()
+    seen: set[str] = set()
+    for i, v in sorted(zip(candidates.tolist(), values, strict=True)):
+        if v in seen:
+            return i
+        seen.add(v)
+    return None
+
+
+def _list_first(col: pa.ChunkedArray) -> np.ndarray:
+    """First element of every list (0 for null or empty lists)."""
+    arr = col.combine_chunks()
+    offsets = arr.offsets.to_numpy()
+    lengths = np.diff(offsets)
+    flat = arr.values.to_numpy()
+    out = np.zeros(len(arr), dtype=flat.dtype)
+    has = lengths > 0
+    out[has] = flat[offsets[:-1][has]]
+    return out
+
+
+def _check_agree(exp: Experiments, rows: np.ndarray) -> None:
+    """Rows giving both a rectangular pulse and torque samples must describe the same pulse."""
+    t = exp.table
+    tol = 10.0**-AMPLITUDE_DECIMALS
+    amplitude = t.column("amplitude").to_numpy()
+    duration = t.column("duration").to_numpy()
+    period = t.column("sample_period").to_numpy()
+    torque = t.column("torque")
+    for r in rows:
+        samples = np.asarray(torque[int(r)].as_py(), dtype=float)
+        steps = duration[r] / period[r]
+        k = round(steps)
+        expected = np.zeros(max(k, len(samples)))
+        expected[:k] = amplitude[r]
+        got = np.zeros(len(expected))
+        got[: len(samples)] = samples
+        if abs(steps - k) > 1e-6 or not np.allclose(got, expected, rtol=0, atol=tol):
+            file, row = exp.where(int(r))
+            raise DataError(
+                f"torque samples disagree with the rectangular pulse A={amplitude[r]} N·m, "
+                f"duration={duration[r]} s at sample_period={period[r]} s",
+                file=file,
+                column="torque",
+                row=row,
+            )
+
+
+def _steady_state(exp: Experiments, window: float, band: int) -> None:
+    """Displacement, settling time and rest of every experiment (trajectories where logged)."""
+    t = exp.table
+    initial = t.column("initial_position").to_numpy()
+    final_null = _null(t, "final_position")
+    final = t.column("final_position").fill_null(0).to_numpy().copy()
+    pos_null = _null(t, "position")
+    if not pos_null.all():
+        rows = np.flatnonzero(~pos_null)
+        positions = t.column("position").take(pa.array(rows)).combine_chunks()
+        period = t.column("sample_period").to_numpy()[rows]
+        rest, at_rest, settling = _trajectory_rest(positions, period, window, band)
+        exp.settling_time[rows] = settling
+        use = final_null[rows]
+        final[rows[use]] = rest[use]
+        exp.settled[rows[use]] = at_rest[use]
+        unsettled = int((~at_rest[use]).sum())
+        if unsettled:
+            exp.notes.append(
+                f"{unsettled} experiment(s) not at rest by the end of their position record "
+                "were excluded"
+            )
+    exp.displacement = np.where(exp.settled, final - initial, 0).astype(np.int64)
+
+
+def _trajectory_rest(
+    positions: pa.ListArray, period: np.ndarray, window: float, band: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Rest position, whether at rest, and settling time of each logged trajectory.
+
+    Returns
+    -------
+    rest : ndarray of int64
+        The last sample [counts].
+    at_rest : ndarray of bool
+        The samples of the last ``window`` [s] span at most ``band`` counts.
+    settling : ndarray of float64
+        Time of the first sample after the last movement [s].
+    """
+    offsets = positions.offsets.to_numpy().astype(np.int64)
+    offsets = offsets - offsets[0]
+    flat = positions.values.to_numpy()
+    lengths = np.diff(offsets)
+    ends = offsets[1:]
+    n = len(lengths)
+    need = np.maximum(np.ceil(window / period - 1e-9).astype(np.int64), 1) + 1
+    long_enough = lengths >= need
+    rest = np.where(lengths > 0, flat[np.maximum(ends - 1, 0)], 0)
+    at_rest = long_enough.copy()
+    # The spread over the final window, row by row in a vectorised sweep over the window offsets.
+    spread_hi = rest.copy()
+    spread_lo = rest.copy()
+    for k in range(2, int(need[long_enough].max(initial=1)) + 1):
+        take = long_enough & (need >= k)
+        v = flat[np.where(take, ends - k, 0)]
+        spread_hi = np.where(take, np.maximum(spread_hi, v), spread_hi)
+        spread_lo = np.where(take, np.minimum(spread_lo, v), spread_lo)
+    at_rest &= (spread_hi - spread_lo) <= band
+    # Settling: the first sample of the final run of samples equal to the rest position.
+    row_of = np.repeat(np.arange(n), lengths)
+    local = np.arange(len(flat)) - offsets[row_of]
+    moving = flat != rest[row_of]
+    last_moving = np.full(n, -1, dtype=np.int64)
+    np.maximum.at(last_moving, row_of[moving], local[moving])
+    settling = (last_moving + 1) * period
+    return rest.astype(np.int64), at_rest, settling
+
+
+@dataclass(frozen=True)
+class Shapes:
+    """The pulse shapes of a set of experiments.
+
+    Attributes
+    ----------
+    table : pandas.DataFrame
+        One row per shape (index = shape code): ``shape_id``, ``kind``, ``amplitude`` [N·m],
+        ``duration`` [s], ``sample_period`` [s], ``torque`` (tuple of N·m or None), ``direction``.
+    codes : ndarray of int64
+        The shape code of every experiment.
+    """
+
+    table: pd.DataFrame
+    codes: np.ndarray
+
+
+def _factorize_keys(*columns: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Codes of the distinct rows of integer key columns, numbered in lexicographic order.
+
+    Returns
+    -------
+    codes : ndarray of int64
+        The code of each row.
+    keys : ndarray of int64, shape (n_codes, n_columns)
+        The key of each code, sorted.
+    """
+    combined = np.zeros(len(columns[0]), dtype=np.int64)
+    uniques = []
+    for col in columns:
+        codes, values = pd.factorize(col, sort=True)
+        uniques.append(values)
+        combined = combined * len(values) + codes
+    codes, combined_uniques = pd.factorize(combined, sort=True)
+    keys = np.empty((len(combined_uniques), len(columns)), dtype=np.int64)
+    rest = combined_uniques.astype(np.int64)
+    for j in range(len(columns) - 1, -1, -1):
+        rest, index = np.divmod(rest, len(uniques[j]))
+        keys[:, j] = np.asarray(uniques[j])[index]
+    return codes.astype(np.int64), keys
+
+
+def _group_min(codes: np.ndarray, values: np.ndarray, n: int) -> np.ndarray:
+    """The smallest non-NaN value per code (NaN where a code has none)."""
+    out = np.full(n, np.inf)
+    finite = ~np.isnan(values)
+    if finite.all() and len(values) and (values == values[0]).all():
+        out[:] = values[0]
+    else:
+        np.minimum.at(out, codes[finite], values[finite])
+    out[np.isinf(out)] = np.nan
+    return out
+
+
+def match_shapes(
+    exp: Experiments,
+    *,
+    amplitude_decimals: int = AMPLITUDE_DECIMALS,
+    duration_decimals: int = DURATION_DECIMALS,
+) -> Shapes:
+    """Group experiments by pulse shape.
+
+    Rectangular pulses match when amplitude and duration agree after rounding to
+    ``amplitude_decimals`` [N·m] and ``duration_decimals`` [s]. General pulses (torque samples)
+    match when their samples agree at the amplitude tolerance after trailing zeros are removed, and
+    their sample periods at the duration tolerance; a general pulse of one constant level is the
+    rectangular pulse of that amplitude and duration, and an all-zero one is the zero pulse.
+    """
+    t = exp.table
+    a_scale, d_scale = 10.0**amplitude_decimals, 10.0**duration_decimals
+    n = t.num_rows
+    amp_key = np.zeros(n, dtype=np.int64)
+    dur_key = np.zeros(n, dtype=np.int64)
+    general = np.zeros(n, dtype=np.int64)  # 0: rectangular; otherwise 1 + index into gen_keys
+    rect = _null(t, "torque") | ~_null(t, "amplitude")
+    amp_key[rect] = np.rint(t.column("amplitude").to_numpy()[rect] * a_scale).astype(np.int64)
+    dur_key[rect] = np.rint(t.column("duration").to_numpy()[rect] * d_scale).astype(np.int64)
+    gen_keys: dict[tuple[int, tuple[int, ...]], int] = {}
+    if not rect.all():
+        rows = np.flatnonzero(~rect)
+        torque = t.column("torque").take(pa.array(rows)).to_pylist()
+        period = t.column("sample_period").to_numpy()[rows]
+        for r, samples, dt in zip(rows, torque, period, strict=True):
+            q = np.rint(np.asarray(samples, dtype=float) * a_scale).astype(np.int64)
+            nz = np.flatnonzero(q)
+            q = q[: nz[-1] + 1] if len(nz) else q[:0]
+            p_key = int(np.rint(dt * d_scale))
+            if len(q) == 0 or (q == q[0]).all():
+                amp_key[r] = int(q[0]) if len(q) else 0
+                dur_key[r] = int(np.rint(len(q) * dt * d_scale))
+                continue
+            key = (p_key, tuple(int(v) for v in q))
+            general[r] = gen_keys.setdefault(key, len(gen_keys)) + 1
+    codes_raw, keys = _factorize_keys(general, dur_key, amp_key)
+    period_all = t.column("sample_period").to_numpy()
+    period_by_code = _group_min(codes_raw, period_all, len(keys))
+    gen_list = [None, *sorted(gen_keys, key=gen_keys.__getitem__)]
+    records = []
+    for code, (g, d, a) in enumerate(keys.tolist()):
+        if g == 0:
+            amplitude, duration = a / a_scale, d / d_scale
+            direction = int(np.sign(a)) if d > 0 else 0
+            records.append(
+                (
+                    f"rect:A={amplitude:+.{amplitude_decimals}f}:tau={duration:.{duration_decimals}f}",
+                    "rectangular",
+                    amplitude,
+                    duration,
+                    period_by_code[code],
+                    None,
+                    direction,
+                )
+            )
+        else:
+            p_key, q = gen_list[g]
+            samples = tuple(v / a_scale for v in q)
+            dt = p_key / d_scale
+            digest = hashlib.sha256(repr((p_key, q)).encode()).hexdigest()[:16]
+            records.append(
+                (
+                    f"torque:{digest}",
+                    "general",
+                    np.nan,
+                    len(q) * dt,
+                    dt,
+                    samples,
+                    int(np.sign(sum(q))),
+                )
+            )
+    table = pd.DataFrame(
+        records,
+        columns=[
+            "shape_id",
+            "kind",
+            "amplitude",
+            "duration",
+            "sample_period",
+            "torque",
+            "direction",
+        ],
+    )
+    table["direction"] = table["direction"].astype(np.int8)
+    return Shapes(table=table, codes=np.asarray(codes_raw, dtype=np.int64))
+
+
+def ingest(
+    paths: str | Path | Sequence[str | Path],
+    *,
+    mapping: Mapping[str, str] | None = None,
+    centre: str = "midrange",
+    coverage: float | None = None,
+    confidence: float | None = None,
+    window: int | None = None,
+    bounds: bool = True,
+    fit: bool = True,
+    amplitude_decimals: int = AMPLITUDE_DECIMALS,
+    duration_decimals: int = DURATION_DECIMALS,
+    settle_window: float = SETTLE_WINDOW,
+    settle_band: int = 0,
+) -> Response:
+    """Experiments in, the displacement statistics per pulse shape out (paper, section 3).
+
+    Parameters
+    ----------
+    paths : path or sequence of paths
+        Parquet files or directory datasets of experiments.
+    mapping : mapping, optional
+        Canonical column name -> the rig's column name.
+    centre : {"midrange", "median", "mean"}
+        Centre of the displacement distribution; midrange minimises the scatter term of (10).
+    coverage, confidence : float, optional
+        Of the inflated bounds (see :func:`toolkit.response.build_response` for the defaults).
+    window : int, optional
+        Neighbouring amplitudes pooled on each side of a shape for its inflated bounds.
+    bounds : bool
+        Compute the inflated bounds.
+    fit : bool
+        Fit the monotone centre curve and the envelopes per duration and direction.
+    amplitude_decimals, duration_decimals : int
+        Matching tolerance of pulse shapes: amplitudes [N·m] and durations [s] are compared after
+        rounding to this many decimals.
+    settle_window : float
+        Window over which a logged trajectory must be at rest [s].
+    settle_band : int
+        Largest spread over that window still counted as rest [counts].
+
+    Returns
+    -------
+    Response
+        The response table with its metadata (files, tolerances, exclusions, checks).
+    """
+    from toolkit.response import build_response
+
+    if centre not in ("midrange", "median", "mean"):
+        raise UsageError(f"--centre must be midrange, median or mean, not {centre!r}")
+    exp = read_experiments(
+        paths, mapping=mapping, settle_window=settle_window, settle_band=settle_band
+    )
+    shapes = match_shapes(
+        exp, amplitude_decimals=amplitude_decimals, duration_decimals=duration_decimals
+    )
+    keep = exp.settled
+    used, codes = np.unique(shapes.codes[keep], return_inverse=True)
+    shape_table = shapes.table.iloc[used].reset_index(drop=True)
+    samples = pd.DataFrame(
+        {
+            "shape": codes.astype(np.int64),
+            "displacement": exp.displacement[keep],
+            "initial_position": exp.table.column("initial_position").to_numpy()[keep],
+            "settling_time": exp.settling_time[keep],
+        }
+    )
+    excluded = exp.excluded()
+    metadata = {
+        "files": [
+            {"name": Path(f.path).name, "rows": f.rows, "sha256": f.sha256} for f in exp.files
+        ],
+        "experiments": int(exp.table.num_rows),
+        "excluded": {
+            "count": len(excluded),
+            "experiments": excluded.drop(columns="file")
+            .assign(file=[Path(p).name for p in excluded["file"]])
+            .to_dict(orient="records"),
+        },
+        "matching": {
+            "amplitude_decimals": amplitude_decimals,
+            "duration_decimals": duration_decimals,
+        },
+        "settling": {"window_s": settle_window, "band_counts": settle_band},
+        "mapping": dict(sorted((mapping or {}).items())),
+        "notes": list(exp.notes),
+    }
+    options = {"centre": centre, "fit": fit, "bounds": bounds, "metadata": metadata}
+    for name, value in (("coverage", coverage), ("confidence", confidence), ("window", window)):
+        if value is not None:
+            options[name] = value
+    shape_table.index.name = "shape"
+    return build_response(shape_table, samples, **options)

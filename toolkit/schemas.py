@@ -1,0 +1,235 @@
+"""Arrow schemas of the toolkit's tables, and their validation.
+
+The documented schemas live in ``schemas/*.schema.json`` (columns, types, units, nullability,
+meaning); the Arrow schemas below are the same contracts in code, and ``tests/test_schemas.py``
+checks that the two agree.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.compute as pc
+
+from toolkit.errors import DataError
+
+SCHEMA_DIR = Path(__file__).resolve().parent.parent / "schemas"
+
+EXPERIMENTS_VERSION = 1
+RESPONSE_VERSION = 1
+
+
+@dataclass(frozen=True)
+class Column:
+    """One column of a table contract."""
+
+    name: str
+    type: pa.DataType
+    unit: str | None
+    required: bool
+    nullable: bool
+
+
+EXPERIMENTS_COLUMNS: tuple[Column, ...] = (
+    Column("experiment_id", pa.string(), None, True, False),
+    Column("amplitude", pa.float64(), "N·m", True, True),
+    Column("duration", pa.float64(), "s", True, True),
+    Column("initial_position", pa.int64(), "counts", True, False),
+    Column("final_position", pa.int64(), "counts", True, True),
+    Column("torque", pa.list_(pa.float64()), "N·m", False, True),
+    Column("position", pa.list_(pa.int64()), "counts", False, True),
+    Column("sample_period", pa.float64(), "s", False, True),
+    Column("rig", pa.string(), None, False, True),
+)
+
+RESPONSE_COLUMNS: tuple[Column, ...] = (
+    Column("shape_id", pa.string(), None, True, False),
+    Column("kind", pa.string(), None, True, False),
+    Column("amplitude", pa.float64(), "N·m", True, True),
+    Column("duration", pa.float64(), "s", True, False),
+    Column("sample_period", pa.float64(), "s", True, True),
+    Column("torque", pa.list_(pa.float64()), "N·m", True, True),
+    Column("direction", pa.int8(), None, True, False),
+    Column("n", pa.int64(), None, True, False),
+    Column("centre", pa.float64(), "counts", True, False),
+    Column("min", pa.int64(), "counts", True, False),
+    Column("max", pa.int64(), "counts", True, False),
+    Column("scatter", pa.float64(), "counts", True, False),
+    Column("relative_scatter", pa.float64(), None, True, True),
+    Column("lower", pa.float64(), "counts", True, True),
+    Column("upper", pa.float64(), "counts", True, True),
+    Column("fit_centre", pa.float64(), "counts", True, True),
+    Column("fit_lower", pa.float64(), "counts", True, True),
+    Column("fit_upper", pa.float64(), "counts", True, True),
+    Column("settling_time", pa.float64(), "s", True, True),
+)
+
+
+def arrow_schema(columns: tuple[Column, ...]) -> pa.Schema:
+    """The Arrow schema of a table contract, with each field's unit in its metadata."""
+    return pa.schema(
+        [
+            pa.field(c.name, c.type, nullable=c.nullable, metadata={"unit": c.unit or ""})
+            for c in columns
+        ]
+    )
+
+
+EXPERIMENTS = arrow_schema(EXPERIMENTS_COLUMNS)
+RESPONSE = arrow_schema(RESPONSE_COLUMNS)
+
+
+def load_schema_file(name: str) -> dict:
+    """Read the documented schema ``schemas/<name>.schema.json``."""
+    return json.loads((SCHEMA_DIR / f"{name}.schema.json").read_text(encoding="utf-8"))
+
+
+def _type_name(t: pa.DataType) -> str:
+    if pa.types.is_list(t) or pa.types.is_large_list(t):
+        return f"list<{_type_name(t.value_type)}>"
+    if pa.types.is_string(t) or pa.types.is_large_string(t) or pa.types.is_string_view(t):
+        return "string"
+    if pa.types.is_floating(t):
+        return f"float{t.bit_width}"
+    return str(t)
+
+
+def type_name(t: pa.DataType) -> str:
+    """The schema files' name of an Arrow type (``float64``, ``list<int64>``, ...)."""
+    return _type_name(t)
+
+
+def _first_row(mask: pa.Array | np.ndarray) -> int:
+    """Index of the first true element of a boolean mask."""
+    arr = mask.to_numpy(zero_copy_only=False) if isinstance(mask, pa.Array) else mask
+    return int(np.flatnonzero(arr)[0])
+
+
+def _cast_integral(col: pa.ChunkedArray, name: str, file: str) -> pa.ChunkedArray:
+    """Cast a numeric column to int64, refusing fractions, NaN and infinities."""
+    t = col.type
+    if pa.types.is_integer(t):
+        return col.cast(pa.int64())
+    if pa.types.is_floating(t):
+        values = col.to_numpy()  # nulls become NaN
+        valid = ~np.asarray(col.is_null().to_numpy(zero_copy_only=False))
+        bad = valid & ~np.isfinite(values)
+        if bad.any():
+            raise DataError(
+                f"value {values[_first_row(bad)]} is not a finite integer count",
+                file=file,
+                column=name,
+                row=_first_row(bad),
+            )
+        frac = valid & (np.floor(values) != values)
+        if frac.any():
+            row = _first_row(frac)
+            raise DataError(
+                f"value {values[row]!r} has a fraction; positions are integer encoder counts",
+                file=file,
+                column=name,
+                row=row,
+            )
+        return pa.chunked_array(
+            [pa.array(np.where(valid, values, 0).astype(np.int64), mask=~valid)]
+        )
+    raise DataError(f"type {_type_name(t)} is not an integer count", file=file, column=name)
+
+
+def _cast_float(col: pa.ChunkedArray, name: str, file: str) -> pa.ChunkedArray:
+    """Cast a numeric column to float64, refusing NaN and infinities."""
+    t = col.type
+    if not (pa.types.is_floating(t) or pa.types.is_integer(t) or pa.types.is_null(t)):
+        raise DataError(f"type {_type_name(t)} is not a number", file=file, column=name)
+    col = col.cast(pa.float64())
+    bad = pc.invert(pc.is_finite(col)).combine_chunks()
+    bad = pc.fill_null(bad, False)
+    if pc.any(bad).as_py():
+        row = _first_row(bad)
+        raise DataError(f"value {col[row].as_py()} is not finite", file=file, column=name, row=row)
+    return col
+
+
+def _cast_list(col: pa.ChunkedArray, column: Column, file: str) -> pa.ChunkedArray:
+    """Cast a list column to the contract's list type, checking every element."""
+    t = col.type
+    if pa.types.is_null(t):
+        return pa.chunked_array([pa.nulls(len(col), column.type)])
+    if not (pa.types.is_list(t) or pa.types.is_large_list(t)):
+        raise DataError(f"type {_type_name(t)} is not a list", file=file, column=column.name)
+    col = col.combine_chunks()
+    flat = pa.chunked_array([col.flatten()])
+    cast = _cast_integral if column.type.value_type == pa.int64() else _cast_float
+    try:
+        values = cast(flat, column.name, file).combine_chunks()
+    except DataError as err:
+        raise DataError(
+            err.message, file=file, column=column.name, row=_parent_row(col, err.row)
+        ) from None
+    offsets = pc.subtract(col.offsets, col.offsets[0]).cast(pa.int32())
+    mask = col.is_null() if col.null_count else None
+    return pa.chunked_array([pa.ListArray.from_arrays(offsets, values, mask=mask)])
+
+
+def _parent_row(col: pa.Array, flat_index: int | None) -> int | None:
+    """Row of a list column that holds the flattened element ``flat_index``."""
+    if flat_index is None:
+        return None
+    parents = pc.list_parent_indices(col).to_numpy()
+    return int(parents[flat_index])
+
+
+def _cast_string(col: pa.ChunkedArray, name: str, file: str) -> pa.ChunkedArray:
+    t = col.type
+    if pa.types.is_string(t) or pa.types.is_large_string(t) or pa.types.is_string_view(t):
+        return col.cast(pa.string())
+    if pa.types.is_null(t):
+        return col.cast(pa.string())
+    raise DataError(f"type {_type_name(t)} is not a string", file=file, column=name)
+
+
+def conform(table: pa.Table, columns: tuple[Column, ...], file: str) -> pa.Table:
+    """Check a table against a contract and cast it to the canonical Arrow schema.
+
+    Missing optional columns are added as nulls; extra columns are dropped. Integer columns given
+    as floats are accepted only when every value is a whole number.
+
+    Parameters
+    ----------
+    table : pyarrow.Table
+        The table as read.
+    columns : tuple of Column
+        The contract (``EXPERIMENTS_COLUMNS`` or ``RESPONSE_COLUMNS``).
+    file : str
+        Where the table came from, for error messages.
+
+    Raises
+    ------
+    DataError
+        Naming the file, the column and, where there is one, the row.
+    """
+    out = []
+    for column in columns:
+        if column.name not in table.column_names:
+            if column.required:
+                raise DataError("required column is missing", file=file, column=column.name)
+            out.append(pa.chunked_array([pa.nulls(table.num_rows, column.type)]))
+            continue
+        col = table.column(column.name)
+        if pa.types.is_list(column.type):
+            col = _cast_list(col, column, file)
+        elif column.type == pa.string():
+            col = _cast_string(col, column.name, file)
+        elif pa.types.is_integer(column.type):
+            col = _cast_integral(col, column.name, file).cast(column.type)
+        else:
+            col = _cast_float(col, column.name, file)
+        if not column.nullable and col.null_count:
+            row = _first_row(col.is_null().combine_chunks())
+            raise DataError("value is missing (null)", file=file, column=column.name, row=row)
+        out.append(col)
+    return pa.Table.from_arrays(out, schema=arrow_schema(columns))
