@@ -121,6 +121,173 @@ def ingest(
         typer.echo(f"wrote {out}")
 
 
+def _durations(text: str | None) -> list[float] | None:
+    """``--durations 0.001,0.005`` [s] as a list."""
+    if not text:
+        return None
+    try:
+        return [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        _fail(f"--durations {text!r}: expected comma-separated seconds, e.g. 0.001,0.005", 2)
+        raise  # unreachable
+
+
+Alpha = Annotated[float, typer.Option(help="Convergence rate alpha of condition (10), in (0, 1).")]
+Range = Annotated[int, typer.Option("--range", help="Largest error the guarantee covers [counts].")]
+Deadzone = Annotated[
+    str, typer.Option(help="Deadzone [counts], or 'auto' for the smallest that has a design.")
+]
+Statistics = Annotated[
+    str, typer.Option(help="Bounds used in (10): inflated (default), raw or fitted.")
+]
+Between = Annotated[
+    str, typer.Option(help="Bounds between measured amplitudes: linear or hull (conservative).")
+]
+Durations = Annotated[
+    str | None, typer.Option(help="Node pulse durations allowed [s], comma-separated.")
+]
+MaxAmplitude = Annotated[float | None, typer.Option(help="Largest node amplitude |A| [N·m].")]
+AmplitudeStep = Annotated[
+    float | None, typer.Option(help="With fitted statistics, candidate amplitude step [N·m].")
+]
+SamplePeriod = Annotated[
+    float | None, typer.Option(help="Control sample period [s], if the data has none.")
+]
+
+
+@app.command()
+@handles_errors
+def design(
+    response: Annotated[Path, typer.Argument(help="The response table (toolkit ingest).")],
+    out: Annotated[Path, typer.Option("--out", "-o", help="The controller table to write.")],
+    alpha: Alpha = 0.5,
+    range_: Range = 128,
+    deadzone: Deadzone = "auto",
+    statistics: Statistics = "inflated",
+    between: Between = "linear",
+    durations: Durations = None,
+    max_amplitude: MaxAmplitude = None,
+    amplitude_step: AmplitudeStep = None,
+    tie_break: Annotated[
+        str, typer.Option(help="Among minimal node sets: margin (largest worst margin) or none.")
+    ] = "margin",
+    max_nodes: Annotated[
+        int | None, typer.Option(help="At most this many nodes, with the largest margin.")
+    ] = None,
+    pulse_period: Annotated[
+        float | None,
+        typer.Option(help="Time between pulses [s]; default: longest settling time rounded up."),
+    ] = None,
+    sample_period: SamplePeriod = None,
+    plot: Annotated[
+        Path | None, typer.Option(help="Write the margin curve (like Fig. 7b) to this PNG.")
+    ] = None,
+) -> None:
+    """Compute the minimal node set that satisfies condition (10), with its certificate."""
+    from toolkit.design import design as run
+
+    result = run(
+        response,
+        alpha=alpha,
+        range=range_,
+        deadzone=deadzone,
+        statistics=statistics,
+        between=between,
+        durations=_durations(durations),
+        max_amplitude=max_amplitude,
+        amplitude_step=amplitude_step,
+        tie_break=tie_break,
+        max_nodes=max_nodes,
+        pulse_period=pulse_period,
+        sample_period=sample_period,
+    )
+    result.write(out)
+    if plot is not None:
+        result.save_plot(plot)
+    typer.echo(result.table_text())
+    typer.echo(result.summary())
+    typer.echo(f"wrote {out}" + (f" and {plot}" if plot is not None else ""))
+
+
+@app.command()
+@handles_errors
+def plan(
+    source: Annotated[
+        Path,
+        typer.Argument(help="The response table, or with --validate the controller table."),
+    ],
+    out: Annotated[Path, typer.Option("--out", "-o", help="The plan to write (Parquet).")],
+    validate: Annotated[
+        bool,
+        typer.Option(
+            "--validate", help="Plan the pulses the controller emits for every d in range."
+        ),
+    ] = False,
+    repeats: Annotated[
+        int | None, typer.Option(help="Experiments per pulse shape (10; 20 with --validate).")
+    ] = None,
+    alpha: Alpha = 0.5,
+    range_: Range = 128,
+    deadzone: Deadzone = "auto",
+    statistics: Statistics = "inflated",
+    between: Between = "linear",
+    durations: Durations = None,
+    max_amplitude: MaxAmplitude = None,
+    amplitude_step: AmplitudeStep = None,
+    sample_period: SamplePeriod = None,
+) -> None:
+    """Write the pulses worth measuring: blends that allow fewer nodes, or a validation plan."""
+    from toolkit.plan import plan_blends, plan_validation
+
+    if validate:
+        result = plan_validation(source, repeats=20 if repeats is None else repeats)
+    else:
+        result = plan_blends(
+            source,
+            alpha=alpha,
+            range=range_,
+            deadzone=deadzone,
+            statistics=statistics,
+            between=between,
+            durations=_durations(durations),
+            max_amplitude=max_amplitude,
+            amplitude_step=amplitude_step,
+            sample_period=sample_period,
+            repeats=10 if repeats is None else repeats,
+        )
+    typer.echo(result.summary())
+    if len(result) == 0:
+        typer.echo("nothing to measure: no plan written")
+        return
+    result.write(out)
+    typer.echo(f"wrote {out}")
+
+
+@app.command()
+@handles_errors
+def certify(
+    controller: Annotated[Path, typer.Argument(help="The designed controller table.")],
+    validation: Annotated[
+        Path,
+        typer.Argument(help="The validation log (experiments of plan --validate) or its response."),
+    ],
+    out: Annotated[Path, typer.Option("--out", "-o", help="The certified table to write.")],
+    statistics: Annotated[
+        str, typer.Option(help="Bounds of the fresh data: raw extremes or inflated.")
+    ] = "raw",
+    max_deadzone: Annotated[
+        int | None, typer.Option(help="Largest deadzone the certificate may raise to [counts].")
+    ] = None,
+) -> None:
+    """Recompute condition (10) on a fresh log of the emitted pulses (out-of-sample)."""
+    from toolkit.certify import certify as run
+
+    result = run(controller, validation, statistics=statistics, max_deadzone=max_deadzone)
+    result.write(out)
+    typer.echo(result.summary())
+    typer.echo(f"wrote {out}")
+
+
 def main() -> None:
     """Console-script entry point."""
     app(prog_name="toolkit")

@@ -1,0 +1,639 @@
+"""Tests of toolkit.design: condition (10), the node graph, the minimal node set, Corollary 2.1."""
+
+from __future__ import annotations
+
+import itertools
+import json
+import math
+import struct
+from pathlib import Path
+
+import jsonschema
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
+import pytest
+
+from tests.toy import (
+    PERIOD,
+    exact_response,
+    synthetic_response,
+)
+from toolkit.controller import SCHEMA_FILE, load_controller
+from toolkit.design import (
+    ResponseModel,
+    bottleneck_by_count,
+    build_graph,
+    design,
+    flow_path,
+    lhs_bounds,
+    load_response,
+    margin,
+    max_pulses,
+    shortest_path,
+    smallest_deadzone,
+)
+from toolkit.errors import DataError, InfeasibleDesign, UsageError
+from toolkit.schemas import RESPONSE_COLUMNS
+
+
+@pytest.fixture(scope="module")
+def toy() -> pd.DataFrame:
+    return synthetic_response()
+
+
+@pytest.fixture(scope="module")
+def toy_design(toy: pd.DataFrame):
+    return design(toy, alpha=0.5, range=128)
+
+
+# ---------------------------------------------------------------------------------------------
+# Condition (10) and Corollary 2.1
+# ---------------------------------------------------------------------------------------------
+def test_lhs_of_bounds_is_condition_10_with_the_midrange_centre() -> None:
+    rng = np.random.default_rng(3)
+    lo = rng.uniform(-50, 50, 1000)
+    hi = lo + rng.uniform(0, 20, 1000)
+    d = rng.integers(1, 80, 1000) * rng.choice([-1, 1], 1000)
+    paper = margin((hi - lo) / 2, (hi + lo) / 2, d)
+    np.testing.assert_allclose(lhs_bounds(lo, hi, d), paper, rtol=1e-12, atol=1e-12)
+    assert np.isinf(lhs_bounds(np.nan, 3.0, 2))
+
+
+def test_max_pulses_matches_the_paper_and_the_definition() -> None:
+    assert max_pulses(0.5, 4, 128) == 6  # paper, section 4.3
+    assert max_pulses(0.5, 0, 128) == max_pulses(0.5, 1, 128) == 8
+    rng = np.random.default_rng(0)
+    for _ in range(300):
+        a = float(rng.uniform(0.05, 0.95))
+        rng_ = int(rng.integers(2, 5000))
+        dz = int(rng.integers(1, rng_))
+        n = max_pulses(a, dz, rng_)
+        # smallest n with a**n * range < deadzone (Corollary 2.1 proof)
+        assert a**n * rng_ < dz * (1 + 1e-12)
+        assert n == 1 or a ** (n - 1) * rng_ >= dz * (1 - 1e-12)
+        x = (math.log(dz) - math.log(rng_)) / math.log(a)
+        if abs(x - round(x)) > 1e-9:
+            assert n == math.floor(x) + 1
+
+
+# ---------------------------------------------------------------------------------------------
+# Hand-checked cases
+# ---------------------------------------------------------------------------------------------
+def _hand_response() -> pd.DataFrame:
+    # one duration (1 sample), exact displacements 2, 4, 8, 16 for A = 1, 2, 3, 4 N·m (mirrored)
+    pos = {1.0: (2, 2), 2.0: (4, 4), 3.0: (8, 8), 4.0: (16, 16)}
+    neg = {-a: (-hi, -lo) for a, (lo, hi) in pos.items()}
+    return exact_response({1: {**pos, **neg}})
+
+
+def test_hand_checked_minimal_chain_and_margin() -> None:
+    # Linear interpolation between measured amplitudes. Chains of two nodes per side:
+    # 0 -> 2 -> 16 (worst 0.39), 0 -> 4 -> 16 (worst 0.2 at d = 10: w = 1/2, A = 3, moves 8),
+    # 0 -> 8 -> 16 (worst 0.25); 0 -> 16 alone fails at d = 1 (A = 0.25 moves 0.5: 0.5).
+    d = design(_hand_response(), alpha=0.5, range=16, deadzone=0, statistics="raw")
+    assert list(d.nodes["displacement"]) == [-16, -4, 0, 4, 16]
+    assert list(d.nodes["amplitude"]) == [-4.0, -2.0, 0.0, 2.0, 4.0]
+    cert = d.certificate.set_index("displacement")
+    assert cert.loc[10, "lhs"] == pytest.approx(0.2, abs=1e-12)
+    assert cert.loc[10, "amplitude"] == 3.0
+    assert cert.loc[-10, "lhs"] == pytest.approx(0.2, abs=1e-12)
+    assert d.worst == pytest.approx(0.2, abs=1e-12)
+    assert cert.loc[4, "lhs"] == 0.0 and cert.loc[4, "evidence"] == "rect:A=2:tau=0.001"
+    assert math.isnan(cert.loc[0, "lhs"])
+    assert d.paths[1].count == 2 and d.paths[1].bottleneck == pytest.approx(0.2)
+    # without the margin tie-break: the first minimal chain (lowest node index: 0 -> 2 -> 16)
+    first = design(
+        _hand_response(), alpha=0.5, range=16, deadzone=0, statistics="raw", tie_break="none"
+    )
+    assert list(first.nodes["displacement"]) == [-16, -2, 0, 2, 16]
+    # at alpha 0.2 (strict inequality) 0 -> 4 -> 16 fails: three nodes a side, all exact
+    tight = design(_hand_response(), alpha=0.2, range=16, deadzone=0, statistics="raw")
+    assert list(tight.nodes["displacement"]) == [-16, -8, -4, 0, 4, 8, 16]
+    assert tight.worst == 0.0
+    assert tight.max_pulses == max_pulses(0.2, 1, 16)
+
+
+def test_hand_checked_hull_and_deadzone() -> None:
+    # The hull of the two measured neighbours. 0 -> 4: d = 1 has A = 0.5 in [0, 2]: 1.0 (fails),
+    # d = 3 has A = 1.5 in [2, 4]: 1/3. 4 -> 16: d = 9 has A = 2.83 in [4, 8]: 5/9 (fails),
+    # d = 10 has A = 3 exactly: 0.2, d = 11..15 lie in [8, 16]: at most 5/11. 4 -> 8 fails at
+    # d = 5 (3/5), 8 -> 16 at d = 10 (6/10), 0 -> 16 at d = 11 (7/11): the smallest deadzone is 9.
+    d = design(_hand_response(), alpha=0.5, range=16, statistics="raw", between="hull")
+    assert d.deadzone == 9
+    assert list(d.nodes["displacement"]) == [-16, -4, 0, 4, 16]
+    cert = d.certificate.set_index("displacement")
+    assert cert.loc[11, "lhs"] == pytest.approx(5 / 11)
+    assert cert.loc[10, "lhs"] == pytest.approx(0.2)
+    with pytest.raises(InfeasibleDesign):
+        design(_hand_response(), alpha=0.5, range=16, deadzone=8, statistics="raw", between="hull")
+    # beyond the last node its pulse alone: range 20, node 16 serves 17..20 with (e − 16)/e
+    pos = {1.0: (2, 2), 2.0: (4, 4), 3.0: (8, 8), 4.0: (16, 16), 5.0: (20, 20)}
+    far = exact_response({1: {**pos, **{-a: (-hi, -lo) for a, (lo, hi) in pos.items()}}})
+    d20 = design(
+        far,
+        alpha=0.5,
+        range=20,
+        deadzone=0,
+        statistics="raw",
+        durations=[PERIOD],
+        max_amplitude=4.0,
+    )
+    cert = d20.certificate.set_index("displacement")
+    assert d20.nodes["displacement"].max() == 16
+    assert cert.loc[20, "lhs"] == pytest.approx(4 / 20)
+    assert cert.loc[20, "amplitude"] == 4.0
+
+
+# ---------------------------------------------------------------------------------------------
+# The dynamic programme against brute force and the flow model
+# ---------------------------------------------------------------------------------------------
+def _random_response(seed: int) -> pd.DataFrame:
+    rng = np.random.default_rng(seed)
+    points: dict[int, dict[float, tuple[float, float]]] = {}
+    for n in (1, 3):
+        table = {}
+        for sign in (1.0, -1.0):
+            amps = np.sort(rng.choice(np.arange(1, 15), size=7, replace=False)).astype(float)
+            disp = np.cumsum(rng.uniform(0.5, 7.0, amps.size))
+            for a, c in zip(amps, disp, strict=True):
+                half = rng.uniform(0.05, 0.3) * c + rng.uniform(0, 0.8)
+                table[sign * a] = (sign * c - half, sign * c + half)
+        points[n] = table
+    return exact_response(points)
+
+
+def _brute_force(graph, deadzone: int) -> tuple[int, float, float] | None:
+    """Every chain of nodes (in |displacement| order), checked edge by edge."""
+    w = graph.weights(deadzone)
+    best_w: dict[tuple[int, int], float] = {}
+    for e in range(graph.src.size):
+        key = (int(graph.src[e]), int(graph.dst[e]))
+        best_w[key] = min(best_w.get(key, np.inf), float(w[e]))
+    nodes = range(1, graph.size)
+    best = None
+    for k in range(0, graph.size):
+        for subset in itertools.combinations(nodes, k):
+            chain = (0, *subset, graph.sink)
+            ws = [best_w.get((a, b), np.inf) for a, b in itertools.pairwise(chain)]
+            if all(x < graph.alpha for x in ws):
+                val = (k, max(ws), sum(ws))
+                if best is None or val < best:
+                    best = val
+        if best is not None:
+            return best
+    return None
+
+
+@pytest.mark.parametrize(
+    "seed, alpha", [(0, 0.6), (1, 0.45), (2, 0.6), (3, 0.45), (4, 0.6), (5, 0.5)]
+)
+def test_dynamic_programme_equals_brute_force_and_flow_model(seed: int, alpha: float) -> None:
+    model = ResponseModel(load_response(_random_response(seed)), statistics="raw")
+    reach = min(model.reach.values())
+    rng = int(min(reach, 40))
+    for sign in (1, -1):
+        g = build_graph(model, sign, alpha=alpha, range=rng)
+        assert g.size <= 15
+        for dz in (0, 2, 5):
+            path = shortest_path(g, dz)
+            brute = _brute_force(g, dz)
+            if brute is None:
+                assert path is None
+                continue
+            assert path is not None
+            assert path.count == brute[0]
+            assert path.bottleneck == pytest.approx(brute[1], abs=1e-12)
+            assert path.total == pytest.approx(brute[2], abs=1e-9)
+        dz = smallest_deadzone(g)
+        if dz is None:
+            continue
+        assert shortest_path(g, dz) is not None
+        assert dz == 0 or shortest_path(g, dz - 1) is None
+        # the flow model (Clarabel LP, integral polytope): same count; with the bottleneck as
+        # threshold, the same count + eps * sum; below it, no chain of that count
+        path = shortest_path(g, dz)
+        eps = 1.0 / (g.size + 2)
+        lp = flow_path(g, dz)
+        assert lp is not None and math.floor(lp[0] + 1e-6) == path.count
+        at = flow_path(g, dz, threshold=path.bottleneck)
+        assert at is not None
+        assert at[0] == pytest.approx(path.count + eps * path.total, abs=1e-6)
+        w = g.weights(dz)
+        lower = w[w < path.bottleneck]
+        if lower.size:
+            below = flow_path(g, dz, threshold=float(lower.max()))
+            assert below is None or math.floor(below[0] + 1e-6) > path.count
+
+
+def _brute_force_by_count(graph, deadzone: int, max_count: int) -> list[float]:
+    """Smallest bottleneck over chains of at most c nodes, every chain enumerated."""
+    w = graph.weights(deadzone)
+    best_w: dict[tuple[int, int], float] = {}
+    for e in range(graph.src.size):
+        if w[e] < graph.alpha:
+            key = (int(graph.src[e]), int(graph.dst[e]))
+            best_w[key] = min(best_w.get(key, np.inf), float(w[e]))
+    out = [np.inf] * (max_count + 1)
+    for k in range(max_count + 1):
+        for subset in itertools.combinations(range(1, graph.size), k):
+            chain = (0, *subset, graph.sink)
+            ws = [best_w.get(p, np.inf) for p in itertools.pairwise(chain)]
+            out[k] = min(out[k], max(ws))
+    return list(np.minimum.accumulate(out))
+
+
+@pytest.mark.parametrize("seed", [1, 3, 5])
+def test_node_budget_programme_equals_brute_force(seed: int) -> None:
+    model = ResponseModel(load_response(_random_response(seed)), statistics="raw")
+    rng = int(min(min(model.reach.values()), 40))
+    for sign in (1, -1):
+        g = build_graph(model, sign, alpha=0.5, range=rng)
+        for dz in (1, 4):
+            got = bottleneck_by_count(g, dz, 5)
+            want = _brute_force_by_count(g, dz, 5)
+            np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
+            path = shortest_path(g, dz)
+            if path is not None:
+                assert got[path.count] == pytest.approx(path.bottleneck)
+                assert np.isinf(got[path.count - 1])
+
+
+def test_design_with_a_node_budget(toy: pd.DataFrame) -> None:
+    fewest = design(toy, alpha=0.5, range=128, deadzone=4)
+    roomy = design(toy, alpha=0.5, range=128, deadzone=4, max_nodes=len(fewest.nodes) + 4)
+    assert len(fewest.nodes) < len(roomy.nodes) <= len(fewest.nodes) + 4
+    assert roomy.worst < fewest.worst
+    same = design(toy, alpha=0.5, range=128, deadzone=4, max_nodes=len(fewest.nodes))
+    assert same.worst == pytest.approx(fewest.worst) and len(same.nodes) == len(fewest.nodes)
+    assert roomy.table.provenance["options"]["max_nodes"] == len(fewest.nodes) + 4
+    with pytest.raises(InfeasibleDesign, match=f"the fewest is {len(fewest.nodes)}"):
+        design(toy, alpha=0.5, range=128, deadzone=4, max_nodes=len(fewest.nodes) - 1)
+    with pytest.raises(UsageError, match="max_nodes"):
+        design(toy, alpha=0.5, range=128, max_nodes=2)
+    # with deadzone auto: the smallest deadzone at which the budget suffices
+    auto = design(toy, alpha=0.5, range=128)
+    tight = design(toy, alpha=0.5, range=128, max_nodes=5)
+    assert len(tight.nodes) <= 5 and tight.deadzone >= auto.deadzone
+    if tight.deadzone > 0:
+        with pytest.raises(InfeasibleDesign):
+            design(toy, alpha=0.5, range=128, max_nodes=5, deadzone=tight.deadzone - 1)
+
+
+def test_flow_model_as_milp_with_highs() -> None:
+    model = ResponseModel(load_response(_random_response(7)), statistics="raw")
+    g = build_graph(model, 1, alpha=0.6, range=int(min(min(model.reach.values()), 40)))
+    dz = smallest_deadzone(g)
+    assert dz is not None
+    path = shortest_path(g, dz)
+    at = flow_path(g, dz, solver="HIGHS", integer=True, threshold=path.bottleneck)
+    assert at is not None
+    assert at[0] == pytest.approx(path.count + path.total / (g.size + 2), abs=1e-7)
+    assert set(np.flatnonzero(at[1] > 0.5)) == set(path.edges)
+
+
+# ---------------------------------------------------------------------------------------------
+# The realistic synthetic campaign
+# ---------------------------------------------------------------------------------------------
+def _f32(x: float) -> float:
+    return struct.unpack("f", struct.pack("f", x))[0]
+
+
+def _runtime(nodes: list[tuple[int, list[float]]], deadzone: int, e: int) -> list[float]:
+    """The pulse of DESIGN.md's runtime semantics, in plain Python with float32 rounding."""
+    if -deadzone <= e <= deadzone:
+        return []
+    if e < nodes[0][0]:
+        return list(nodes[0][1])
+    if e >= nodes[-1][0]:
+        return list(nodes[-1][1])
+    j = max(i for i, (d, _) in enumerate(nodes) if d <= e)
+    (d0, q0), (d1, q1) = nodes[j], nodes[j + 1]
+    w = _f32(_f32(e - d0) / _f32(d1 - d0))
+    n = max(len(q0), len(q1))
+    q0 = list(q0) + [0.0] * (n - len(q0))
+    q1 = list(q1) + [0.0] * (n - len(q1))
+    return [_f32(a + _f32(w * _f32(b - a))) for a, b in zip(q0, q1, strict=True)]
+
+
+def _bounds_from_table(resp: pd.DataFrame, torque: list[float], lo_col: str, hi_col: str):
+    """Straight from the definitions: a constant pulse of n samples at amplitude A has the bounds
+    of the measured rectangle, or the linear interpolation of the two measured amplitudes around
+    it (the zero pulse moving nothing when no zero amplitude was measured)."""
+    while torque and torque[-1] == 0.0:
+        torque = torque[:-1]
+    assert torque and all(t == torque[0] for t in torque), "a rectangular pulse"
+    amp, n = torque[0], len(torque)
+    rect = resp[(resp["kind"] == "rectangular") & np.isclose(resp["duration"], n * PERIOD)]
+    pts = {
+        float(a): (float(lo), float(hi))
+        for a, lo, hi in zip(rect["amplitude"], rect[lo_col], rect[hi_col], strict=True)
+    }
+    pts.setdefault(0.0, (0.0, 0.0))
+    for a, b in pts.items():
+        if abs(a - amp) <= 1e-6 * max(1.0, abs(amp)):
+            return b
+    below = max(a for a in pts if a < amp)
+    above = min(a for a in pts if a > amp)
+    t = (amp - below) / (above - below)
+    lo = pts[below][0] + t * (pts[above][0] - pts[below][0])
+    hi = pts[below][1] + t * (pts[above][1] - pts[below][1])
+    return lo, hi
+
+
+def test_independent_recomputation_of_condition_10(toy: pd.DataFrame, tmp_path: Path) -> None:
+    d = design(toy, alpha=0.5, range=128)
+    path = tmp_path / "controller.json"
+    d.write(path)
+    doc = json.loads(path.read_text())
+    nodes = [(n["displacement"], n["torque"]) for n in doc["nodes"]]
+    dz, alpha = doc["deadzone"], doc["alpha"]
+    lhs = doc["certificate"]["lhs"]
+    checked = 0
+    for i, e in enumerate(range(-doc["range"], doc["range"] + 1)):
+        if abs(e) <= dz:
+            assert lhs[i] is None
+            continue
+        lo, hi = _bounds_from_table(toy, _runtime(nodes, dz, e), "lower", "upper")
+        scatter, centre = (hi - lo) / 2, (hi + lo) / 2
+        value = (scatter + abs(centre - e)) / abs(e)  # condition (10)
+        assert value < alpha, e
+        assert value == pytest.approx(lhs[i], rel=1e-9, abs=1e-12)
+        checked += 1
+    assert checked == 2 * (doc["range"] - dz)
+
+
+def test_realistic_design_figures(toy: pd.DataFrame) -> None:
+    # Speed is shown in benchmarks/bench_design.py, not here.
+    d = design(toy, alpha=0.5, range=128)
+    assert d.candidates >= 1000
+    assert d.deadzone <= 4 and d.max_pulses <= 6 + 1 and len(d.nodes) <= 11
+    assert d.max_pulses == max_pulses(0.5, d.deadzone, 128)
+    assert d.statistics == "inflated"
+    assert 0 in set(d.nodes["displacement"])
+    text = d.table_text()
+    assert text.splitlines()[0].startswith("Node") and "τ [ms]" in text
+    for disp in d.nodes["displacement"]:
+        assert str(int(disp)) in text.splitlines()[1]
+    frame = d.to_frame()
+    assert list(frame.columns) == ["node", "displacement", "amplitude", "duration"]
+
+
+def test_deadzone_auto_is_the_smallest(toy: pd.DataFrame) -> None:
+    d = design(toy, alpha=0.5, range=128, statistics="raw")
+    assert d.deadzone >= 1
+    with pytest.raises(InfeasibleDesign) as err:
+        design(toy, alpha=0.5, range=128, statistics="raw", deadzone=d.deadzone - 1)
+    assert err.value.exit_code == 1
+    assert err.value.diagnosis.deadzone_min == d.deadzone
+    fixed = design(toy, alpha=0.5, range=128, statistics="raw", deadzone=str(d.deadzone + 3))
+    assert fixed.deadzone == d.deadzone + 3 and len(fixed.nodes) <= len(d.nodes)
+
+
+def test_infeasible_design_is_diagnosed(toy: pd.DataFrame) -> None:
+    with pytest.raises(InfeasibleDesign) as err:
+        design(toy, alpha=0.1, range=128, deadzone=3)
+    diag = err.value.diagnosis
+    assert diag.gaps, "the displacement intervals no segment serves"
+    for gap in diag.gaps:
+        assert gap.first <= gap.last and 3 < min(abs(gap.first), abs(gap.last))
+        assert gap.alpha_needed >= 0.1
+    assert all(a > 0.1 for a in diag.alpha_min.values())
+    text = str(err.value)
+    assert "alpha" in text and "what would help" in text and "toolkit plan" in text
+    # a design exists just above the smallest alpha reported
+    a_min = max(diag.alpha_min.values())
+    assert design(toy, alpha=min(a_min * 1.001 + 1e-9, 0.99), range=128, deadzone=3)
+
+
+def test_infeasible_with_inflated_bounds_suggests_more_repeats() -> None:
+    # scatter small in raw terms but inflated hard: raw designs exist where inflated ones do not
+    resp = synthetic_response(reps=10, seed=2, durations_ms=[1, 2, 3])
+    resp["lower"] = resp["centre"] - 3.0 * (resp["centre"] - resp["min"]) - 2
+    resp["upper"] = resp["centre"] + 3.0 * (resp["max"] - resp["centre"]) + 2
+    raw = design(resp, alpha=0.5, range=60, statistics="raw")
+    with pytest.raises(InfeasibleDesign) as err:
+        design(resp, alpha=0.5, range=60, deadzone=raw.deadzone)
+    assert any(h.startswith("more repeats") for h in err.value.diagnosis.hints)
+
+
+def test_fitted_statistics_with_an_amplitude_step() -> None:
+    resp = synthetic_response(amplitudes=np.arange(-20.0, 20.5, 1.0), seed=4)
+    # monotone envelopes of the samples, as the ingest fits would be: displacement falls with
+    # amplitude (positive torque, negative counts), so the tightest non-increasing envelopes are
+    # running extremes from the left (lower) and from the right (upper)
+    for _, group in resp.groupby("duration"):
+        g = group.sort_values("amplitude")
+        resp.loc[g.index, "fit_lower"] = np.minimum.accumulate(g["lower"].to_numpy())
+        resp.loc[g.index, "fit_upper"] = np.maximum.accumulate(g["upper"].to_numpy()[::-1])[::-1]
+    coarse = design(resp, alpha=0.5, range=128, statistics="fitted")
+    fine = design(resp, alpha=0.5, range=128, statistics="fitted", amplitude_step=0.25)
+    assert fine.candidates > 3 * coarse.candidates
+    assert (fine.deadzone, len(fine.nodes)) <= (coarse.deadzone, len(coarse.nodes))
+    assert fine.table.statistics == "fitted"
+    with pytest.raises(UsageError, match="fitted"):
+        design(resp, alpha=0.5, range=128, statistics="raw", amplitude_step=0.25)
+
+
+def test_durations_and_max_amplitude_restrict_the_nodes(toy: pd.DataFrame) -> None:
+    d = design(toy, alpha=0.5, range=100, durations=[0.003, 0.005], max_amplitude=18)
+    nz = d.nodes[d.nodes["displacement"] != 0]
+    assert set(np.round(nz["duration"], 9)) <= {0.003, 0.005}
+    assert (nz["amplitude"].abs() <= 18).all()
+    with pytest.raises(UsageError, match="not a measured pulse duration"):
+        design(toy, alpha=0.5, range=100, durations=[0.0115])
+
+
+def cross_response() -> pd.DataFrame:
+    """Exact displacements: 1-sample pulses A = 1, 2 move 2, 4; 2-sample pulses stick up to 1.5
+    N·m and A = 3, 4 move 10, 20 (mirrored for negative torque). Same-duration chains need a
+    deadzone of 6 (the 2-sample blend 0 -> 10 moves 4 for d = 7: 3/7)."""
+    one = {1.0: (2, 2), 2.0: (4, 4)}
+    two = {1.5: (0, 0), 3.0: (10, 10), 4.0: (20, 20)}
+    mirror = lambda t: {**t, **{-a: (-hi, -lo) for a, (lo, hi) in t.items()}}  # noqa: E731
+    return exact_response({1: mirror(one), 2: mirror(two)})
+
+
+def general_rows(pulses: dict[int, list[float]], half: float = 0.5) -> pd.DataFrame:
+    """Measured general pulses: {desired d: torque samples}, moving d ± half."""
+    rows = []
+    for d, torque in sorted(pulses.items()):
+        rows.append(
+            {
+                "shape_id": f"torque:d={d}",
+                "kind": "general",
+                "amplitude": None,
+                "duration": len(torque) * PERIOD,
+                "sample_period": PERIOD,
+                "torque": [float(t) for t in torque],
+                "direction": int(np.sign(-sum(torque))),
+                "n": 10,
+                "centre": float(d),
+                "min": math.floor(d - half),
+                "max": math.ceil(d + half),
+                "scatter": half,
+                "relative_scatter": half / abs(d),
+                "lower": d - half,
+                "upper": d + half,
+                "fit_centre": None,
+                "fit_lower": None,
+                "fit_upper": None,
+                "settling_time": 0.05,
+            }
+        )
+    return pd.DataFrame(rows)
+
+
+def test_cross_duration_blends_need_measured_evidence() -> None:
+    resp = cross_response()
+    base = design(resp, alpha=0.5, range=20, statistics="raw")
+    assert base.deadzone == 6
+    assert list(base.nodes["displacement"]) == [-20, -10, 0, 10, 20]
+    # the blends the runtime emits between node 4 (A = 2, 1 ms) and node 10 (A = 3, 2 ms)
+    nodes = [(-10, [-3.0, -3.0]), (-4, [-2.0]), (0, []), (4, [2.0]), (10, [3.0, 3.0])]
+    pulses = {d: _runtime(nodes, 0, d) for d in [*range(-9, -4), *range(5, 10)]}
+    assert all(len(set(p)) == 2 for p in pulses.values()), "two-level pulses"
+    measured = pd.concat([resp, general_rows(pulses)], ignore_index=True)
+    d = design(measured, alpha=0.5, range=20, statistics="raw")
+    assert d.deadzone == 0
+    assert {-10, -4, 4, 10} <= set(d.nodes["displacement"])
+    cert = d.certificate.set_index("displacement")
+    for e in [*range(-9, -4), *range(5, 10)]:
+        assert cert.loc[e, "evidence"] == f"torque:d={e}"
+        assert math.isnan(cert.loc[e, "amplitude"]) and cert.loc[e, "duration"] == 2 * PERIOD
+        assert cert.loc[e, "lhs"] == pytest.approx(1 / abs(e))  # raw: min, max = d -+ 1
+    # one blend missing: that segment is left out, and the deadzone is back to 6
+    partial = pd.concat([resp, general_rows({k: v for k, v in pulses.items() if k != 7})])
+    assert design(partial, alpha=0.5, range=20, statistics="raw").deadzone == 6
+    # a measured pulse that differs from the emitted one by more than the tolerance is no evidence
+    off = {k: [t + (2e-4 if k == 7 else 0.0) for t in v] for k, v in pulses.items()}
+    shifted = pd.concat([resp, general_rows(off)], ignore_index=True)
+    assert design(shifted, alpha=0.5, range=20, statistics="raw").deadzone == 6
+    assert (
+        design(shifted, alpha=0.5, range=20, statistics="raw", blend_tolerance=1e-3).deadzone == 0
+    )
+
+
+# ---------------------------------------------------------------------------------------------
+# The artefact
+# ---------------------------------------------------------------------------------------------
+def test_controller_json_validates_and_is_deterministic(toy: pd.DataFrame, tmp_path: Path) -> None:
+    a = design(toy, alpha=0.5, range=128)
+    b = design(toy.copy(), alpha=0.5, range=128)
+    pa_, pb_ = tmp_path / "a.json", tmp_path / "b.json"
+    a.write(pa_)
+    b.write(pb_)
+    assert pa_.read_bytes() == pb_.read_bytes()
+    assert a.to_json() == pa_.read_text()
+    doc = json.loads(pa_.read_text())
+    jsonschema.validate(doc, json.loads(SCHEMA_FILE.read_text()))
+    assert "time" not in pa_.read_text().lower().replace("settling_time", "")
+    assert doc["provenance"]["options"]["deadzone"] == "auto"
+    assert len(doc["provenance"]["input_sha256"]) == 64
+    assert doc["pulse_period"] == 0.08  # settling 0.04 + 4 x 10 ms, rounded up to 0.01 s
+    assert doc["pulse_period_rule"]["source"] == "settling_time"
+    table = load_controller(pa_)
+    assert table.deadzone == a.deadzone and len(table.torques) == len(a.nodes)
+    # floats round-trip: torque samples are float32 values
+    for node in doc["nodes"]:
+        assert all(float(np.float32(t)) == t for t in node["torque"])
+
+
+def test_file_input_hash_and_metadata(toy: pd.DataFrame, tmp_path: Path) -> None:
+    table = pa.Table.from_pandas(toy, preserve_index=False)
+    meta = {"bounds": {"coverage": 0.9, "confidence": 0.9, "rule": "..."}, "warnings": ["w"]}
+    table = table.replace_schema_metadata({"toolkit.response": json.dumps(meta)})
+    path = tmp_path / "response.parquet"
+    pq.write_table(table, path)
+    d = design(path, alpha=0.5, range=128, pulse_period=0.1)
+    prov = d.table.provenance
+    import hashlib
+
+    assert prov["input_sha256"] == hashlib.sha256(path.read_bytes()).hexdigest()
+    assert prov["input"] == "response.parquet"
+    assert prov["response_metadata"] == {"bounds": {"coverage": 0.9, "confidence": 0.9}}
+    assert d.table.pulse_period == 0.1
+
+
+def test_plot_and_save_plot(toy_design, tmp_path: Path) -> None:
+    ax = toy_design.plot()
+    assert ax.get_xlabel().startswith("desired displacement")
+    ys = ax.lines[0].get_ydata()
+    assert np.nanmax(ys) < 0.5
+    out = tmp_path / "margin.png"
+    toy_design.save_plot(out)
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+# ---------------------------------------------------------------------------------------------
+# Bad input
+# ---------------------------------------------------------------------------------------------
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"alpha": 0.0}, "alpha"),
+        ({"alpha": 1.0}, "alpha"),
+        ({"alpha": float("nan")}, "alpha"),
+        ({"alpha": "half"}, "alpha"),
+        ({"range": -5}, "range"),
+        ({"range": 12.5}, "range"),
+        ({"deadzone": -1}, "deadzone"),
+        ({"deadzone": 1.5}, "deadzone"),
+        ({"deadzone": 128}, "deadzone"),
+        ({"deadzone": "1.5"}, "deadzone"),
+        ({"deadzone": "some"}, "deadzone"),
+        ({"range": 400}, "beyond what any measured pulse reaches"),
+        ({"statistics": "median"}, "statistics"),
+        ({"tie_break": "random"}, "tie_break"),
+        ({"between": "spline"}, "between"),
+        ({"max_amplitude": -1.0}, "max_amplitude"),
+        ({"pulse_period": 0.0}, "pulse_period"),
+    ],
+)
+def test_bad_options_are_usage_errors(toy: pd.DataFrame, kwargs: dict, match: str) -> None:
+    args = {"alpha": 0.5, "range": 128} | kwargs
+    with pytest.raises(UsageError, match=match) as err:
+        design(toy, **args)
+    assert err.value.exit_code == 2
+
+
+def test_bad_response_tables_are_data_errors(toy: pd.DataFrame, tmp_path: Path) -> None:
+    with pytest.raises(DataError, match="scatter"):
+        design(toy.drop(columns=["scatter"]), alpha=0.5, range=128)
+    bad = toy.copy()
+    bad.loc[5, "lower"] = np.nan
+    with pytest.raises(DataError) as err:
+        design(bad, alpha=0.5, range=128)
+    assert err.value.column == "lower" and err.value.row == 5
+    empty = toy.copy()
+    empty["lower"] = np.nan
+    with pytest.raises(UsageError, match="statistics='raw'"):
+        design(empty, alpha=0.5, range=128)
+    frac = toy.copy()
+    frac.loc[3, "duration"] = 0.0015
+    with pytest.raises(DataError, match="multiple of the sample period"):
+        design(frac, alpha=0.5, range=128)
+    text = tmp_path / "response.parquet"
+    text.write_text("not parquet")
+    with pytest.raises(DataError, match="not a Parquet file"):
+        design(text, alpha=0.5, range=128)
+    no_settle = toy.copy()
+    no_settle["settling_time"] = np.nan
+    with pytest.raises(UsageError, match="pulse_period"):
+        design(no_settle, alpha=0.5, range=128)
+    assert {c.name for c in RESPONSE_COLUMNS} <= set(toy.columns)
+
+
+def test_with_the_ingest_stage(tmp_path: Path) -> None:
+    """The response table of the real ingest stage on a toy campaign designs cleanly."""
+    from tests.conftest import synthetic_experiments
+    from toolkit.ingest import ingest
+
+    path = tmp_path / "experiments.parquet"
+    pq.write_table(synthetic_experiments(), path)
+    resp = tmp_path / "response.parquet"
+    ingest(path).write(resp)
+    for statistics in ("inflated", "raw", "fitted"):
+        d = design(resp, alpha=0.5, range=128, statistics=statistics, pulse_period=0.1)
+        assert d.worst < 0.5 and d.deadzone <= 4

@@ -1,0 +1,370 @@
+"""The controller table (load, save, validate) and the reference pulse function (paper, eq. 13).
+
+``controller.json`` holds the interpolation nodes of the fuzzy-logic pulse controller, its deadzone,
+periods and guarantees (schema ``schemas/controller.schema.json``). :func:`pulse` is the reference
+that every runtime (C, standalone Python, ROS) must match bit for bit on every integer error.
+
+Runtime semantics, defined in IEEE-754 binary32 (C99 ``float``, round to nearest, no fused
+multiply-add, no extended precision):
+
+1. ``error_counts`` is an int32 (the reference saturates larger Python ints to the int32 range;
+   every error beyond the outermost nodes gives the same pulse, so saturation changes nothing).
+2. If ``-deadzone <= e <= deadzone`` (no absolute value is taken, so ``INT32_MIN`` is safe): no
+   pulse (zero samples).
+3. If ``e < d_1`` (first node): node 1's samples alone; if ``e >= d_J`` (last node): node J's
+   samples alone (the paper's μ_1 and μ_J equal 1 outside the nodes).
+4. Otherwise the bracket ``j`` with ``d_j <= e < d_{j+1}`` (integer comparisons), and in float32::
+
+       w = (float)(e - d_j) / (float)(d_{j+1} - d_j)
+       torque[i] = Q_j[i] + w * (Q_{j+1}[i] - Q_j[i])   (subtract, multiply, add: 3 roundings)
+
+   where ``e - d_j`` and ``d_{j+1} - d_j`` are exact integers below 2**24 (node displacements are
+   bounded by 2**23 in the schema), hence exact in float32. The shorter node pulse is padded with
+   zeros; the pulse has ``max(len(Q_j), len(Q_{j+1}))`` samples. At ``e = d_j`` the weight is 0
+   and the pulse is node j's samples exactly (padded with zeros to the bracket's length).
+
+The triangular memberships of the paper (two neighbouring nodes, weights summing to one) give
+exactly this weighted sum (Sugeno defuzzification, eq. 13, with a unit denominator).
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import math
+import os
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from toolkit.errors import DataError, UsageError
+from toolkit.io import write_json
+
+SCHEMA_VERSION = 1
+SCHEMA_FILE = Path(__file__).resolve().parent.parent / "schemas" / "controller.schema.json"
+INT32_MIN = -(2**31)
+INT32_MAX = 2**31 - 1
+MAX_DISPLACEMENT = 2**23
+"""Largest node displacement [counts]: spans of two nodes stay below 2**24, exact in float32."""
+
+_f32 = np.float32
+
+
+def float32_list(values: np.ndarray | list[float]) -> list[float]:
+    """Float32 values as Python floats (exact binary64 images of the float32 values).
+
+    Python's ``json`` writes these with ``repr``, which round-trips to the same binary64 value and
+    hence to the same float32.
+    """
+    return [float(v) for v in np.asarray(values, dtype=np.float32)]
+
+
+def _schema() -> dict[str, Any]:
+    return json.loads(SCHEMA_FILE.read_text(encoding="utf-8"))
+
+
+def validate_controller(data: Mapping[str, Any], *, file: str | None = None) -> None:
+    """Check a controller document against its JSON Schema and its semantic rules.
+
+    Parameters
+    ----------
+    data : mapping
+        The parsed ``controller.json``.
+    file : str, optional
+        Where the document came from, for error messages.
+
+    Raises
+    ------
+    DataError
+        Naming the file and the JSON path of the offending value.
+    """
+    import jsonschema
+
+    validator = jsonschema.Draft202012Validator(_schema())
+    errors = sorted(validator.iter_errors(data), key=lambda e: list(map(str, e.absolute_path)))
+    if errors:
+        err = errors[0]
+        where = "/".join(str(p) for p in err.absolute_path) or "(document)"
+        raise DataError(f"schema violation: {err.message}", file=file, column=where)
+
+    nodes = data["nodes"]
+    disp = [n["displacement"] for n in nodes]
+    for i in range(1, len(disp)):
+        if disp[i] <= disp[i - 1]:
+            raise DataError(
+                f"node displacements must increase strictly ({disp[i - 1]} then {disp[i]})",
+                file=file,
+                column=f"nodes/{i}/displacement",
+            )
+    period = float(data["sample_period"])
+    for i, node in enumerate(nodes):
+        torque = np.asarray(node["torque"], dtype=np.float64)
+        if not np.all(np.isfinite(torque)):
+            raise DataError("torque samples must be finite", file=file, column=f"nodes/{i}/torque")
+        if np.any(np.abs(torque) > np.finfo(np.float32).max):
+            raise DataError("torque beyond float32 range", file=file, column=f"nodes/{i}/torque")
+        amp, dur = node.get("amplitude"), node.get("duration")
+        if amp is not None and dur is not None:
+            samples = round(dur / period)
+            if abs(samples * period - dur) > 1e-6 * period:
+                raise DataError(
+                    f"duration {dur} s is not a multiple of the sample period {period} s",
+                    file=file,
+                    column=f"nodes/{i}/duration",
+                )
+            if amp == 0.0:
+                consistent = not np.any(torque)
+            else:
+                expect = np.full(samples, _f32(amp), dtype=np.float32)
+                consistent = np.array_equal(torque.astype(np.float32), expect)
+            if not consistent:
+                raise DataError(
+                    "torque samples do not describe the rectangular pulse amplitude x duration",
+                    file=file,
+                    column=f"nodes/{i}/torque",
+                )
+    rng, dz = int(data["range"]), int(data["deadzone"])
+    if dz >= rng:
+        raise DataError(
+            f"deadzone {dz} must be below the range {rng}", file=file, column="deadzone"
+        )
+    for key in ("certificate", "out_of_sample"):
+        cert = data.get(key)
+        if cert is None:
+            continue
+        want = list(range(-rng, rng + 1))
+        if cert["displacement"] != want:
+            raise DataError(
+                f"certificate must list every integer displacement in [-{rng}, {rng}]",
+                file=file,
+                column=f"{key}/displacement",
+            )
+        for arr in ("lhs", "lower", "upper"):
+            if len(cert[arr]) != len(want):
+                raise DataError(
+                    f"length {len(cert[arr])} differs from the {len(want)} displacements",
+                    file=file,
+                    column=f"{key}/{arr}",
+                )
+    from toolkit.design import max_pulses
+
+    expect_np = max_pulses(float(data["alpha"]), dz, rng)
+    if int(data["max_pulses"]) != expect_np:
+        raise DataError(
+            f"max_pulses {data['max_pulses']} disagrees with Corollary 2.1 ({expect_np}) for "
+            f"alpha {data['alpha']}, deadzone {dz}, range {rng}",
+            file=file,
+            column="max_pulses",
+        )
+
+
+class ControllerTable:
+    """A validated controller table: the interpolation nodes and the controller's guarantees.
+
+    Parameters
+    ----------
+    data : mapping
+        The document of ``controller.json`` (validated on construction).
+    file : str, optional
+        Where it came from, for error messages.
+
+    Attributes
+    ----------
+    displacements : ndarray of int64
+        Node displacements Δθ_j, strictly increasing [counts].
+    torques : list of ndarray of float32
+        Node pulses Q_j, one torque sample per sample period [N·m].
+    """
+
+    def __init__(self, data: Mapping[str, Any], *, file: str | None = None) -> None:
+        validate_controller(data, file=file)
+        self._data: dict[str, Any] = copy.deepcopy(dict(data))
+        self.file = file
+        self.displacements = np.array(
+            [n["displacement"] for n in self._data["nodes"]], dtype=np.int64
+        )
+        self.torques = [np.asarray(n["torque"], dtype=np.float32) for n in self._data["nodes"]]
+        for t in self.torques:
+            t.flags.writeable = False
+        self.capacity = max((len(t) for t in self.torques), default=0)
+
+    # --- scalar properties -------------------------------------------------------------------
+    @property
+    def deadzone(self) -> int:
+        """Error deadzone Δo: no pulse for ``|error| <= deadzone`` [counts]."""
+        return int(self._data["deadzone"])
+
+    @property
+    def alpha(self) -> float:
+        """Convergence rate α of condition (10)."""
+        return float(self._data["alpha"])
+
+    @property
+    def range(self) -> int:
+        """Largest error Θ* the guarantee covers [counts]."""
+        return int(self._data["range"])
+
+    @property
+    def max_pulses(self) -> int:
+        """n_o of Corollary 2.1: pulses to bring an error within the range into the deadzone."""
+        return int(self._data["max_pulses"])
+
+    @property
+    def sample_period(self) -> float:
+        """Control sample period of the torque samples [s]."""
+        return float(self._data["sample_period"])
+
+    @property
+    def pulse_period(self) -> float:
+        """Sampling period T of the pulse controller: time between pulses [s]."""
+        return float(self._data["pulse_period"])
+
+    @property
+    def statistics(self) -> str:
+        """Which displacement statistics the design used (``inflated``, ``raw`` or ``fitted``)."""
+        return str(self._data["statistics"])
+
+    @property
+    def certificate(self) -> dict[str, Any]:
+        """The design-time certificate: left-hand side of (10) for every integer d in range."""
+        return copy.deepcopy(self._data["certificate"])
+
+    @property
+    def out_of_sample(self) -> dict[str, Any] | None:
+        """The out-of-sample certificate written by ``toolkit certify``, or None."""
+        oos = self._data.get("out_of_sample")
+        return copy.deepcopy(oos) if oos is not None else None
+
+    @property
+    def provenance(self) -> dict[str, Any]:
+        """Hash of the input, toolkit version and options."""
+        return copy.deepcopy(self._data["provenance"])
+
+    def to_dict(self) -> dict[str, Any]:
+        """A deep copy of the document."""
+        return copy.deepcopy(self._data)
+
+    def nodes_frame(self):  # -> pandas.DataFrame
+        """The nodes as a frame (node, displacement, amplitude, duration, samples)."""
+        import pandas as pd
+
+        rows = [
+            {
+                "node": i + 1,
+                "displacement": int(n["displacement"]),
+                "amplitude": n.get("amplitude"),
+                "duration": n.get("duration"),
+                "samples": len(n["torque"]),
+            }
+            for i, n in enumerate(self._data["nodes"])
+        ]
+        return pd.DataFrame(rows)
+
+    def pulse(self, error_counts: int) -> np.ndarray:
+        """The reference pulse for an error; see :func:`pulse`."""
+        return pulse(self, error_counts)
+
+    def write(self, path: str | os.PathLike[str]) -> None:
+        """Write ``controller.json`` atomically (sorted keys, no timestamps)."""
+        write_json(self._data, path)
+
+    def __repr__(self) -> str:
+        return (
+            f"ControllerTable({len(self.torques)} nodes, deadzone={self.deadzone}, "
+            f"alpha={self.alpha}, range={self.range}, max_pulses={self.max_pulses})"
+        )
+
+
+def load_controller(path: str | os.PathLike[str]) -> ControllerTable:
+    """Read and validate ``controller.json``.
+
+    Parameters
+    ----------
+    path : path-like
+        The controller file.
+
+    Raises
+    ------
+    DataError
+        The file is not JSON or breaks the controller schema.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise UsageError(f"{path}: no such file") from None
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as err:
+        raise DataError(f"not JSON ({err.msg} at line {err.lineno})", file=str(path)) from None
+    if not isinstance(data, dict):
+        raise DataError("not a controller document (expected a JSON object)", file=str(path))
+    return ControllerTable(data, file=str(path))
+
+
+def as_controller(controller: ControllerTable | Mapping[str, Any] | str | os.PathLike[str]):
+    """Accept a table, a parsed document or a path; return a :class:`ControllerTable`."""
+    if isinstance(controller, ControllerTable):
+        return controller
+    if isinstance(controller, Mapping):
+        return ControllerTable(controller)
+    return load_controller(controller)
+
+
+def saturate_int32(error_counts: int) -> int:
+    """Clamp an integer to the int32 range (the runtimes take an ``int32_t``)."""
+    if isinstance(error_counts, bool) or not isinstance(error_counts, int | np.integer):
+        raise UsageError(f"error_counts must be an integer, not {type(error_counts).__name__}")
+    return int(min(max(int(error_counts), INT32_MIN), INT32_MAX))
+
+
+def pulse(table: ControllerTable, error_counts: int) -> np.ndarray:
+    """Reference pulse of the controller for an error (Sugeno defuzzification, eq. 13).
+
+    Parameters
+    ----------
+    table : ControllerTable
+        The controller table.
+    error_counts : int
+        Error, desired minus measured position [counts]; saturated to int32.
+
+    Returns
+    -------
+    ndarray of float32
+        Torque samples, one per sample period [N·m]; empty inside the deadzone. The arithmetic is
+        the float32 definition in this module's docstring, which every runtime reproduces.
+    """
+    e = saturate_int32(error_counts)
+    dz = table.deadzone
+    if -dz <= e <= dz:
+        return np.zeros(0, dtype=np.float32)
+    d = table.displacements
+    q = table.torques
+    if e < d[0]:
+        return q[0].copy()
+    if e >= d[-1]:
+        return q[-1].copy()
+    j = int(np.searchsorted(d, e, side="right")) - 1  # d[j] <= e < d[j + 1]
+    num = _f32(e - int(d[j]))
+    den = _f32(int(d[j + 1]) - int(d[j]))
+    w = _f32(num / den)
+    n = max(len(q[j]), len(q[j + 1]))
+    left = np.zeros(n, dtype=np.float32)
+    right = np.zeros(n, dtype=np.float32)
+    left[: len(q[j])] = q[j]
+    right[: len(q[j + 1])] = q[j + 1]
+    diff = (right - left).astype(np.float32)
+    prod = (w * diff).astype(np.float32)
+    return (left + prod).astype(np.float32)
+
+
+def pulses(table: ControllerTable, errors: np.ndarray | list[int]) -> list[np.ndarray]:
+    """The reference pulse for each error of a sequence (see :func:`pulse`)."""
+    return [pulse(table, int(e)) for e in errors]
+
+
+def is_float32(value: float) -> bool:
+    """True when a number is exactly representable in float32."""
+    return math.isfinite(value) and float(_f32(value)) == value
