@@ -5,7 +5,6 @@ from __future__ import annotations
 import itertools
 import json
 import math
-import struct
 from pathlib import Path
 
 import jsonschema
@@ -17,7 +16,10 @@ import pytest
 
 from tests.toy import (
     PERIOD,
+    bounds_from_table,
     exact_response,
+    general_rows,
+    reference_pulse,
     synthetic_response,
 )
 from toolkit.controller import SCHEMA_FILE, load_controller
@@ -296,52 +298,6 @@ def test_flow_model_as_milp_with_highs() -> None:
 # ---------------------------------------------------------------------------------------------
 # The realistic synthetic campaign
 # ---------------------------------------------------------------------------------------------
-def _f32(x: float) -> float:
-    return struct.unpack("f", struct.pack("f", x))[0]
-
-
-def _runtime(nodes: list[tuple[int, list[float]]], deadzone: int, e: int) -> list[float]:
-    """The pulse of DESIGN.md's runtime semantics, in plain Python with float32 rounding."""
-    if -deadzone <= e <= deadzone:
-        return []
-    if e < nodes[0][0]:
-        return list(nodes[0][1])
-    if e >= nodes[-1][0]:
-        return list(nodes[-1][1])
-    j = max(i for i, (d, _) in enumerate(nodes) if d <= e)
-    (d0, q0), (d1, q1) = nodes[j], nodes[j + 1]
-    w = _f32(_f32(e - d0) / _f32(d1 - d0))
-    n = max(len(q0), len(q1))
-    q0 = list(q0) + [0.0] * (n - len(q0))
-    q1 = list(q1) + [0.0] * (n - len(q1))
-    return [_f32(a + _f32(w * _f32(b - a))) for a, b in zip(q0, q1, strict=True)]
-
-
-def _bounds_from_table(resp: pd.DataFrame, torque: list[float], lo_col: str, hi_col: str):
-    """Straight from the definitions: a constant pulse of n samples at amplitude A has the bounds
-    of the measured rectangle, or the linear interpolation of the two measured amplitudes around
-    it (the zero pulse moving nothing when no zero amplitude was measured)."""
-    while torque and torque[-1] == 0.0:
-        torque = torque[:-1]
-    assert torque and all(t == torque[0] for t in torque), "a rectangular pulse"
-    amp, n = torque[0], len(torque)
-    rect = resp[(resp["kind"] == "rectangular") & np.isclose(resp["duration"], n * PERIOD)]
-    pts = {
-        float(a): (float(lo), float(hi))
-        for a, lo, hi in zip(rect["amplitude"], rect[lo_col], rect[hi_col], strict=True)
-    }
-    pts.setdefault(0.0, (0.0, 0.0))
-    for a, b in pts.items():
-        if abs(a - amp) <= 1e-6 * max(1.0, abs(amp)):
-            return b
-    below = max(a for a in pts if a < amp)
-    above = min(a for a in pts if a > amp)
-    t = (amp - below) / (above - below)
-    lo = pts[below][0] + t * (pts[above][0] - pts[below][0])
-    hi = pts[below][1] + t * (pts[above][1] - pts[below][1])
-    return lo, hi
-
-
 def test_independent_recomputation_of_condition_10(toy: pd.DataFrame, tmp_path: Path) -> None:
     d = design(toy, alpha=0.5, range=128)
     path = tmp_path / "controller.json"
@@ -355,7 +311,7 @@ def test_independent_recomputation_of_condition_10(toy: pd.DataFrame, tmp_path: 
         if abs(e) <= dz:
             assert lhs[i] is None
             continue
-        lo, hi = _bounds_from_table(toy, _runtime(nodes, dz, e), "lower", "upper")
+        lo, hi = bounds_from_table(toy, reference_pulse(nodes, dz, e), "lower", "upper")
         scatter, centre = (hi - lo) / 2, (hi + lo) / 2
         value = (scatter + abs(centre - e)) / abs(e)  # condition (10)
         assert value < alpha, e
@@ -455,36 +411,6 @@ def cross_response() -> pd.DataFrame:
     return exact_response({1: mirror(one), 2: mirror(two)})
 
 
-def general_rows(pulses: dict[int, list[float]], half: float = 0.5) -> pd.DataFrame:
-    """Measured general pulses: {desired d: torque samples}, moving d ± half."""
-    rows = []
-    for d, torque in sorted(pulses.items()):
-        rows.append(
-            {
-                "shape_id": f"torque:d={d}",
-                "kind": "general",
-                "amplitude": None,
-                "duration": len(torque) * PERIOD,
-                "sample_period": PERIOD,
-                "torque": [float(t) for t in torque],
-                "direction": int(np.sign(-sum(torque))),
-                "n": 10,
-                "centre": float(d),
-                "min": math.floor(d - half),
-                "max": math.ceil(d + half),
-                "scatter": half,
-                "relative_scatter": half / abs(d),
-                "lower": d - half,
-                "upper": d + half,
-                "fit_centre": None,
-                "fit_lower": None,
-                "fit_upper": None,
-                "settling_time": 0.05,
-            }
-        )
-    return pd.DataFrame(rows)
-
-
 def test_cross_duration_blends_need_measured_evidence() -> None:
     resp = cross_response()
     base = design(resp, alpha=0.5, range=20, statistics="raw")
@@ -492,7 +418,7 @@ def test_cross_duration_blends_need_measured_evidence() -> None:
     assert list(base.nodes["displacement"]) == [-20, -10, 0, 10, 20]
     # the blends the runtime emits between node 4 (A = 2, 1 ms) and node 10 (A = 3, 2 ms)
     nodes = [(-10, [-3.0, -3.0]), (-4, [-2.0]), (0, []), (4, [2.0]), (10, [3.0, 3.0])]
-    pulses = {d: _runtime(nodes, 0, d) for d in [*range(-9, -4), *range(5, 10)]}
+    pulses = {d: reference_pulse(nodes, 0, d) for d in [*range(-9, -4), *range(5, 10)]}
     assert all(len(set(p)) == 2 for p in pulses.values()), "two-level pulses"
     measured = pd.concat([resp, general_rows(pulses)], ignore_index=True)
     d = design(measured, alpha=0.5, range=20, statistics="raw")

@@ -14,7 +14,7 @@ import pytest
 
 from tests.toy import (
     PERIOD,
-    _bounds_from_table,
+    bounds_from_table,
     exact_response,
     general_rows,
     synthetic_response,
@@ -90,7 +90,7 @@ def _predicted(resp: pd.DataFrame, torque: np.ndarray) -> float:
     out = []
     for level, n in ((t[0], m), (sum(t) / len(t), len(t))):
         try:
-            lo, hi = _bounds_from_table(resp, [level] * n, "lower", "upper")
+            lo, hi = bounds_from_table(resp, [level] * n, "lower", "upper")
         except ValueError:  # beyond the measured amplitudes
             continue
         out.append((lo + hi) / 2)

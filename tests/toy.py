@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import struct
 
 import numpy as np
 import pandas as pd
@@ -120,4 +121,80 @@ def exact_response(points: dict[int, dict[float, tuple[float, float]]]) -> pd.Da
                     "settling_time": 0.05,
                 }
             )
+    return pd.DataFrame(rows)
+
+
+def f32(x: float) -> float:
+    return struct.unpack("f", struct.pack("f", x))[0]
+
+
+def reference_pulse(nodes: list[tuple[int, list[float]]], deadzone: int, e: int) -> list[float]:
+    """The pulse of DESIGN.md's runtime semantics, in plain Python with float32 rounding."""
+    if -deadzone <= e <= deadzone:
+        return []
+    if e < nodes[0][0]:
+        return list(nodes[0][1])
+    if e >= nodes[-1][0]:
+        return list(nodes[-1][1])
+    j = max(i for i, (d, _) in enumerate(nodes) if d <= e)
+    (d0, q0), (d1, q1) = nodes[j], nodes[j + 1]
+    w = f32(f32(e - d0) / f32(d1 - d0))
+    n = max(len(q0), len(q1))
+    q0 = list(q0) + [0.0] * (n - len(q0))
+    q1 = list(q1) + [0.0] * (n - len(q1))
+    return [f32(a + f32(w * f32(b - a))) for a, b in zip(q0, q1, strict=True)]
+
+
+def bounds_from_table(resp: pd.DataFrame, torque: list[float], lo_col: str, hi_col: str):
+    """Straight from the definitions: a constant pulse of n samples at amplitude A has the bounds
+    of the measured rectangle, or the linear interpolation of the two measured amplitudes around
+    it (the zero pulse moving nothing when no zero amplitude was measured)."""
+    while torque and torque[-1] == 0.0:
+        torque = torque[:-1]
+    assert torque and all(t == torque[0] for t in torque), "a rectangular pulse"
+    amp, n = torque[0], len(torque)
+    rect = resp[(resp["kind"] == "rectangular") & np.isclose(resp["duration"], n * PERIOD)]
+    pts = {
+        float(a): (float(lo), float(hi))
+        for a, lo, hi in zip(rect["amplitude"], rect[lo_col], rect[hi_col], strict=True)
+    }
+    pts.setdefault(0.0, (0.0, 0.0))
+    for a, b in pts.items():
+        if abs(a - amp) <= 1e-6 * max(1.0, abs(amp)):
+            return b
+    below = max(a for a in pts if a < amp)
+    above = min(a for a in pts if a > amp)
+    t = (amp - below) / (above - below)
+    lo = pts[below][0] + t * (pts[above][0] - pts[below][0])
+    hi = pts[below][1] + t * (pts[above][1] - pts[below][1])
+    return lo, hi
+
+
+def general_rows(pulses: dict[int, list[float]], half: float = 0.5) -> pd.DataFrame:
+    """Measured general pulses: {desired d: torque samples}, moving d ± half."""
+    rows = []
+    for d, torque in sorted(pulses.items()):
+        rows.append(
+            {
+                "shape_id": f"torque:d={d}",
+                "kind": "general",
+                "amplitude": None,
+                "duration": len(torque) * PERIOD,
+                "sample_period": PERIOD,
+                "torque": [float(t) for t in torque],
+                "direction": int(np.sign(-sum(torque))),
+                "n": 10,
+                "centre": float(d),
+                "min": math.floor(d - half),
+                "max": math.ceil(d + half),
+                "scatter": half,
+                "relative_scatter": half / abs(d),
+                "lower": d - half,
+                "upper": d + half,
+                "fit_centre": None,
+                "fit_lower": None,
+                "fit_upper": None,
+                "settling_time": 0.05,
+            }
+        )
     return pd.DataFrame(rows)
