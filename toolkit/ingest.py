@@ -8,7 +8,9 @@ statistics per pulse shape out (:mod:`toolkit.response`). Nothing here assumes a
 from __future__ import annotations
 
 import hashlib
+import math
 from collections.abc import Mapping, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -202,10 +204,12 @@ def read_experiments(
     if settle_band < 0:
         raise UsageError(f"settle band must be >= 0 counts, got {settle_band}")
     files, tables = [], []
-    for path in _expand(paths):
-        table = _read_one(path, mapping or {})
-        tables.append(table)
-        files.append(SourceFile(str(path), table.num_rows, _sha256(path)))
+    with ThreadPoolExecutor(max_workers=1) as hasher:  # hashing overlaps with parsing
+        for path in _expand(paths):
+            digest = hasher.submit(_sha256, path)
+            table = _read_one(path, mapping or {})
+            tables.append(table)
+            files.append(SourceFile(str(path), table.num_rows, digest.result()))
     table = pa.concat_tables(tables) if len(tables) > 1 else tables[0]
     file_index = np.repeat(np.arange(len(files)), [f.rows for f in files])
     file_row = np.concatenate([np.arange(f.rows) for f in files])
@@ -231,7 +235,10 @@ def _fail(exp: Experiments, mask: np.ndarray, column: str, message: str) -> None
 
 
 def _null(table: pa.Table, name: str) -> np.ndarray:
-    return np.asarray(table.column(name).is_null().to_numpy(zero_copy_only=False))
+    col = table.column(name)
+    if col.null_count in (0, len(col)):
+        return np.full(len(col), col.null_count > 0)
+    return np.asarray(col.is_null().to_numpy(zero_copy_only=False))
 
 
 def _check_rows(exp: Experiments) -> None:
@@ -470,18 +477,29 @@ def _factorize_keys(*columns: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     keys : ndarray of int64, shape (n_codes, n_columns)
         The key of each code, sorted.
     """
+    lows = [int(c.min(initial=0)) for c in columns]
+    spans = [int(c.max(initial=0)) - lo + 1 for c, lo in zip(columns, lows, strict=True)]
+    if math.prod(spans) >= 2**62:  # too wide for one key: number each column's values first
+        factorized = [pd.factorize(c, sort=True) for c in columns]
+        columns = tuple(codes for codes, _ in factorized)
+        values = [np.asarray(v, dtype=np.int64) for _, v in factorized]
+        lows, spans = [0] * len(columns), [len(v) for v in values]
+    else:
+        values = [None] * len(columns)
     combined = np.zeros(len(columns[0]), dtype=np.int64)
-    uniques = []
-    for col in columns:
-        codes, values = pd.factorize(col, sort=True)
-        uniques.append(values)
-        combined = combined * len(values) + codes
-    codes, combined_uniques = pd.factorize(combined, sort=True)
+    for col, lo, span in zip(columns, lows, spans, strict=True):
+        combined = combined * span + (col - lo)  # one key whose order is the lexicographic one
+    # Hash-factorise, then number the few distinct keys in sorted order (cheaper than sort=True).
+    codes, combined_uniques = pd.factorize(combined)
+    order = np.argsort(combined_uniques)
+    rank = np.empty_like(order)
+    rank[order] = np.arange(len(order))
+    codes, combined_uniques = rank[codes], combined_uniques[order]
     keys = np.empty((len(combined_uniques), len(columns)), dtype=np.int64)
-    rest = combined_uniques.astype(np.int64)
+    rest = np.asarray(combined_uniques, dtype=np.int64)
     for j in range(len(columns) - 1, -1, -1):
-        rest, index = np.divmod(rest, len(uniques[j]))
-        keys[:, j] = np.asarray(uniques[j])[index]
+        rest, index = np.divmod(rest, spans[j])
+        keys[:, j] = index + lows[j] if values[j] is None else values[j][index]
     return codes.astype(np.int64), keys
 
 
@@ -645,8 +663,11 @@ def ingest(
         exp, amplitude_decimals=amplitude_decimals, duration_decimals=duration_decimals
     )
     keep = exp.settled
-    used, codes = np.unique(shapes.codes[keep], return_inverse=True)
-    shape_table = shapes.table.iloc[used].reset_index(drop=True)
+    if keep.all():
+        codes, shape_table = shapes.codes, shapes.table
+    else:  # shapes whose every experiment was excluded have no statistics
+        used, codes = np.unique(shapes.codes[keep], return_inverse=True)
+        shape_table = shapes.table.iloc[used].reset_index(drop=True)
     samples = pd.DataFrame(
         {
             "shape": codes.astype(np.int64),

@@ -855,7 +855,7 @@ def _position_check(
     bins: int = POSITION_BINS,
 ) -> pd.DataFrame:
     """The check with durations given as codes (-1: not tested); residuals computed on demand."""
-    if len(values) > 4:
+    if len(values) > 1:
         # A stable radix sort of small integer codes; rows stay ascending within a duration.
         small = np.int16 if len(values) < 2**15 else np.int32
         order = np.argsort(dcode.astype(small), kind="stable")
