@@ -6,10 +6,11 @@ for a well-posed problem without a solution (no design at the requested alpha).
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import json
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Annotated, Any, TypeVar
 
@@ -50,6 +51,90 @@ def handles_errors(command: F) -> F:
             _fail(str(err), 2)
 
     return wrapper  # type: ignore[return-value]
+
+
+@contextlib.contextmanager
+def _progress(label: str) -> Iterator[Callable[[int, int], None] | None]:
+    """A progress bar on stderr when it is a terminal: yields a callable(done, total)."""
+    if not sys.stderr.isatty():
+        yield None
+        return
+    with typer.progressbar(length=1, label=label, file=sys.stderr) as bar:
+
+        def update(done: int, total: int) -> None:
+            bar.length = total
+            bar.update(done - bar.pos)
+
+        yield update
+
+
+def _durations(text: str | None) -> list[float] | None:
+    """``--durations 0.001,0.005`` [s] as a list."""
+    if not text:
+        return None
+    try:
+        return [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        _fail(f"--durations {text!r}: expected comma-separated seconds, e.g. 0.001,0.005", 2)
+        raise  # unreachable
+
+
+Alpha = Annotated[float, typer.Option(help="Convergence rate alpha of condition (10), in (0, 1).")]
+Range = Annotated[int, typer.Option("--range", help="Largest error the guarantee covers [counts].")]
+Deadzone = Annotated[
+    str, typer.Option(help="Deadzone [counts], or 'auto' for the smallest that has a design.")
+]
+Statistics = Annotated[
+    str, typer.Option(help="Bounds used in (10): inflated (default), raw or fitted.")
+]
+Between = Annotated[
+    str, typer.Option(help="Bounds between measured amplitudes: linear or hull (conservative).")
+]
+Durations = Annotated[
+    str | None, typer.Option(help="Node pulse durations allowed [s], comma-separated.")
+]
+MaxAmplitude = Annotated[float | None, typer.Option(help="Largest node amplitude |A| [N·m].")]
+AmplitudeStep = Annotated[
+    float | None, typer.Option(help="With fitted statistics, candidate amplitude step [N·m].")
+]
+SamplePeriod = Annotated[
+    float | None, typer.Option(help="Control sample period [s], if the data has none.")
+]
+
+
+@app.command()
+@handles_errors
+def simulate(
+    out: Annotated[Path, typer.Option("--out", "-o", help="The experiments table to write.")],
+    rig: Annotated[str, typer.Option(help="Rig preset name (paper, benchtop) or TOML path.")] = (
+        "paper"
+    ),
+    grid: Annotated[
+        str, typer.Option(help="Identification grid: paper (451 shapes) or fine (Table 1).")
+    ] = "paper",
+    plan: Annotated[
+        Path | None, typer.Option(help="A Parquet plan of pulse shapes instead of a grid.")
+    ] = None,
+    durations: Durations = None,
+    reps: Annotated[int, typer.Option(help="Repeats per shape (unless the plan says).")] = 10,
+    seed: Annotated[int, typer.Option(help="Seed: the same seed gives the same file.")] = 1,
+    trajectories: Annotated[
+        bool, typer.Option(help="Log the encoder trajectory of every experiment.")
+    ] = False,
+) -> None:
+    """Run an identification campaign on the bundled stick-slip rig."""
+    from toolkit.io import write_parquet
+    from toolkit.sim import grid_shapes, load_rig, read_plan, simulate_campaign
+
+    preset = load_rig(rig)
+    shapes = read_plan(plan) if plan else grid_shapes(grid, durations=_durations(durations))
+    with _progress("simulating") as progress:
+        table = simulate_campaign(
+            preset, shapes, reps=reps, seed=seed, trajectories=trajectories, progress=progress
+        )
+    write_parquet(table, out)
+    typer.echo(f"{table.num_rows} experiments of {len(shapes)} pulse shapes on rig {preset.name}")
+    typer.echo(f"wrote {out}")
 
 
 @app.command()
@@ -119,40 +204,6 @@ def ingest(
         for warning in response.warnings:
             typer.echo(f"warning: {warning}", err=True)
         typer.echo(f"wrote {out}")
-
-
-def _durations(text: str | None) -> list[float] | None:
-    """``--durations 0.001,0.005`` [s] as a list."""
-    if not text:
-        return None
-    try:
-        return [float(v) for v in text.split(",") if v.strip()]
-    except ValueError:
-        _fail(f"--durations {text!r}: expected comma-separated seconds, e.g. 0.001,0.005", 2)
-        raise  # unreachable
-
-
-Alpha = Annotated[float, typer.Option(help="Convergence rate alpha of condition (10), in (0, 1).")]
-Range = Annotated[int, typer.Option("--range", help="Largest error the guarantee covers [counts].")]
-Deadzone = Annotated[
-    str, typer.Option(help="Deadzone [counts], or 'auto' for the smallest that has a design.")
-]
-Statistics = Annotated[
-    str, typer.Option(help="Bounds used in (10): inflated (default), raw or fitted.")
-]
-Between = Annotated[
-    str, typer.Option(help="Bounds between measured amplitudes: linear or hull (conservative).")
-]
-Durations = Annotated[
-    str | None, typer.Option(help="Node pulse durations allowed [s], comma-separated.")
-]
-MaxAmplitude = Annotated[float | None, typer.Option(help="Largest node amplitude |A| [N·m].")]
-AmplitudeStep = Annotated[
-    float | None, typer.Option(help="With fitted statistics, candidate amplitude step [N·m].")
-]
-SamplePeriod = Annotated[
-    float | None, typer.Option(help="Control sample period [s], if the data has none.")
-]
 
 
 @app.command()
