@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import hashlib
 import io as _io
-import json
 import math
 import os
 from dataclasses import dataclass
@@ -28,10 +27,9 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from toolkit.controller import ControllerTable, as_controller
+from toolkit.controller import ControllerTable, TableDocument, as_controller
 from toolkit.design import BLEND_TOLERANCE, _ipc_sha256, lhs_bounds, load_response, max_pulses
 from toolkit.errors import DataError, InfeasibleDesign, UsageError
-from toolkit.io import write_json
 from toolkit.schemas import EXPERIMENTS_COLUMNS, conform
 
 CERTIFY_STATISTICS = ("raw", "inflated")
@@ -186,7 +184,7 @@ def _load_validation(log: Any, period: float, statistics: str) -> tuple[_Shapes,
     )
 
 
-class Certified:
+class Certified(TableDocument):
     """A controller table with its out-of-sample certificate.
 
     Attributes
@@ -238,18 +236,6 @@ class Certified:
         if self.broken:
             text += f"; fresh data broke (10) at d = {', '.join(map(str, self.broken))}"
         return text
-
-    def to_dict(self) -> dict[str, Any]:
-        """The certified controller document."""
-        return self.table.to_dict()
-
-    def to_json(self) -> str:
-        """``certified.json`` as text (sorted keys, no timestamps)."""
-        return json.dumps(self.to_dict(), indent=2, sort_keys=True, ensure_ascii=False) + "\n"
-
-    def write(self, path: str | os.PathLike[str]) -> None:
-        """Write ``certified.json`` atomically."""
-        write_json(self.to_dict(), path)
 
     def __repr__(self) -> str:
         return f"Certified({self.summary()})"

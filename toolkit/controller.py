@@ -40,7 +40,7 @@ from typing import Any
 import numpy as np
 
 from toolkit.errors import DataError, UsageError
-from toolkit.io import write_json
+from toolkit.io import json_text, write_json
 
 SCHEMA_VERSION = 1
 SCHEMA_FILE = Path(__file__).resolve().parent.parent / "schemas" / "controller.schema.json"
@@ -275,6 +275,24 @@ class ControllerTable:
             f"ControllerTable({len(self.torques)} nodes, deadzone={self.deadzone}, "
             f"alpha={self.alpha}, range={self.range}, max_pulses={self.max_pulses})"
         )
+
+
+class TableDocument:
+    """The controller document of a result that holds a :class:`ControllerTable` as ``table``."""
+
+    table: ControllerTable
+
+    def to_dict(self) -> dict[str, Any]:
+        """The controller document (``controller.json``)."""
+        return self.table.to_dict()
+
+    def to_json(self) -> str:
+        """The document as text (sorted keys, no timestamps)."""
+        return json_text(self.to_dict())
+
+    def write(self, path: str | os.PathLike[str]) -> None:
+        """Write the document atomically."""
+        self.table.write(path)
 
 
 def load_controller(path: str | os.PathLike[str]) -> ControllerTable:

@@ -53,9 +53,9 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 import toolkit
-from toolkit.controller import SCHEMA_VERSION, ControllerTable, float32_list
+from toolkit.controller import SCHEMA_VERSION, ControllerTable, TableDocument, float32_list
 from toolkit.errors import DataError, InfeasibleDesign, UsageError
-from toolkit.io import atomic_path, write_json
+from toolkit.io import atomic_path
 from toolkit.schemas import RESPONSE_COLUMNS, conform
 
 STATISTICS = ("inflated", "raw", "fitted")
@@ -1666,7 +1666,7 @@ def _none_if_nan(x: float) -> float | None:
     return None if x is None or not math.isfinite(x) else float(x)
 
 
-class Design:
+class Design(TableDocument):
     """A certified controller design: the nodes, the certificate, the table.
 
     Attributes
@@ -1792,20 +1792,47 @@ class Design:
         with atomic_path(path) as tmp:
             ax.figure.savefig(tmp, format="png", dpi=120, metadata={"Software": None})
 
-    def to_dict(self) -> dict[str, Any]:
-        """The controller document."""
-        return self.table.to_dict()
-
-    def to_json(self) -> str:
-        """``controller.json`` as text (sorted keys, no timestamps)."""
-        return json.dumps(self.to_dict(), indent=2, sort_keys=True, ensure_ascii=False) + "\n"
-
-    def write(self, path: str | os.PathLike[str]) -> None:
-        """Write ``controller.json`` atomically."""
-        write_json(self.to_dict(), path)
-
     def __repr__(self) -> str:
         return f"Design({self.summary()})"
+
+
+def response_model(
+    response: Any,
+    *,
+    range: int,
+    statistics: str,
+    between: str,
+    sample_period: float | None,
+    durations: Sequence[float] | None,
+    max_amplitude: float | None,
+    amplitude_step: float | None,
+    blend_tolerance: float,
+) -> ResponseModel:
+    """The candidate pulses of a response table, checked to reach ``range`` [counts] both ways.
+
+    Raises
+    ------
+    UsageError
+        When no measured pulse reaches the range in one direction.
+    """
+    model = ResponseModel(
+        load_response(response),
+        statistics=statistics,
+        between=between,
+        sample_period=sample_period,
+        durations=durations,
+        max_amplitude=max_amplitude,
+        amplitude_step=amplitude_step,
+        blend_tolerance=blend_tolerance,
+    )
+    for sign, word in ((1, "positive"), (-1, "negative")):
+        if model.reach[sign] < range:
+            raise UsageError(
+                f"range {range} is beyond what any measured pulse reaches in the {word} direction "
+                f"(largest measured displacement {model.reach[sign]:g} counts; "
+                f"{model.reach[1]:g} positive, {model.reach[-1]:g} negative)"
+            )
+    return model
 
 
 def design(
@@ -1877,9 +1904,9 @@ def design(
     tie = _check_choice(tie_break, "tie_break", TIE_BREAKS)
     pp = _check_positive(pulse_period, "pulse_period", "s")
     budget = None if max_nodes is None else check_count(max_nodes, "max_nodes", minimum=3)
-    data = load_response(response)
-    model = ResponseModel(
-        data,
+    model = response_model(
+        response,
+        range=rng,
         statistics=statistics,
         between=between,
         sample_period=sample_period,
@@ -1888,13 +1915,6 @@ def design(
         amplitude_step=amplitude_step,
         blend_tolerance=blend_tolerance,
     )
-    for sign, word in ((1, "positive"), (-1, "negative")):
-        if model.reach[sign] < rng:
-            raise UsageError(
-                f"range {rng} is beyond what any measured pulse reaches in the {word} direction "
-                f"(largest measured displacement {model.reach[sign]:g} counts; "
-                f"{model.reach[1]:g} positive, {model.reach[-1]:g} negative)"
-            )
     graphs = {s: build_graph(model, s, alpha=a, range=rng) for s in (1, -1)}
     if dz_req is None:
         mins = [smallest_deadzone(graphs[s]) for s in (1, -1)]

@@ -73,8 +73,12 @@ def write_parquet(table: pa.Table, path: str | os.PathLike[str]) -> None:
         pq.write_table(table, tmp, compression="zstd", write_statistics=True)
 
 
+def json_text(data: Any) -> str:
+    """JSON with sorted keys, two-space indents and a trailing newline, for stable diffs."""
+    return json.dumps(data, indent=2, sort_keys=True, ensure_ascii=False) + "\n"
+
+
 def write_json(data: Any, path: str | os.PathLike[str]) -> None:
-    """Write JSON atomically, with sorted keys and a trailing newline, for stable diffs."""
-    text = json.dumps(data, indent=2, sort_keys=True, ensure_ascii=False) + "\n"
+    """Write :func:`json_text` of ``data`` atomically."""
     with atomic_path(path) as tmp:
-        tmp.write_text(text, encoding="utf-8")
+        tmp.write_text(json_text(data), encoding="utf-8")

@@ -48,7 +48,7 @@ from toolkit.design import (
     check_deadzone,
     emitted_levels,
     lhs_bounds,
-    load_response,
+    response_model,
     smallest_deadzone,
 )
 from toolkit.errors import DataError, UsageError
@@ -385,9 +385,9 @@ def plan_blends(
     rng = check_count(range, "range", minimum=1)
     dz_req = check_deadzone(deadzone, rng)
     reps = check_count(repeats, "repeats", minimum=1)
-    data = load_response(response)
-    model = ResponseModel(
-        data,
+    model = response_model(
+        response,
+        range=rng,
         statistics=statistics,
         between=between,
         sample_period=sample_period,
@@ -396,12 +396,6 @@ def plan_blends(
         amplitude_step=amplitude_step,
         blend_tolerance=blend_tolerance,
     )
-    for sign, word in ((1, "positive"), (-1, "negative")):
-        if model.reach[sign] < rng:
-            raise UsageError(
-                f"range {rng} is beyond what any measured pulse reaches in the {word} direction "
-                f"(largest measured displacement {model.reach[sign]:g} counts)"
-            )
     measured = {s: build_graph(model, s, alpha=a, range=rng) for s in (1, -1)}
     optimistic = {s: predict_blends(model, s, g) for s, g in measured.items()}
     base = _design_state(measured, dz_req)
@@ -488,7 +482,7 @@ def plan_blends(
         "desired": desired,
         "gain": gain,
         "segments": segments.to_dict(orient="records"),
-        "response_sha256": data.sha256,
+        "response_sha256": model.data.sha256,
         "toolkit_version": toolkit.__version__,
         "options": {
             "deadzone": "auto" if dz_req is None else dz_req,
