@@ -31,6 +31,8 @@ if TYPE_CHECKING:
 AMPLITUDE_DECIMALS = 6
 #: ... and their durations to this many decimals [s] (0.1 µs).
 DURATION_DECIMALS = 7
+#: Label columns read dictionary-encoded: they repeat one value over many rows.
+_LABEL_COLUMNS = ("rig",)
 #: A trajectory has settled when its last samples over this window stay within the band [s].
 SETTLE_WINDOW = 0.02
 
@@ -122,7 +124,8 @@ def _read_one(path: Path, mapping: Mapping[str, str]) -> pa.Table:
     if path.stat().st_size == 0:
         raise DataError("file is empty", file=str(path))
     try:
-        table = pq.read_table(path)
+        labels = [c for c in _LABEL_COLUMNS if c in pq.read_schema(path).names]
+        table = pq.read_table(path, read_dictionary=labels)
     except (pa.ArrowInvalid, OSError) as err:
         raise DataError(f"not a readable Parquet file ({err})", file=str(path)) from None
     if table.num_rows == 0:

@@ -183,12 +183,16 @@ def _parent_row(col: pa.Array, flat_index: int | None) -> int | None:
     return int(parents[flat_index])
 
 
+def _is_string(t: pa.DataType) -> bool:
+    return pa.types.is_string(t) or pa.types.is_large_string(t) or pa.types.is_string_view(t)
+
+
 def _cast_string(col: pa.ChunkedArray, name: str, file: str) -> pa.ChunkedArray:
     t = col.type
-    if pa.types.is_string(t) or pa.types.is_large_string(t) or pa.types.is_string_view(t):
+    if _is_string(t) or pa.types.is_null(t):
         return col.cast(pa.string())
-    if pa.types.is_null(t):
-        return col.cast(pa.string())
+    if pa.types.is_dictionary(t) and _is_string(t.value_type):
+        return col  # a dictionary-encoded string column stays encoded (cheap for labels)
     raise DataError(f"type {_type_name(t)} is not a string", file=file, column=name)
 
 
@@ -196,7 +200,8 @@ def conform(table: pa.Table, columns: tuple[Column, ...], file: str) -> pa.Table
     """Check a table against a contract and cast it to the canonical Arrow schema.
 
     Missing optional columns are added as nulls; extra columns are dropped. Integer columns given
-    as floats are accepted only when every value is a whole number.
+    as floats are accepted only when every value is a whole number. String columns read
+    dictionary-encoded (labels such as ``rig``) stay dictionary-encoded.
 
     Parameters
     ----------
@@ -232,4 +237,8 @@ def conform(table: pa.Table, columns: tuple[Column, ...], file: str) -> pa.Table
             row = _first_row(col.is_null().combine_chunks())
             raise DataError("value is missing (null)", file=file, column=column.name, row=row)
         out.append(col)
-    return pa.Table.from_arrays(out, schema=arrow_schema(columns))
+    schema = arrow_schema(columns)
+    for i, col in enumerate(out):
+        if pa.types.is_dictionary(col.type):
+            schema = schema.set(i, schema.field(i).with_type(col.type))
+    return pa.Table.from_arrays(out, schema=schema)
