@@ -186,9 +186,10 @@ def test_hand_written_plans_and_bad_plans(tmp_path: Path) -> None:
     )
     plan = read_plan(ok)
     assert plan.metadata == {} and len(plan) == 2
+    no_repeats = read_plan(_write(tmp_path, {"amplitude": [8.0], "duration": [0.003]}))
+    assert no_repeats.frame["repeats"].isna().all()  # the campaign's default applies
     assert math.isnan(plan.frame.at[1, "amplitude"]) and list(plan.frame.at[1, "torque"]) == [1, 2]
     cases = [
-        ({"amplitude": [8.0], "duration": [0.003]}, "repeats"),
         ({"amplitude": [None], "duration": [None], "repeats": [3]}, "torque"),
         ({"torque": [[1.0]], "repeats": [3]}, "sample_period"),
         ({"amplitude": [8.0], "duration": [0.003], "repeats": [0]}, "repeats"),

@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 import pyarrow as pa
+import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
 import toolkit
@@ -62,7 +63,7 @@ PLAN_COLUMNS: tuple[Column, ...] = (
     Column("duration", pa.float64(), "s", False, True),
     Column("torque", pa.list_(pa.float64()), "N·m", False, True),
     Column("sample_period", pa.float64(), "s", False, True),
-    Column("repeats", pa.int64(), None, True, False),
+    Column("repeats", pa.int64(), None, False, True),
 )
 PLAN = arrow_schema(PLAN_COLUMNS)
 
@@ -97,7 +98,7 @@ class Plan:
             pa.array(f["duration"].to_numpy(dtype=np.float64), mask=f["duration"].isna()),
             pa.array(torque, type=pa.list_(pa.float64())),
             pa.array(f["sample_period"].to_numpy(dtype=np.float64), mask=f["sample_period"].isna()),
-            pa.array(f["repeats"].to_numpy(dtype=np.int64)),
+            pa.array(f["repeats"].to_numpy(dtype=np.int64, na_value=0), mask=f["repeats"].isna()),
         ]
         text = json.dumps(self.metadata, sort_keys=True, ensure_ascii=False)
         return pa.Table.from_arrays(arrays, schema=PLAN.with_metadata({METADATA_KEY: text}))
@@ -120,44 +121,113 @@ class Plan:
 
 
 def read_plan(path: str | os.PathLike[str]) -> Plan:
-    """Read a plan written by :meth:`Plan.write` (or by hand: the metadata is optional).
+    """Read a plan: one row per pulse shape to measure.
+
+    The one reader of the plan contract, for ``toolkit simulate --plan`` as for the toolkit's own
+    plans. Columns: ``torque`` (list<float64>, N·m per sample) with ``sample_period`` [s], or
+    ``amplitude`` [N·m] with ``duration`` [s]; ``repeats`` (experiments of the shape; null or
+    absent: the campaign's default). A row may give both forms when they describe the same
+    rectangular pulse. The metadata a plan was written with is optional.
 
     Raises
     ------
+    UsageError
+        The file does not exist.
     DataError
-        Not Parquet, or a column that breaks the plan contract.
+        Not Parquet, or a column or row that breaks the plan contract (file, column, row).
     """
     path = Path(path)
+    file = str(path)
     try:
         table = pq.read_table(path)
     except FileNotFoundError:
-        raise UsageError(f"{path}: no such file") from None
+        raise UsageError(f"plan file '{file}' does not exist") from None
     except (pa.ArrowInvalid, OSError) as err:
-        raise DataError(f"not a Parquet file ({err})", file=str(path)) from None
+        raise DataError(f"not a Parquet file ({err})", file=file) from None
+    names = set(table.column_names)
+    has_torque, has_rect = "torque" in names, bool({"amplitude", "duration"} & names)
+    if not (has_torque or has_rect):
+        raise DataError(
+            "a plan needs columns 'torque' and 'sample_period', or 'amplitude' and 'duration'",
+            file=file,
+        )
+    for col in ("amplitude", "duration") if has_rect else ():
+        if col not in names:
+            raise DataError("required column is missing", file=file, column=col)
+    if has_torque and "sample_period" not in names:
+        raise DataError("required with 'torque'", file=file, column="sample_period")
     raw = (table.schema.metadata or {}).get(METADATA_KEY.encode())
     meta = json.loads(raw) if raw else {}
-    table = conform(table, PLAN_COLUMNS, str(path))
-    frame = table.to_pandas()
+    frame = conform(_nan_as_null(table), PLAN_COLUMNS, file).to_pandas()
+    frame["repeats"] = frame["repeats"].astype("Int64")
     frame["torque"] = [
         None if t is None else np.asarray(t, dtype=np.float64) for t in frame["torque"]
     ]
-    for i in range(len(frame)):
-        has_t = frame.at[i, "torque"] is not None
-        has_r = pd.notna(frame.at[i, "amplitude"]) and pd.notna(frame.at[i, "duration"])
-        if not (has_t or has_r):
-            raise DataError(
-                "a plan row needs torque samples or amplitude and duration",
-                file=str(path),
-                column="torque",
-                row=i,
-            )
-        if has_t and pd.isna(frame.at[i, "sample_period"]):
-            raise DataError(
-                "torque samples need a sample_period", file=str(path), column="sample_period", row=i
-            )
-        if frame.at[i, "repeats"] < 1:
-            raise DataError("repeats must be at least 1", file=str(path), column="repeats", row=i)
+    for row in range(len(frame)):
+        _check_plan_row(frame, row, file)
     return Plan(frame, meta)
+
+
+def _nan_as_null(table: pa.Table) -> pa.Table:
+    """NaN in a plan's float columns means 'not given' (as a hand-made frame writes it)."""
+    for name in ("amplitude", "duration", "sample_period", "repeats"):
+        if name in table.column_names and pa.types.is_floating(table.column(name).type):
+            col = table.column(name)
+            i = table.column_names.index(name)
+            table = table.set_column(i, name, pc.if_else(pc.is_nan(col), None, col))
+    return table
+
+
+def _check_plan_row(frame: pd.DataFrame, row: int, file: str) -> None:
+    """One row of a plan: a pulse in either form (or both, agreeing), and sane repeats."""
+    repeats = frame.at[row, "repeats"]
+    if pd.notna(repeats) and repeats < 1:
+        raise DataError(
+            f"repeats {repeats} must be at least 1", file=file, column="repeats", row=row
+        )
+    torque, period = frame.at[row, "torque"], frame.at[row, "sample_period"]
+    amplitude, duration = frame.at[row, "amplitude"], frame.at[row, "duration"]
+    if torque is not None:
+        if torque.size == 0:
+            raise DataError("empty torque list", file=file, column="torque", row=row)
+        if pd.isna(period) or period <= 0:
+            raise DataError(
+                f"sample_period {period} must be a positive number",
+                file=file,
+                column="sample_period",
+                row=row,
+            )
+        if pd.notna(amplitude) or pd.notna(duration):
+            same = (
+                pd.notna(amplitude)
+                and pd.notna(duration)
+                and bool(np.all(torque == amplitude))
+                and abs(torque.size * period - duration) <= 1e-9 * max(1.0, duration)
+            )
+            if not same:
+                raise DataError(
+                    "torque samples and amplitude/duration describe different pulses",
+                    file=file,
+                    column="torque",
+                    row=row,
+                )
+        return
+    if pd.isna(amplitude) or pd.isna(duration):
+        column = (
+            "torque"
+            if pd.isna(amplitude) and pd.isna(duration)
+            else ("amplitude" if pd.isna(amplitude) else "duration")
+        )
+        raise DataError(
+            "a plan row needs torque samples or amplitude and duration",
+            file=file,
+            column=column,
+            row=row,
+        )
+    if duration < 0:
+        raise DataError(
+            f"duration {duration} must be non-negative", file=file, column="duration", row=row
+        )
 
 
 def _strip(samples: np.ndarray) -> np.ndarray:

@@ -14,8 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import pyarrow as pa
-import pyarrow.parquet as pq
+import pandas as pd
 
 from toolkit.errors import DataError, UsageError
 from toolkit.sim.rig import Rig
@@ -171,125 +170,41 @@ def _positive(value: float, what: str) -> None:
 
 
 def read_plan(path: str | Path) -> list[PulseShape]:
-    """Read a Parquet plan: one row per pulse shape.
+    """The pulse shapes of a Parquet plan (read and checked by :func:`toolkit.plan.read_plan`).
 
-    Columns: either ``torque`` (list<float64>, N·m per sample) with ``sample_period`` (s), or
-    ``amplitude`` (N·m) with ``duration`` (s); optionally ``repeats`` (int, experiments of the
-    shape; null or absent takes the campaign's ``reps``). A row may use either form when the
-    file has both sets of columns, or both when they describe the same rectangular pulse
-    (it is then simulated and logged as rectangular). NaN counts as null.
+    A row with torque samples is a general shape, unless it also gives the same pulse as
+    amplitude and duration: it is then simulated and logged as rectangular. A null or absent
+    ``repeats`` takes the campaign's ``reps``.
 
     Raises
     ------
     DataError
-        Naming the file, the column and the row of anything malformed.
+        Naming the file, the column and the row of anything malformed, or an empty plan.
     """
-    file = str(path)
-    try:
-        table = pq.read_table(path)
-    except FileNotFoundError:
-        raise UsageError(f"plan file '{file}' does not exist") from None
-    except (OSError, pa.ArrowInvalid) as err:
-        raise DataError(f"not a readable Parquet file: {err}", file=file) from None
-    names = set(table.column_names)
-    has_torque = "torque" in names
-    has_rect = "amplitude" in names or "duration" in names
-    if not has_torque and not has_rect:
-        raise DataError(
-            "a plan needs columns 'torque' and 'sample_period', or 'amplitude' and 'duration'",
-            file=file,
-        )
-    for col in ("amplitude", "duration") if has_rect else ():
-        if col not in names:
-            raise DataError("required column is missing", file=file, column=col)
-    if has_torque and "sample_period" not in names:
-        raise DataError("required with 'torque'", file=file, column="sample_period")
-    if table.num_rows == 0:
-        raise DataError("the plan has no rows", file=file)
+    from toolkit.plan import read_plan as read
 
-    def column(name: str) -> list:
-        if name not in names:
-            return [None] * table.num_rows
-        # NaN in a float column (as pandas writes missing values) counts as null.
-        return [
-            None if isinstance(x, float) and math.isnan(x) else x
-            for x in table.column(name).to_pylist()
-        ]
-
-    torque, period = column("torque"), column("sample_period")
-    amplitude, duration, repeats = column("amplitude"), column("duration"), column("repeats")
+    frame = read(path).frame
+    if len(frame) == 0:
+        raise DataError("the plan has no rows", file=str(path))
     shapes = []
-    for row in range(table.num_rows):
-        origin = f"{file} row {row}"
-        rep = repeats[row]
-        if rep is not None:
-            if isinstance(rep, float) and rep != int(rep):
-                raise DataError(
-                    f"repeats {rep} is not an integer", file=file, column="repeats", row=row
-                )
-            rep = int(rep)
-            if rep < 1:
-                raise DataError(
-                    f"repeats {rep} must be at least 1", file=file, column="repeats", row=row
-                )
-        if torque[row] is not None:
-            samples = torque[row]
-            if len(samples) == 0:
-                raise DataError("empty torque list", file=file, column="torque", row=row)
-            if any(s is None or not math.isfinite(s) for s in samples):
-                raise DataError(
-                    "torque samples must be finite numbers", file=file, column="torque", row=row
-                )
-            both = amplitude[row] is not None or duration[row] is not None
-            sp = period[row]
-            if sp is None or not math.isfinite(sp) or sp <= 0:
-                raise DataError(
-                    f"sample_period {sp} must be a positive number",
-                    file=file,
-                    column="sample_period",
-                    row=row,
-                )
-            if both:
-                # The experiments schema allows both when they describe the same pulse.
-                a, d = amplitude[row], duration[row]
-                same = (
-                    a is not None
-                    and d is not None
-                    and all(s == a for s in samples)
-                    and abs(len(samples) * sp - d) <= 1e-9 * max(1.0, d)
-                )
-                if not same:
-                    raise DataError(
-                        "torque samples and amplitude/duration describe different pulses",
-                        file=file,
-                        column="torque",
-                        row=row,
-                    )
-                shapes.append(
-                    PulseShape(amplitude=float(a), duration=float(d), repeats=rep, origin=origin)
-                )
-                continue
-            shapes.append(
-                PulseShape(
-                    torque=tuple(float(s) for s in samples),
-                    sample_period=float(sp),
-                    repeats=rep,
-                    origin=origin,
-                )
+    for row, r in enumerate(frame.itertuples(index=False)):
+        repeats = None if pd.isna(r.repeats) else int(r.repeats)
+        origin = f"{path} row {row}"
+        if pd.notna(r.amplitude):
+            shape = PulseShape(
+                amplitude=float(r.amplitude),
+                duration=float(r.duration),
+                repeats=repeats,
+                origin=origin,
             )
-            continue
-        if not has_rect:
-            raise DataError("torque is missing (null)", file=file, column="torque", row=row)
-        a, d = amplitude[row], duration[row]
-        if a is None or not math.isfinite(a):
-            raise DataError(
-                f"amplitude {a} must be a finite number", file=file, column="amplitude", row=row
+        else:
+            shape = PulseShape(
+                torque=tuple(float(v) for v in r.torque),
+                sample_period=float(r.sample_period),
+                repeats=repeats,
+                origin=origin,
             )
-        if d is None or not math.isfinite(d) or d < 0:
-            raise DataError(
-                f"duration {d} must be a non-negative number", file=file, column="duration", row=row
-            )
-        shapes.append(PulseShape(amplitude=float(a), duration=float(d), repeats=rep, origin=origin))
+        shapes.append(shape)
     return shapes
 
 
