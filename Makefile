@@ -32,11 +32,16 @@ demo: $(VENV)/.installed
 	$(TK) plan $(OUT)/controller.json --validate --repeats 20 --out $(OUT)/validation_plan.parquet
 	$(TK) simulate --rig paper --plan $(OUT)/validation_plan.parquet --seed 4 --out $(OUT)/validation.parquet
 	$(TK) certify $(OUT)/controller.json $(OUT)/validation.parquet --out $(OUT)/certified.json
+	$(TK) export $(OUT)/certified.json --target c --out $(OUT)/export/c --force
+	$(TK) export $(OUT)/certified.json --target python --out $(OUT)/export/python --force
+	$(TK) export $(OUT)/certified.json --target ros1 --counts-per-rev 1024000 --out $(OUT)/export/ros1 --force
+	$(TK) export $(OUT)/certified.json --target ros2 --counts-per-rev 1024000 --out $(OUT)/export/ros2 --force
 	@echo
 	@echo "demo outputs in $(OUT)/:"
 	@echo "  response.parquet   statistics per pulse shape (summary: $(OUT)/ingest.txt)"
 	@echo "  controller.json    the minimal node set and its certificate (margin curve: $(OUT)/margin.png)"
 	@echo "  certified.json     the table with its out-of-sample certificate"
+	@echo "  export/            the C, Python, ROS 1 and ROS 2 runtimes of certified.json"
 
 test: $(VENV)/.installed-test
 	$(BIN)/ruff check .

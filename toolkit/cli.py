@@ -339,6 +339,55 @@ def certify(
     typer.echo(f"wrote {out}")
 
 
+@app.command()
+@handles_errors
+def export(
+    controller: Annotated[Path, typer.Argument(help="The controller (or certified) table.")],
+    target: Annotated[str, typer.Option(help="Runtime to generate: c, python, ros1 or ros2.")],
+    out: Annotated[Path, typer.Option("--out", "-o", help="Output folder (written atomically).")],
+    name: Annotated[
+        str | None,
+        typer.Option(help="C table symbol, Python module name, or ROS package name."),
+    ] = None,
+    force: Annotated[bool, typer.Option(help="Replace a non-empty output folder.")] = False,
+    dac_bits: Annotated[
+        int | None, typer.Option(help="C: integer DAC runtime of this many bits (no FPU).")
+    ] = None,
+    dac_full_scale: Annotated[
+        float | None, typer.Option(help="C: torque at the DAC's full scale [N·m].")
+    ] = None,
+    counts_per_rev: Annotated[
+        int | None, typer.Option(help="ROS: encoder counts per revolution (rad -> counts).")
+    ] = None,
+    joint_name: Annotated[str | None, typer.Option(help="ROS: the joint to control.")] = None,
+    maintainer: Annotated[str | None, typer.Option(help="ROS: package maintainer.")] = None,
+    maintainer_email: Annotated[
+        str | None, typer.Option(help="ROS: the maintainer's e-mail.")
+    ] = None,
+    license_: Annotated[
+        str | None, typer.Option("--license", help="ROS: the package licence.")
+    ] = None,
+) -> None:
+    """Generate a runtime (C99, standalone Python, ROS 1 or ROS 2) from a controller table."""
+    from toolkit.export import export as run
+
+    result = run(
+        controller,
+        target=target,
+        out=out,
+        name=name,
+        force=force,
+        dac_bits=dac_bits,
+        dac_full_scale=dac_full_scale,
+        counts_per_rev=counts_per_rev,
+        joint_name=joint_name,
+        maintainer=maintainer,
+        maintainer_email=maintainer_email,
+        license=license_,
+    )
+    typer.echo(result.summary)
+
+
 def main() -> None:
     """Console-script entry point."""
     app(prog_name="toolkit")

@@ -1,0 +1,573 @@
+"""Tests of toolkit.export.ros1: the catkin package, its loop against the reference, a catkin
+build, and the node end to end under ROS 1 (roscore, rosparam, the exported rospy node and a node
+wrapping the bundled simulated rig).
+
+The ROS processes run under Debian's /usr/bin/python3 (rospy lives in its dist-packages); the rig
+node runs under the toolkit's interpreter with that folder appended to sys.path
+(toolkit.export.ros1_rig). Every process is started in its own session and stopped by its process
+group, even when a test fails. Without ROS 1 the end-to-end tests skip, except under CI=true.
+"""
+
+from __future__ import annotations
+
+import ast
+import contextlib
+import functools
+import json
+import math
+import os
+import signal
+import socket
+import stat
+import subprocess
+import sys
+import time
+import xml.etree.ElementTree as ET
+import xmlrpc.client
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+import yaml
+
+from tests.test_export_c import toy_table
+from tests.test_export_ros2 import compile_python, load_package_module, validate_package_xml
+from toolkit.controller import ControllerTable, pulse
+from toolkit.design import design
+from toolkit.errors import UsageError
+from toolkit.export import export
+from toolkit.export.common import template_text
+from toolkit.export.ros1_rig import RigBridge
+from toolkit.ingest import ingest
+from toolkit.sim import grid_shapes, load_rig, simulate_campaign
+
+SYSTEM_PYTHON = "/usr/bin/python3"
+SYSTEM_PATH = "/usr/bin:/bin:/usr/sbin:/sbin"
+IN_CI = os.environ.get("CI", "").lower() == "true"
+
+
+def _ros1_missing() -> str | None:
+    """Why ROS 1 cannot run here, or None."""
+    if not Path(SYSTEM_PYTHON).exists():
+        return f"{SYSTEM_PYTHON} is not installed"
+    for tool in ("roscore", "rosparam", "rostopic"):
+        if not Path("/usr/bin", tool).exists():
+            return f"{tool} is not installed (Debian: apt-get install ros-core)"
+    probe = subprocess.run(
+        [SYSTEM_PYTHON, "-c", "import rospy, std_msgs.msg, sensor_msgs.msg"],
+        capture_output=True,
+        check=False,
+    )
+    if probe.returncode != 0:
+        return "rospy, std_msgs or sensor_msgs missing for /usr/bin/python3"
+    return None
+
+
+def require(reason: str | None) -> None:
+    """Skip for a missing tool, or fail under CI=true where it must run."""
+    if reason is None:
+        return
+    if IN_CI:
+        pytest.fail(f"CI=true but ROS 1 is unavailable: {reason}")
+    pytest.skip(reason)
+
+
+# ---------------------------------------------------------------------------------------------
+# A controller designed on the bundled paper rig (so that it positions the simulated joint)
+# ---------------------------------------------------------------------------------------------
+@functools.cache
+def _paper_document(folder: str) -> dict:
+    rig = load_rig("paper")
+    shapes = grid_shapes("fine", durations=[0.001, 0.003, 0.005, 0.009], amplitude_step=0.5)
+    experiments = Path(folder) / "experiments.parquet"
+    pq.write_table(simulate_campaign(rig, shapes, reps=10, seed=1), experiments)
+    response = Path(folder) / "response.parquet"
+    ingest(experiments, fit=False).write(response)
+    table = design(
+        response, alpha=0.5, range=128, sample_period=rig.sample_period, pulse_period=0.1
+    ).table
+    return table.to_dict()
+
+
+@pytest.fixture(scope="module")
+def paper_table(tmp_path_factory: pytest.TempPathFactory) -> ControllerTable:
+    return ControllerTable(_paper_document(str(tmp_path_factory.mktemp("paper"))))
+
+
+@pytest.fixture(scope="module")
+def toy_package(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("ros1") / "pulse_controller"
+    export(toy_table(), target="ros1", out=out, counts_per_rev=1024000, joint_name="joint1")
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# The package's files
+# ---------------------------------------------------------------------------------------------
+def test_package_layout_manifest_and_provenance(toy_package: Path, tmp_path: Path) -> None:
+    files = sorted(p.relative_to(toy_package).as_posix() for p in toy_package.rglob("*"))
+    files = [f for f in files if (toy_package / f).is_file()]
+    assert files == [
+        "CMakeLists.txt",
+        "README.md",
+        "config/pulse_controller.yaml",
+        "launch/pulse_controller.launch",
+        "package.xml",
+        "scripts/pulse_controller_node",
+        "setup.py",
+        "src/pulse_controller/__init__.py",
+        "src/pulse_controller/pulse_controller.py",
+        "src/pulse_controller/pulse_loop.py",
+    ]
+    pkg = validate_package_xml(toy_package / "package.xml")
+    assert pkg.name == "pulse_controller" and pkg.package_format == 3
+    assert {d.name for d in pkg.exec_depends} == {"rospy", "std_msgs", "sensor_msgs"}
+    assert {d.name for d in pkg.buildtool_depends} >= {"catkin"}
+    assert pkg.get_build_type() == "catkin"
+    sha = load_package_module(toy_package / "src/pulse_controller/pulse_controller.py").TABLE_SHA256
+    assert sha in pkg.description
+    for f in ("package.xml", "CMakeLists.txt", "config/pulse_controller.yaml", "README.md"):
+        assert sha in (toy_package / f).read_text(), f
+    config = (toy_package / "config/pulse_controller.yaml").read_text()
+    assert f"Designed from response data sha256: {toy_table().provenance['input_sha256']}" in config
+    node = toy_package / "scripts/pulse_controller_node"
+    assert stat.S_IMODE(node.stat().st_mode) == 0o755
+    assert node.read_text().startswith("#!/usr/bin/env python3\n")
+    for f in [node, *toy_package.rglob("*.py")]:
+        compile_python(f, tmp_path)
+    imported = set()
+    for f in [node, *(toy_package / "src").rglob("*.py")]:
+        for n in ast.walk(ast.parse(f.read_text())):
+            if isinstance(n, ast.Import):
+                imported |= {a.name.split(".")[0] for a in n.names}
+            elif isinstance(n, ast.ImportFrom) and n.level == 0:
+                imported.add((n.module or "").split(".")[0])
+    stdlib = {"__future__", "bisect", "collections", "math", "operator", "os", "struct", "sys"}
+    stdlib.add("threading")
+    assert imported == stdlib | {"typing", "rospy", "sensor_msgs", "std_msgs", "pulse_controller"}
+    launch = ET.parse(toy_package / "launch/pulse_controller.launch").getroot()
+    assert launch.tag == "launch"
+    (node_el,) = launch.findall("node")
+    assert node_el.get("type") == "pulse_controller_node"
+    assert node_el.find("rosparam").get("command") == "load"
+    cmake = (toy_package / "CMakeLists.txt").read_text()
+    assert "catkin_install_python(PROGRAMS scripts/pulse_controller_node" in cmake
+
+
+def test_rosparam_yaml_holds_the_table_exactly(toy_package: Path) -> None:
+    table = toy_table()
+    params = yaml.safe_load((toy_package / "config/pulse_controller.yaml").read_text())
+    assert params["displacements"] == [int(d) for d in table.displacements]
+    assert params["torques"] == [[float(v) for v in q] for q in table.torques]
+    assert all(isinstance(v, float) for q in params["torques"] for v in q)
+    assert params["deadzone"] == table.deadzone and isinstance(params["deadzone"], int)
+    assert params["sample_period"] == table.sample_period
+    assert params["pulse_period"] == table.pulse_period
+    assert params["counts_per_rev"] == 1024000 and params["joint_name"] == "joint1"
+    assert params["range"] == table.range and params["max_pulses"] == table.max_pulses
+
+
+def test_launch_file_loads_the_parameters_with_roslaunch(toy_package: Path) -> None:
+    if not Path("/usr/bin/roslaunch").exists():
+        require("roslaunch is not installed (Debian: apt-get install ros-core)")
+    env = {
+        "PATH": SYSTEM_PATH,
+        "HOME": str(toy_package.parent),
+        "ROS_HOME": str(toy_package.parent / "ros_home"),
+        "ROS_PACKAGE_PATH": str(toy_package.parent),
+    }
+    out = subprocess.run(
+        ["roslaunch", "--dump-params", "pulse_controller", "pulse_controller.launch"],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
+    assert out.returncode == 0, out.stderr
+    dumped = yaml.safe_load(out.stdout)
+    params = yaml.safe_load((toy_package / "config/pulse_controller.yaml").read_text())
+    assert {k: dumped[f"/pulse_controller/{k}"] for k in params} == params
+
+
+def test_names_and_options_are_checked(tmp_path: Path) -> None:
+    out = tmp_path / "never"
+    for name in ("Pulse", "pulse-controller", "1pulse", "p", "pulse__ctl", "pulse_", "_p"):
+        with pytest.raises(UsageError, match="ROS package name"):
+            export(toy_table(), target="ros1", out=out, name=name, counts_per_rev=4096)
+    with pytest.raises(UsageError, match="counts_per_rev"):
+        export(toy_table(), target="ros1", out=out)
+    for bad in (0, -5, 4096.0, True, "4096"):
+        with pytest.raises(UsageError, match="counts_per_rev"):
+            export(toy_table(), target="ros1", out=out, counts_per_rev=bad)
+    with pytest.raises(UsageError, match="e-mail"):
+        export(toy_table(), target="ros1", out=out, counts_per_rev=4096, maintainer_email="x")
+    with pytest.raises(UsageError, match="unknown option"):
+        export(toy_table(), target="ros1", out=out, counts_per_rev=4096, dac_bits=12)
+    assert not out.exists()
+    ok = tmp_path / "arm_joint2"
+    export(
+        toy_table(),
+        target="ros1",
+        out=ok,
+        name="arm_joint2",
+        counts_per_rev=4096,
+        maintainer="A & B <lab>",
+        maintainer_email="lab@example.org",
+    )
+    pkg = validate_package_xml(ok / "package.xml")
+    assert pkg.name == "arm_joint2" and pkg.maintainers[0].name == "A & B <lab>"
+    assert (ok / "scripts/arm_joint2_node").exists() and (ok / "launch/arm_joint2.launch").exists()
+
+
+def test_reexport_is_byte_identical(tmp_path: Path) -> None:
+    trees = []
+    for name in ("a", "b"):
+        export(toy_table(), target="ros1", out=tmp_path / name, counts_per_rev=2000)
+        root = tmp_path / name
+        trees.append({p.relative_to(root): p.read_bytes() for p in root.rglob("*") if p.is_file()})
+    assert trees[0] == trees[1]
+
+
+# ---------------------------------------------------------------------------------------------
+# The loop of the node, without ROS
+# ---------------------------------------------------------------------------------------------
+def _loop_modules(package: Path):
+    runtime = load_package_module(package / "src/pulse_controller/pulse_controller.py")
+    loop = load_package_module(package / "src/pulse_controller/pulse_loop.py")
+    return runtime, loop
+
+
+def test_loop_emits_the_reference_pulse_then_zero_and_waits_for_fresh_states(
+    toy_package: Path,
+) -> None:
+    table = toy_table()
+    runtime, loop_mod = _loop_modules(toy_package)
+    params = yaml.safe_load((toy_package / "config/pulse_controller.yaml").read_text())
+    controller = runtime.PulseController(
+        params["displacements"],
+        params["torques"],
+        params["deadzone"],
+        params["sample_period"],
+        params["pulse_period"],
+    )
+    loop = loop_mod.PulseLoop(controller, params["counts_per_rev"], params["joint_name"])
+    cpr = params["counts_per_rev"]
+
+    def rad(counts: int) -> float:
+        return counts * 2 * math.pi / cpr
+
+    assert loop.on_pulse_period(0.0) is None  # no target, no state
+    loop.on_target(1000)
+    assert loop.on_pulse_period(0.1) is None  # no state yet
+    assert not loop.on_joint_state(["other"], [rad(5)], 0.15)
+    assert loop.on_joint_state(["other", "joint1"], [rad(5), rad(930)], 0.15)
+    samples = loop.on_pulse_period(0.2)
+    assert samples == [float(v) for v in pulse(table, 70)]
+    assert loop.last_error == 70 and loop.emitting and loop.pulses == 1
+    assert loop.on_pulse_period(0.2005) is None  # one pulse at a time
+    emitted = []
+    t = 0.2
+    while (s := loop.next_sample(t)) is not None:
+        emitted.append(s)
+        t += table.sample_period
+    assert emitted == [*samples, 0.0]
+    assert not loop.emitting and loop.pulse_end == pytest.approx(t - table.sample_period)
+    # A state measured before the pulse ended is stale: no decision.
+    loop.on_joint_state(["joint1"], [rad(990)], 0.205)
+    assert loop.on_pulse_period(0.3) is None
+    loop.on_joint_state(["joint1"], [rad(999)], 0.25)
+    assert loop.on_pulse_period(0.4) == []  # error 1: inside the deadzone
+    assert loop.settled() and loop.next_sample(0.4) is None
+    # The conversion is exact far from zero, in both directions.
+    for counts in (-(10**9), -1, 0, 1, 123456789, 10**9):
+        assert loop.counts(rad(counts)) == counts
+    with pytest.raises(ValueError):
+        loop_mod.PulseLoop(controller, 0)
+
+
+def test_loop_and_rig_bridge_close_the_loop_without_ros(
+    paper_table: ControllerTable, tmp_path: Path
+) -> None:
+    """The node's loop driving the simulated rig through the same calls as the two ROS nodes:
+    the joint reaches each target within the deadzone, every pulse the reference pulse."""
+    from toolkit.export.python import module_source
+
+    namespace: dict = {}
+    exec(compile(module_source(paper_table), "pulse_controller.py", "exec"), namespace)
+    copy = tmp_path / "pulse_loop.py"  # the shipped file, loaded outside the source tree
+    copy.write_text(template_text("common/pulse_loop.py"))
+    loop_mod = load_package_module(copy)
+    controller = namespace["PulseController"](
+        [int(d) for d in paper_table.displacements],
+        [[float(v) for v in q] for q in paper_table.torques],
+        paper_table.deadzone,
+        paper_table.sample_period,
+        paper_table.pulse_period,
+    )
+    rig = load_rig("paper")
+    bridge = RigBridge(rig, start=250_000, seed=2)
+    loop = loop_mod.PulseLoop(controller, rig.counts_per_rev, "")
+    t = 0.0
+    for target in (250_100, 250_020, 249_930):
+        loop.on_target(target)
+        for _ in range(12):
+            t += paper_table.pulse_period  # the rig at rest half a period after each pulse
+            loop.on_joint_state(["j"], [bridge.position], t - paper_table.pulse_period / 2)
+            samples = loop.on_pulse_period(t)
+            if samples == []:
+                break
+            assert samples == [float(v) for v in pulse(paper_table, target - bridge.reading)]
+            k = 0
+            while (s := loop.next_sample(t + k * paper_table.sample_period)) is not None:
+                record = bridge.effort(s)
+                k += 1
+            assert record is not None and list(record.samples) == samples
+            assert not bridge.busy
+        assert abs(target - bridge.reading) <= paper_table.deadzone, (target, bridge.reading)
+
+
+def test_rig_bridge_applies_a_pulse_when_the_command_returns_to_zero() -> None:
+    rig = load_rig("paper")
+    bridge = RigBridge(rig, start=1000, seed=0)
+    fresh = RigBridge(rig, start=1000, seed=0)
+    assert bridge.effort(0.0) is None and not bridge.busy  # zero at rest: nothing happens
+    for _ in range(5):
+        assert bridge.effort(-20.0) is None
+        assert bridge.busy
+    record = bridge.effort(0.0)
+    assert record is not None and not bridge.busy
+    assert record.samples == (-20.0,) * 5 and record.reading_before == 1000
+    assert record.reading_after == bridge.reading != 1000
+    assert bridge.position == bridge.reading * 2 * math.pi / rig.counts_per_rev
+    # The same physics as a campaign: Plant.run_pulses from the same state.
+    run = fresh.plant.run_pulses(
+        fresh.state, np.full((1, 5), -20.0), np.array([5]), horizon=10 * rig.record_length
+    )
+    assert int(run.reading[0]) == record.reading_after
+    assert json.loads(record.to_json())["samples"] == [-20.0] * 5
+
+
+# ---------------------------------------------------------------------------------------------
+# A catkin build of the package
+# ---------------------------------------------------------------------------------------------
+def test_catkin_make_builds_and_installs_the_package(toy_package: Path, tmp_path: Path) -> None:
+    if not Path("/usr/bin/catkin_make").exists():
+        require("catkin_make is not installed (Debian: apt-get install catkin)")
+    ws = tmp_path / "ws"
+    (ws / "src").mkdir(parents=True)
+    subprocess.run(["cp", "-r", str(toy_package), str(ws / "src" / "pulse_controller")], check=True)
+    env = {"PATH": SYSTEM_PATH, "HOME": str(tmp_path), "ROS_HOME": str(tmp_path / "ros")}
+    for args in (["catkin_make"], ["catkin_make", "install"]):
+        result = subprocess.run(
+            args, cwd=ws, env=env, capture_output=True, text=True, timeout=300, check=False
+        )
+        assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    install = ws / "install"
+    node = install / "lib/pulse_controller/pulse_controller_node"
+    assert node.exists() and os.access(node, os.X_OK)
+    installed = install / "lib/python3/dist-packages/pulse_controller/pulse_controller.py"
+    assert (
+        installed.read_bytes()
+        == (toy_package / "src/pulse_controller/pulse_controller.py").read_bytes()
+    )
+    assert (install / "share/pulse_controller/config/pulse_controller.yaml").exists()
+    assert (install / "share/pulse_controller/launch/pulse_controller.launch").exists()
+
+
+# ---------------------------------------------------------------------------------------------
+# End to end under ROS 1
+# ---------------------------------------------------------------------------------------------
+def _free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        if s.connect_ex(("127.0.0.1", 11311)) != 0:
+            try:
+                s2 = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+                s2.bind(("127.0.0.1", 11311))
+                s2.close()
+                return 11311
+            except OSError:
+                pass
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+class Ros:
+    """roscore on loopback and the processes of a test, each in its own process group."""
+
+    def __init__(self, home: Path) -> None:
+        self.home = home
+        self.port = _free_port()
+        self.uri = f"http://127.0.0.1:{self.port}"
+        self.env = {
+            "PATH": SYSTEM_PATH,
+            "HOME": str(home),
+            "ROS_HOME": str(home / "ros"),
+            "ROS_LOG_DIR": str(home / "ros" / "log"),
+            "ROS_MASTER_URI": self.uri,
+            "ROS_IP": "127.0.0.1",
+            "PYTHONUNBUFFERED": "1",
+        }
+        self.processes: list[tuple[str, subprocess.Popen]] = []
+
+    def spawn(
+        self, name: str, cmd: list[str], env: dict[str, str] | None = None
+    ) -> subprocess.Popen:
+        log = open(self.home / f"{name}.log", "wb")
+        proc = subprocess.Popen(
+            cmd,
+            env=env or self.env,
+            stdout=log,
+            stderr=subprocess.STDOUT,
+            start_new_session=True,
+        )
+        log.close()
+        self.processes.append((name, proc))
+        return proc
+
+    def run(self, cmd: list[str]) -> str:
+        out = subprocess.run(
+            cmd, env=self.env, capture_output=True, text=True, timeout=60, check=False
+        )
+        assert out.returncode == 0, f"{cmd}: {out.stdout}\n{out.stderr}"
+        return out.stdout
+
+    def start_master(self) -> None:
+        self.spawn("roscore", ["roscore", "-p", str(self.port)])
+        master = xmlrpc.client.ServerProxy(self.uri)
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline:
+            try:
+                code, _, _ = master.getSystemState("/test")
+                if code == 1:
+                    return
+            except OSError:
+                pass
+            time.sleep(0.2)
+        raise AssertionError(f"roscore did not start: {self.log('roscore')}")
+
+    def log(self, name: str) -> str:
+        path = self.home / f"{name}.log"
+        return path.read_text(errors="replace")[-4000:] if path.exists() else ""
+
+    def stop(self, proc: subprocess.Popen) -> None:
+        """SIGINT to the process group, then SIGTERM, then SIGKILL."""
+        for sig, wait in ((signal.SIGINT, 10), (signal.SIGTERM, 5), (signal.SIGKILL, 5)):
+            if proc.poll() is not None:
+                break
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(proc.pid, sig)
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                proc.wait(timeout=wait)
+        # Children left in the group (roscore's rosmaster and rosout) go too.
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)
+
+    def stop_all(self) -> None:
+        for _, proc in reversed(self.processes):
+            self.stop(proc)
+
+
+@contextlib.contextmanager
+def ros_session(home: Path) -> Iterator[Ros]:
+    ros = Ros(home)
+    try:
+        ros.start_master()
+        yield ros
+    finally:
+        ros.stop_all()
+
+
+def _records(path: Path) -> list[dict]:
+    if not path.exists():
+        return []
+    lines = path.read_text().splitlines()
+    return [json.loads(line) for line in lines if line.strip() and '"pulse"' in line]
+
+
+def test_node_positions_the_simulated_joint_end_to_end(
+    paper_table: ControllerTable, tmp_path: Path
+) -> None:
+    require(_ros1_missing())
+    rig = load_rig("paper")
+    package = tmp_path / "pulse_controller"
+    export(
+        paper_table, target="ros1", out=package, counts_per_rev=rig.counts_per_rev, joint_name="j1"
+    )
+    start = 400_000
+    targets = [start + 100, start + 100 - 70, start + 30 + 45]
+    rig_log = tmp_path / "rig.jsonl"
+    home = tmp_path / "home"
+    home.mkdir()
+    period = paper_table.pulse_period
+    with ros_session(home) as ros:
+        ros.run(
+            ["rosparam", "load", str(package / "config/pulse_controller.yaml"), "/pulse_controller"]
+        )
+        assert ros.run(["rosparam", "get", "/pulse_controller/deadzone"]).strip() == str(
+            paper_table.deadzone
+        )
+        rig_env = {**ros.env, "PATH": f"{Path(sys.executable).parent}:{SYSTEM_PATH}"}
+        rig_proc = ros.spawn(
+            "rig",
+            [
+                sys.executable,
+                "-m",
+                "toolkit.export.ros1_rig",
+                "--rig",
+                "paper",
+                "--start",
+                str(start),
+                "--seed",
+                "4",
+                "--joint",
+                "j1",
+                "--log",
+                str(rig_log),
+            ],
+            env=rig_env,
+        )
+        node = ros.spawn("node", [SYSTEM_PYTHON, str(package / "scripts/pulse_controller_node")])
+        done = 0  # records of earlier targets
+        for target in targets:
+            pub = ros.spawn(
+                "target", ["rostopic", "pub", "-l", "/target", "std_msgs/Int64", f"data: {target}"]
+            )
+            deadline = time.monotonic() + 90
+            settled_since = None
+            while time.monotonic() < deadline:
+                assert node.poll() is None, ros.log("node")
+                assert rig_proc.poll() is None, ros.log("rig")
+                records = _records(rig_log)
+                at = records[-1]["reading_after"] if records else start
+                if len(records) > done and abs(target - at) <= paper_table.deadzone:
+                    settled_since = settled_since or (time.monotonic(), len(records))
+                    if time.monotonic() - settled_since[0] > 6 * period:
+                        break
+                time.sleep(0.05)
+            else:
+                raise AssertionError(
+                    f"target {target} not reached: {_records(rig_log)}\n{ros.log('node')}"
+                )
+            records = _records(rig_log)
+            assert len(records) == settled_since[1], "a pulse after the joint settled"
+            mine = records[done:]
+            previous = records[done - 1]["reading_after"] if done else start
+            for rec in mine:
+                assert rec["reading_before"] == previous
+                want = [float(v) for v in pulse(paper_table, target - rec["reading_before"])]
+                assert rec["samples"] == want, rec
+                previous = rec["reading_after"]
+            assert abs(target - previous) <= paper_table.deadzone
+            assert 1 <= len(mine) <= 3 * paper_table.max_pulses
+            done = len(records)
+            ros.stop(pub)
+            assert pub.poll() is not None
+        error = ros.run(["rostopic", "echo", "-n", "1", "/pulse_controller/error"])
+        assert abs(int(yaml.safe_load(error.split("---")[0])["data"])) <= paper_table.deadzone
+    for name, proc in ros.processes:
+        assert proc.poll() is not None, f"{name} still running"
+    assert "within the deadzone" in ros.log("node")

@@ -1,0 +1,180 @@
+"""``toolkit export``: runtimes of a controller table for C, Python, ROS 1 and ROS 2.
+
+Each target is a module of this package (``c``, ``python``, ``ros1``, ``ros2``) with a
+``build(table, *, name, **options) -> Bundle`` function and its ``OPTIONS``; runtime sources are
+real files under ``templates/<target>/``. Every runtime matches the reference pulse
+(:func:`toolkit.controller.pulse`) on every integer error; every export is deterministic (a
+re-export is byte-identical) and carries the table's provenance (its sha256, the toolkit versions).
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from toolkit.controller import ControllerTable, as_controller
+from toolkit.errors import UsageError
+from toolkit.export import c, python, ros1, ros2
+from toolkit.export.common import Bundle, check_output, write_bundle
+
+__all__ = ["TARGETS", "ExportResult", "Target", "export"]
+
+
+@dataclass(frozen=True)
+class Target:
+    """An export target.
+
+    Parameters
+    ----------
+    name : str
+        The ``--target`` value.
+    description : str
+        One line for the help text.
+    build : callable
+        ``build(table, *, name, **options) -> Bundle``.
+    options : mapping
+        Option name -> description (the ``--OPTION`` flags of the command).
+    default_name : str
+        The ``--name`` used when none is given.
+    """
+
+    name: str
+    description: str
+    build: Callable[..., Bundle]
+    options: Mapping[str, str]
+    default_name: str
+
+
+TARGETS: dict[str, Target] = {
+    "c": Target(
+        "c",
+        "C99 runtime: pulse_controller.h/.c, generated pulse_table.c, CMake, Makefile, tests",
+        c.build,
+        c.OPTIONS,
+        c.DEFAULT_NAME,
+    ),
+    "python": Target(
+        "python",
+        "one standalone pulse_controller.py, standard library only",
+        python.build,
+        python.OPTIONS,
+        python.DEFAULT_NAME,
+    ),
+    "ros1": Target(
+        "ros1",
+        "catkin package with a rospy node (JointState in, std_msgs/Float64 effort out)",
+        ros1.build,
+        ros1.OPTIONS,
+        ros1.DEFAULT_NAME,
+    ),
+    "ros2": Target(
+        "ros2",
+        "ament_python package with an rclpy node (JointState in, std_msgs/Float64 effort out)",
+        ros2.build,
+        ros2.OPTIONS,
+        ros2.DEFAULT_NAME,
+    ),
+}
+"""The export targets by name."""
+
+
+@dataclass(frozen=True)
+class ExportResult:
+    """What an export wrote.
+
+    Parameters
+    ----------
+    target : str
+        The target.
+    out : Path
+        The output folder.
+    files : tuple of Path
+        Every file written, in sorted order.
+    summary : str
+        One paragraph for the command's output.
+    """
+
+    target: str
+    out: Path
+    files: tuple[Path, ...]
+    summary: str
+
+
+def build_bundle(
+    controller: ControllerTable | Mapping[str, Any] | str | os.PathLike[str],
+    *,
+    target: str,
+    name: str | None = None,
+    **options: Any,
+) -> Bundle:
+    """The files of an export, in memory (see :func:`export`); nothing is written."""
+    if target not in TARGETS:
+        raise UsageError(f"unknown target {target!r} (known targets: {', '.join(TARGETS)})")
+    spec = TARGETS[target]
+    given = {k: v for k, v in options.items() if v is not None}
+    unknown = sorted(set(given) - set(spec.options))
+    if unknown:
+        known = ", ".join(spec.options) or "none"
+        raise UsageError(
+            f"unknown option{'s' if len(unknown) > 1 else ''} {', '.join(unknown)} for target "
+            f"{target} (its options: {known})"
+        )
+    table = as_controller(controller)
+    return spec.build(table, name=name, **given)
+
+
+def export(
+    controller: ControllerTable | Mapping[str, Any] | str | os.PathLike[str],
+    *,
+    target: str,
+    out: str | os.PathLike[str],
+    name: str | None = None,
+    force: bool = False,
+    **options: Any,
+) -> ExportResult:
+    """Export a controller table as a runtime package.
+
+    Parameters
+    ----------
+    controller : ControllerTable, mapping or path
+        The table (``controller.json`` or ``certified.json``), validated against its schema.
+    target : {"c", "python", "ros1", "ros2"}
+        The runtime to generate.
+    out : path
+        Output folder, written atomically; it must not exist or be empty, unless ``force``.
+    name : str, optional
+        C: the table's symbol (default ``PC_TABLE``), a C identifier. Python: the module name
+        (default ``pulse_controller``). ROS: the package name (default ``pulse_controller``),
+        REP 144.
+    force : bool
+        Replace a non-empty output folder.
+    **options
+        Target options; None values are ignored. C: ``dac_bits`` [bits] and
+        ``dac_full_scale`` [N·m] (together) for the integer DAC runtime. ROS 1 and ROS 2:
+        ``counts_per_rev`` [counts/rev] (required), ``joint_name``, ``maintainer``,
+        ``maintainer_email``, ``license``.
+
+    Returns
+    -------
+    ExportResult
+
+    Raises
+    ------
+    DataError
+        The table fails its schema.
+    UsageError
+        Unknown target or option, a bad name or option value, an output folder that exists and
+        is not empty (without ``force``). Nothing is written.
+    """
+    out_path = Path(out)
+    if target not in TARGETS:
+        raise UsageError(f"unknown target {target!r} (known targets: {', '.join(TARGETS)})")
+    check_output(out_path, force)
+    bundle = build_bundle(controller, target=target, name=name, **options)
+    files = write_bundle(bundle, out_path, force=force)
+    return ExportResult(
+        target=target, out=out_path, files=tuple(files), summary=f"{bundle.summary}\n-> {out_path}"
+    )

@@ -1,0 +1,514 @@
+"""Export target ``c``: the C99 runtime, its generated table, build files, example and tests.
+
+The folder holds the hand-written runtime ``pulse_controller.h`` / ``pulse_controller.c``
+(copied verbatim from ``templates/c``), the generated ``pulse_table.c`` (the const table, every
+number a C99 hexadecimal floating constant, exact in float32) and ``pulse_table.h`` (its
+declaration and capacity), and nothing with a ``main``; ``examples/main.c`` and
+``tests/test_pulse_controller.c`` live below it, with ``CMakeLists.txt``, ``Makefile`` and
+``test_vectors/``.
+
+The no-FPU option (``dac_bits``, ``dac_full_scale``) adds an integer table of DAC codes and its
+own vectors. Its arithmetic, implemented by ``pc_pulse_dac`` and referenced here by
+:func:`pulse_dac`, is exact integer arithmetic:
+
+- node codes ``C_j[i] = round(Q_j[i] · code_max / full_scale)`` with ``code_max = 2^(bits−1) − 1``,
+  rounding halves away from zero, computed with exact rationals at export time;
+- the same deadzone, ends and bracket as the float runtime; in the bracket
+  ``d_j <= e < d_{j+1}``, with ``num = e − d_j`` and ``den = d_{j+1} − d_j``:
+  ``code[i] = C_j[i] + round(num · (C_{j+1}[i] − C_j[i]) / den)``, halves away from zero, in
+  64-bit integers (``num < 2^24``, ``|difference| < 2^25``: the product stays below 2^49).
+
+Each DAC sample is then within one code (one LSB, ``full_scale / code_max`` [N·m]) of the float
+pulse: half a code from rounding the nodes, half a code from rounding the blend.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from fractions import Fraction
+from typing import Any
+
+import numpy as np
+
+from toolkit.controller import INT32_MAX, INT32_MIN, ControllerTable, pulse, saturate_int32
+from toolkit.errors import UsageError
+from toolkit.export.common import (
+    Bundle,
+    Provenance,
+    bits_hex,
+    c_float,
+    check_c_identifier,
+    f32_bits,
+    provenance,
+    render,
+    template_text,
+    wrap,
+)
+
+DEFAULT_NAME = "PC_TABLE"
+OPTIONS: dict[str, str] = {
+    "dac_bits": "width of a signed DAC for the integer (no-FPU) runtime, 2..24 [bits]",
+    "dac_full_scale": "torque of the DAC's largest code, at least every node torque [N·m]",
+}
+"""Target options: option name -> description."""
+
+VECTOR_MARGIN = 50
+"""Test vectors cover every error within the range (or the outermost node) plus this [counts]."""
+
+MAX_PERIOD_NS = 2**32 - 1
+
+
+# ---------------------------------------------------------------------------------------------
+# The integer DAC runtime: its table and its reference
+# ---------------------------------------------------------------------------------------------
+def _round_half_away(value: Fraction) -> int:
+    """The nearest integer to an exact rational, halves away from zero."""
+    magnitude = abs(value)
+    n = math.floor(magnitude + Fraction(1, 2))
+    return n if value >= 0 else -n
+
+
+def div_round(a: int, b: int) -> int:
+    """round(a / b) for integers with b > 0, halves away from zero (``pc_div_round``)."""
+    if b <= 0:
+        raise ValueError("the divisor must be positive")
+    if a >= 0:
+        return (2 * a + b) // (2 * b)
+    return -((-2 * a + b) // (2 * b))
+
+
+@dataclass(frozen=True)
+class DacTable:
+    """The controller table in signed DAC codes, for firmware without an FPU.
+
+    Parameters
+    ----------
+    dac_bits : int
+        DAC width [bits].
+    full_scale : float
+        Torque of the code ``code_max`` [N·m].
+    code_max : int
+        ``2^(dac_bits − 1) − 1``.
+    displacements : tuple of int
+        Node displacements [counts].
+    codes : tuple of tuple of int
+        Node pulses in DAC codes, one per sample period.
+    deadzone : int
+        No pulse for ``|error| <= deadzone`` [counts].
+    sample_period_ns, pulse_period_ns : int
+        The periods, rounded to the nanosecond [ns].
+    """
+
+    dac_bits: int
+    full_scale: float
+    code_max: int
+    displacements: tuple[int, ...]
+    codes: tuple[tuple[int, ...], ...]
+    deadzone: int
+    sample_period_ns: int
+    pulse_period_ns: int
+
+    @property
+    def lsb(self) -> float:
+        """Torque of one code [N·m]."""
+        return self.full_scale / self.code_max
+
+    @property
+    def capacity(self) -> int:
+        """Longest pulse [samples]."""
+        return max(len(c) for c in self.codes)
+
+
+def _period_ns(seconds: float, what: str) -> int:
+    ns = round(Fraction(seconds) * 10**9)
+    if not 0 < ns <= MAX_PERIOD_NS:
+        raise UsageError(f"{what} {seconds} s does not fit the DAC table's uint32 nanoseconds")
+    return ns
+
+
+def dac_table(table: ControllerTable, dac_bits: int, full_scale: float) -> DacTable:
+    """Round a controller table's node pulses to DAC codes.
+
+    Parameters
+    ----------
+    table : ControllerTable
+        The controller table.
+    dac_bits : int
+        Width of the signed DAC, 2..24 [bits].
+    full_scale : float
+        Torque of the largest code ``2^(dac_bits − 1) − 1`` [N·m].
+
+    Raises
+    ------
+    UsageError
+        For bits out of range, a full scale that is not positive, or a node torque beyond the full
+        scale (clipping a node would break the certificate of condition (10)).
+    """
+    if isinstance(dac_bits, bool) or not isinstance(dac_bits, int | np.integer):
+        raise UsageError(f"dac_bits must be an integer, got {dac_bits!r}")
+    if not 2 <= int(dac_bits) <= 24:
+        raise UsageError(f"dac_bits must be between 2 and 24, got {dac_bits}")
+    try:
+        fs = float(full_scale)
+    except (TypeError, ValueError):
+        raise UsageError(f"dac_full_scale must be a number, got {full_scale!r}") from None
+    if not (math.isfinite(fs) and fs > 0):
+        raise UsageError(f"dac_full_scale must be a positive torque [N·m], got {full_scale!r}")
+    bits = int(dac_bits)
+    code_max = 2 ** (bits - 1) - 1
+    scale = Fraction(code_max) / Fraction(fs)
+    codes = []
+    for k, q in enumerate(table.torques):
+        peak = float(np.max(np.abs(q))) if q.size else 0.0
+        if peak > fs:
+            raise UsageError(
+                f"node {k + 1} has a torque of {peak:g} N·m beyond the DAC full scale {fs:g} N·m "
+                "(clipping would change the pulse and void condition (10)); raise dac_full_scale"
+            )
+        codes.append(tuple(_round_half_away(Fraction(float(v)) * scale) for v in q))
+    return DacTable(
+        dac_bits=bits,
+        full_scale=fs,
+        code_max=code_max,
+        displacements=tuple(int(d) for d in table.displacements),
+        codes=tuple(codes),
+        deadzone=table.deadzone,
+        sample_period_ns=_period_ns(table.sample_period, "sample_period"),
+        pulse_period_ns=_period_ns(table.pulse_period, "pulse_period"),
+    )
+
+
+def pulse_dac(dac: DacTable, error_counts: int) -> list[int]:
+    """Reference of ``pc_pulse_dac``: the pulse for an error in DAC codes (exact integers).
+
+    Parameters
+    ----------
+    dac : DacTable
+        The DAC table.
+    error_counts : int
+        Desired minus measured position [counts]; saturated to int32.
+
+    Returns
+    -------
+    list of int
+        DAC codes, one per sample period; empty inside the deadzone.
+    """
+    e = saturate_int32(error_counts)
+    if -dac.deadzone <= e <= dac.deadzone:
+        return []
+    d = dac.displacements
+    if e < d[0]:
+        return list(dac.codes[0])
+    if e >= d[-1]:
+        return list(dac.codes[-1])
+    j = int(np.searchsorted(np.asarray(d), e, side="right")) - 1
+    left, right = dac.codes[j], dac.codes[j + 1]
+    n = max(len(left), len(right))
+    lp = list(left) + [0] * (n - len(left))
+    rp = list(right) + [0] * (n - len(right))
+    num, den = e - d[j], d[j + 1] - d[j]
+    return [a + div_round(num * (b - a), den) for a, b in zip(lp, rp, strict=True)]
+
+
+# ---------------------------------------------------------------------------------------------
+# Test vectors
+# ---------------------------------------------------------------------------------------------
+def vector_span(table: ControllerTable) -> int:
+    """R: the vectors cover every error in [-R, R] and the int32 extremes [counts]."""
+    outer = int(np.max(np.abs(table.displacements)))
+    return max(table.range, outer) + VECTOR_MARGIN
+
+
+def vector_errors(table: ControllerTable) -> list[int]:
+    """Every error the vectors list, in order: -R .. R, then INT32_MIN and INT32_MAX."""
+    r = vector_span(table)
+    return [*range(-r, r + 1), INT32_MIN, INT32_MAX]
+
+
+def _runs(errors: list[int], values: list[tuple[Any, ...]]) -> list[tuple[int, int, tuple]]:
+    """Consecutive errors with equal values merged into (first, last, values)."""
+    out: list[tuple[int, int, tuple]] = []
+    for e, v in zip(errors, values, strict=True):
+        if out and out[-1][1] == e - 1 and out[-1][2] == v:
+            out[-1] = (out[-1][0], e, v)
+        else:
+            out.append((e, e, v))
+    return out
+
+
+_VECTOR_HEADER = """\
+# {title}
+# Generated by `toolkit export --target c` (pulse-toolkit {version}) from the reference
+# {reference}.
+{provenance}
+#
+# Format: text, one record per line, fields separated by single spaces; lines starting with '#'
+# are comments. A record is
+#     FIRST LAST N S1 S2 ... SN
+# meaning: for every integer error e with FIRST <= e <= LAST, {call} returns
+# N samples equal to S1 .. SN. {sample}
+# The records cover every integer error from -{span} to {span} (the range or the outermost node,
+# plus {margin}) and the int32 extremes {lo} and {hi}.
+"""
+
+
+def float_vectors(table: ControllerTable, prov: Provenance) -> str:
+    """The float runtime's test vectors (``test_vectors/pulse.txt``)."""
+    errors = vector_errors(table)
+    with np.errstate(all="ignore"):  # blends of huge torques overflow to inf, as in C
+        values = [tuple(bits_hex(v) for v in pulse(table, e)) for e in errors]
+    head = _VECTOR_HEADER.format(
+        title="pulse_controller test vectors: pc_pulse (float32)",
+        version=prov.exported_with,
+        reference="toolkit.controller.pulse",
+        provenance=prov.comment("# "),
+        call="pc_pulse(&table, e, torque, capacity)",
+        sample="Each S is the IEEE-754 binary32\n# bit pattern of a torque sample [N*m], "
+        "8 hexadecimal digits, most significant first.",
+        span=vector_span(table),
+        margin=VECTOR_MARGIN,
+        lo=INT32_MIN,
+        hi=INT32_MAX,
+    )
+    lines = [f"{a} {b} {len(v)}" + "".join(f" {s}" for s in v) for a, b, v in _runs(errors, values)]
+    return head + "\n".join(lines) + "\n"
+
+
+def dac_vectors(table: ControllerTable, dac: DacTable, prov: Provenance) -> str:
+    """The DAC runtime's test vectors (``test_vectors/pulse_dac.txt``)."""
+    errors = vector_errors(table)
+    values = [tuple(pulse_dac(dac, e)) for e in errors]
+    head = _VECTOR_HEADER.format(
+        title=f"pulse_controller test vectors: pc_pulse_dac ({dac.dac_bits}-bit DAC codes)",
+        version=prov.exported_with,
+        reference="toolkit.export.c.pulse_dac",
+        provenance=prov.comment("# "),
+        call="pc_pulse_dac(&table, e, codes, capacity)",
+        sample=f"Each S is a signed DAC code in decimal\n# (code {dac.code_max} = "
+        f"{dac.full_scale!r} N*m).",
+        span=vector_span(table),
+        margin=VECTOR_MARGIN,
+        lo=INT32_MIN,
+        hi=INT32_MAX,
+    )
+    lines = [f"{a} {b} {len(v)}" + "".join(f" {s}" for s in v) for a, b, v in _runs(errors, values)]
+    return head + "\n".join(lines) + "\n"
+
+
+# ---------------------------------------------------------------------------------------------
+# Sources
+# ---------------------------------------------------------------------------------------------
+def _node_label(table: ControllerTable, k: int) -> str:
+    node = table.to_dict()["nodes"][k]
+    amp, dur = node.get("amplitude"), node.get("duration")
+    shape = f", {amp:g} N*m x {dur:g} s" if amp is not None and dur is not None else ""
+    return f"node {k + 1}: displacement {int(table.displacements[k])} counts{shape}"
+
+
+def _array_body(table: ControllerTable, literal: list[list[str]]) -> str:
+    """Per-node rows of an initializer, each node behind a comment."""
+    rows = []
+    for k, items in enumerate(literal):
+        rows.append(f"    /* {_node_label(table, k)}, {len(items)} samples */")
+        if items:
+            rows.append(wrap(items, indent="    ", width=96, sep=", ") + ",")
+    if not any(literal):
+        rows.append("    0 /* no samples: placeholder, never read */")
+    return "\n".join(rows)
+
+
+def _macro(symbol: str, suffix: str) -> str:
+    return f"{symbol.upper()}_{suffix}"
+
+
+def pulse_table_sources(
+    table: ControllerTable, symbol: str, dac: DacTable | None, prov: Provenance
+) -> tuple[str, str]:
+    """``pulse_table.c`` and ``pulse_table.h`` for a table."""
+    prefix = symbol.lower() + "_"
+    offsets = np.concatenate([[0], np.cumsum([len(q) for q in table.torques])]).astype(int)
+    n_samples = max(int(offsets[-1]), 1)
+    dac_symbol = f"{symbol}_DAC"
+    common = {
+        "toolkit_version": prov.exported_with,
+        "provenance": prov.comment(" * "),
+        "prefix": prefix,
+        "symbol": symbol,
+        "n_nodes": len(table.torques),
+        "n_offsets": len(offsets),
+        "n_samples": n_samples,
+        "deadzone": table.deadzone,
+        "capacity": table.capacity,
+    }
+    dac_block = ""
+    dac_declaration = ""
+    if dac is not None:
+        dac_block = render(
+            "c/pulse_table_dac.c.in",
+            {
+                **common,
+                "dac_symbol": dac_symbol,
+                "dac_bits": dac.dac_bits,
+                "code_max": dac.code_max,
+                "full_scale": f"{dac.full_scale!r}",
+                "lsb": f"{dac.lsb:.9g}",
+                "codes": _array_body(table, [[str(v) for v in c] for c in dac.codes]),
+                "sample_period_ns": dac.sample_period_ns,
+                "pulse_period_ns": dac.pulse_period_ns,
+            },
+        )
+        dac_declaration = (
+            f"/* The same table in {dac.dac_bits}-bit DAC codes (code {dac.code_max} = "
+            f"{dac.full_scale!r} N*m). */\nextern const pc_dac_table {dac_symbol};\n"
+        )
+    source = render(
+        "c/pulse_table.c.in",
+        {
+            **common,
+            "displacements": wrap(
+                [str(int(d)) for d in table.displacements], indent="    ", width=96
+            ),
+            "offsets": wrap([str(int(o)) for o in offsets], indent="    ", width=96),
+            "torques": _array_body(table, [[c_float(v) for v in q] for q in table.torques]),
+            "sample_period": c_float(table.sample_period),
+            "pulse_period": c_float(table.pulse_period),
+            "sample_period_dec": f"{table.sample_period!r}",
+            "pulse_period_dec": f"{table.pulse_period!r}",
+            "dac_block": dac_block,
+        },
+    )
+    header = render(
+        "c/pulse_table.h.in",
+        {
+            **common,
+            "guard": f"PULSE_TABLE_{symbol.upper()}_H",
+            "capacity_macro": _macro(symbol, "CAPACITY"),
+            "deadzone_macro": _macro(symbol, "DEADZONE"),
+            "range_macro": _macro(symbol, "RANGE"),
+            "range": table.range,
+            "dac_declaration": dac_declaration,
+        },
+    )
+    return source, header
+
+
+def _example_errors(table: ControllerTable) -> list[int]:
+    r, dz = table.range, table.deadzone
+    picks = {-r, -(r // 2), -(dz + 1), 0, dz + 1, r // 2, r}
+    return sorted(int(e) for e in picks)
+
+
+def build(
+    table: ControllerTable,
+    *,
+    name: str | None = None,
+    dac_bits: int | None = None,
+    dac_full_scale: float | None = None,
+) -> Bundle:
+    """The files of the C export.
+
+    Parameters
+    ----------
+    table : ControllerTable
+        The controller table.
+    name : str, optional
+        Symbol of the generated table (default ``PC_TABLE``): a C identifier. The DAC table is
+        ``NAME_DAC``; macros ``NAME_CAPACITY``, ``NAME_DEADZONE`` and ``NAME_RANGE`` (upper case).
+    dac_bits : int, optional
+        Width of a signed DAC for the integer runtime ``pc_pulse_dac``, 2..24 [bits].
+    dac_full_scale : float, optional
+        Torque of the DAC's largest code [N·m]; with ``dac_bits``.
+    """
+    symbol = check_c_identifier(DEFAULT_NAME if name is None else name, what="table symbol")
+    if (dac_bits is None) != (dac_full_scale is None):
+        raise UsageError("the DAC runtime needs both dac_bits and dac_full_scale")
+    dac = None if dac_bits is None else dac_table(table, dac_bits, dac_full_scale)  # type: ignore[arg-type]
+    prov = provenance(table)
+    source, header = pulse_table_sources(table, symbol, dac, prov)
+    capacity_macro = _macro(symbol, "CAPACITY")
+    values = {
+        "toolkit_version": prov.exported_with,
+        "symbol": symbol,
+        "dac_symbol": f"{symbol}_DAC",
+        "have_dac": 1 if dac is not None else 0,
+        "capacity_macro": capacity_macro,
+        "deadzone_macro": _macro(symbol, "DEADZONE"),
+        "range_macro": _macro(symbol, "RANGE"),
+        "sample_period_bits": f"0x{f32_bits(table.sample_period):08x}",
+        "pulse_period_bits": f"0x{f32_bits(table.pulse_period):08x}",
+        "sample_period_ns": dac.sample_period_ns if dac else 0,
+        "pulse_period_ns": dac.pulse_period_ns if dac else 0,
+        "example_errors": ", ".join(str(e) for e in _example_errors(table)),
+    }
+    bundle = Bundle()
+    bundle.add("pulse_controller.h", template_text("c/pulse_controller.h"))
+    bundle.add("pulse_controller.c", template_text("c/pulse_controller.c"))
+    bundle.add("pulse_table.c", source)
+    bundle.add("pulse_table.h", header)
+    bundle.add(
+        "tests/test_pulse_controller.c",
+        render(
+            "c/tests/test_pulse_controller.c.in",
+            {**values, "provenance": prov.comment(" * ")},
+        ),
+    )
+    bundle.add("examples/main.c", render("c/examples/main.c.in", values))
+    bundle.add(
+        "CMakeLists.txt",
+        render("c/CMakeLists.txt.in", {**values, "provenance": prov.comment("# ")}),
+    )
+    bundle.add("Makefile", render("c/Makefile.in", {**values, "provenance": prov.comment("# ")}))
+    bundle.add("test_vectors/pulse.txt", float_vectors(table, prov))
+    if dac is not None:
+        bundle.add("test_vectors/pulse_dac.txt", dac_vectors(table, dac, prov))
+    bundle.add("README.md", readme(table, symbol, dac, prov))
+    dac_note = (
+        f"; DAC runtime pc_pulse_dac ({dac.dac_bits} bits, full scale {dac.full_scale:g} N·m, "
+        f"1 code = {dac.lsb:.6g} N·m)"
+        if dac
+        else ""
+    )
+    bundle.summary = (
+        f"C runtime: table {symbol} with {len(table.torques)} nodes, deadzone {table.deadzone} "
+        f"counts, pulses of up to {table.capacity} samples{dac_note}; test vectors for every "
+        f"error in ±{vector_span(table)} counts and the int32 extremes; table sha256 "
+        f"{prov.table_sha256}"
+    )
+    return bundle
+
+
+def readme(table: ControllerTable, symbol: str, dac: DacTable | None, prov: Provenance) -> str:
+    """The README of the C export."""
+    if dac is None:
+        dac_section = (
+            "This export has no DAC table. Export with `dac_bits` and `dac_full_scale` for\n"
+            "firmware without an FPU (`pc_pulse_dac`, integer arithmetic only)."
+        )
+    else:
+        dac_section = render(
+            "c/README_dac.md.in",
+            {
+                "dac_symbol": f"{symbol}_DAC",
+                "dac_symbol_capacity": _macro(symbol, "CAPACITY"),
+                "dac_bits": dac.dac_bits,
+                "code_max": dac.code_max,
+                "full_scale": f"{dac.full_scale!r}",
+                "lsb": f"{dac.lsb:.9g}",
+            },
+        )
+    return render(
+        "c/README.md.in",
+        {
+            "symbol": symbol,
+            "capacity_macro": _macro(symbol, "CAPACITY"),
+            "provenance": prov.comment("    "),
+            "deadzone": table.deadzone,
+            "range": table.range,
+            "capacity": table.capacity,
+            "span": vector_span(table),
+            "sample_period": f"{table.sample_period!r}",
+            "pulse_period": f"{table.pulse_period!r}",
+            "dac_section": dac_section,
+        },
+    )

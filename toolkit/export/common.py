@@ -1,0 +1,462 @@
+"""What every export target shares: templates, provenance, names, exact number formats, the output.
+
+Templates are real files under ``toolkit/export/templates/<target>/``, filled with the standard
+library's :class:`string.Template` using the delimiter ``@@`` (``@@{name}``), which none of the
+target languages (C, CMake, Make, Python, XML, YAML) uses for itself. Files without the ``.in``
+suffix are copied verbatim.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import keyword
+import math
+import os
+import re
+import string
+import struct
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+import toolkit
+from toolkit.controller import ControllerTable
+from toolkit.errors import UsageError
+from toolkit.io import atomic_directory
+
+TEMPLATES = Path(__file__).resolve().parent / "templates"
+
+
+class Template(string.Template):
+    """:class:`string.Template` with the delimiter ``@@``: placeholders are ``@@{name}``."""
+
+    delimiter = "@@"
+
+
+def template_text(relpath: str) -> str:
+    """The text of a template or verbatim file under ``templates/``."""
+    return (TEMPLATES / relpath).read_text(encoding="utf-8")
+
+
+def render(relpath: str, values: Mapping[str, Any]) -> str:
+    """Fill a template file; every placeholder must have a value.
+
+    Parameters
+    ----------
+    relpath : str
+        Path of the template under ``templates/``.
+    values : mapping
+        Placeholder name -> value (converted with ``str``).
+    """
+    text = Template(template_text(relpath)).substitute({k: str(v) for k, v in values.items()})
+    if "@@" in text:
+        raise RuntimeError(f"template {relpath}: unfilled placeholder left in the output")
+    return text
+
+
+# ---------------------------------------------------------------------------------------------
+# Provenance
+# ---------------------------------------------------------------------------------------------
+def canonical_json(table: ControllerTable) -> bytes:
+    """The table as ``toolkit`` writes ``controller.json`` (sorted keys, indent 2, newline)."""
+    text = json.dumps(table.to_dict(), indent=2, sort_keys=True, ensure_ascii=False) + "\n"
+    return text.encode("utf-8")
+
+
+def table_sha256(table: ControllerTable) -> str:
+    """SHA-256 of the table's canonical JSON: the sha256 of a ``controller.json`` the toolkit
+    wrote, whether the table is exported from that file or from memory."""
+    return hashlib.sha256(canonical_json(table)).hexdigest()
+
+
+@dataclass(frozen=True)
+class Provenance:
+    """Where an exported table comes from; written into every export.
+
+    Parameters
+    ----------
+    table_sha256 : str
+        SHA-256 of the controller table (its canonical ``controller.json``).
+    input_sha256 : str
+        SHA-256 of the response data the table was designed from.
+    designed_with : str
+        Toolkit version that designed the table.
+    exported_with : str
+        Toolkit version that exported it.
+    alpha : float
+        Convergence rate of condition (10).
+    range : int
+        Θ*, the largest error the guarantee covers [counts].
+    deadzone : int
+        Δo [counts].
+    max_pulses : int
+        n_o of Corollary 2.1.
+    statistics : str
+        Displacement statistics of the design-time certificate.
+    certified : bool
+        True when the table carries an out-of-sample certificate (``toolkit certify``).
+    nodes : int
+        Number of interpolation nodes.
+    """
+
+    table_sha256: str
+    input_sha256: str
+    designed_with: str
+    exported_with: str
+    alpha: float
+    range: int
+    deadzone: int
+    max_pulses: int
+    statistics: str
+    certified: bool
+    nodes: int
+
+    def lines(self) -> list[str]:
+        """Plain ASCII lines for a header comment."""
+        cert = "out-of-sample certificate (toolkit certify)" if self.certified else "design only"
+        return [
+            f"Controller table sha256: {self.table_sha256}",
+            f"Designed from response data sha256: {self.input_sha256}",
+            f"pulse-toolkit: designed with {self.designed_with}, exported with "
+            f"{self.exported_with}",
+            f"{self.nodes} nodes; alpha {self.alpha!r}; range {self.range} counts; deadzone "
+            f"{self.deadzone} counts; max_pulses {self.max_pulses} (Corollary 2.1)",
+            f"Statistics {self.statistics}; {cert}",
+        ]
+
+    def comment(self, prefix: str) -> str:
+        """The lines as a comment block, each line starting with ``prefix``."""
+        return "\n".join((prefix + line).rstrip() for line in self.lines())
+
+    def sentence(self) -> str:
+        """One line, for a package description."""
+        return (
+            f"controller table sha256 {self.table_sha256}, designed with pulse-toolkit "
+            f"{self.designed_with} from response data sha256 {self.input_sha256}, exported "
+            f"with pulse-toolkit {self.exported_with}; alpha {self.alpha!r}, range "
+            f"{self.range} counts, deadzone {self.deadzone} counts, max_pulses "
+            f"{self.max_pulses}"
+        )
+
+
+def provenance(table: ControllerTable) -> Provenance:
+    """The provenance of a table."""
+    prov = table.provenance
+    return Provenance(
+        table_sha256=table_sha256(table),
+        input_sha256=str(prov.get("input_sha256", "")),
+        designed_with=str(prov.get("toolkit_version", "unknown")),
+        exported_with=toolkit.__version__,
+        alpha=table.alpha,
+        range=table.range,
+        deadzone=table.deadzone,
+        max_pulses=table.max_pulses,
+        statistics=table.statistics,
+        certified=table.out_of_sample is not None,
+        nodes=len(table.torques),
+    )
+
+
+# ---------------------------------------------------------------------------------------------
+# Names
+# ---------------------------------------------------------------------------------------------
+C_KEYWORDS = frozenset(
+    """auto break case char const continue default do double else enum extern float for goto if
+    inline int long register restrict return short signed sizeof static struct switch typedef
+    union unsigned void volatile while _Bool _Complex _Imaginary _Alignas _Alignof _Atomic
+    _Generic _Noreturn _Static_assert _Thread_local bool true false asm""".split()
+)
+RUNTIME_SYMBOLS = frozenset(
+    """pc_table pc_dac_table pc_pulse pc_sample_period pc_pulse_period pc_capacity pc_pulse_dac
+    pc_dac_sample_period_ns pc_dac_pulse_period_ns pc_dac_capacity pc_bracket pc_select
+    pc_div_round main""".split()
+)
+_C_IDENTIFIER = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
+_ROS_PACKAGE = re.compile(r"[a-z][a-z0-9]*(?:_[a-z0-9]+)*")
+
+
+def check_c_identifier(name: str, *, what: str = "name") -> str:
+    """A C identifier usable as an external symbol, or UsageError.
+
+    Refuses keywords, reserved identifiers (leading ``__`` or ``_`` and a capital), the
+    runtime's own symbols and names longer than the 31 characters C99 keeps significant.
+    """
+    if not isinstance(name, str) or not _C_IDENTIFIER.fullmatch(name):
+        raise UsageError(f"{what} {name!r} is not a valid C identifier (letters, digits, _)")
+    if name in C_KEYWORDS:
+        raise UsageError(f"{what} {name!r} is a C keyword")
+    if name.startswith("__") or re.match(r"_[A-Z]", name):
+        raise UsageError(f"{what} {name!r} is reserved in C (leading __ or _ and a capital)")
+    if name in RUNTIME_SYMBOLS or name.startswith("PC_ERR_") or name.upper() == "PC_NO_FLOAT":
+        raise UsageError(f"{what} {name!r} clashes with a symbol of the C runtime")
+    if len(name) > 31:
+        raise UsageError(f"{what} {name!r} is longer than the 31 characters C99 guarantees")
+    return name
+
+
+def check_ros_package_name(name: str) -> str:
+    """A ROS package name (REP 144), or UsageError: lowercase letters, digits and single
+    underscores between them, starting with a letter, at least two characters."""
+    if not isinstance(name, str) or len(name) < 2 or not _ROS_PACKAGE.fullmatch(name):
+        raise UsageError(
+            f"{name!r} is not a valid ROS package name (REP 144: lowercase letters, digits and "
+            "single underscores, starting with a letter, at least 2 characters)"
+        )
+    return name
+
+
+def check_python_module_name(name: str) -> str:
+    """A Python module name (identifier, not a keyword, ASCII), or UsageError."""
+    if (
+        not isinstance(name, str)
+        or not name.isidentifier()
+        or not name.isascii()
+        or keyword.iskeyword(name)
+    ):
+        raise UsageError(f"{name!r} is not a valid Python module name")
+    return name
+
+
+# ---------------------------------------------------------------------------------------------
+# Numbers written exactly
+# ---------------------------------------------------------------------------------------------
+def f32_bits(value: float) -> int:
+    """The IEEE-754 binary32 bit pattern of a float32 value."""
+    return int(np.array([value], dtype=np.float32).view(np.uint32)[0])
+
+
+def c_float(value: float) -> str:
+    """A C99 hexadecimal floating constant with suffix ``f``, exactly the float32 value."""
+    v = float(np.float32(value))
+    if not math.isfinite(v):
+        raise UsageError(f"cannot write the non-finite value {v} as a C constant")
+    text = v.hex()  # e.g. '0x1.4000000000000p+4', '-0x0.0p+0'
+    sign = "-" if text.startswith("-") else ""
+    text = text.lstrip("-")
+    mantissa, exponent = text[2:].split("p")
+    if "." in mantissa:
+        whole, frac = mantissa.split(".")
+        frac = frac.rstrip("0")
+        mantissa = f"{whole}.{frac}" if frac else whole
+    return f"{sign}0x{mantissa}p{exponent}f"
+
+
+def py_float(value: float) -> str:
+    """Python's shortest repr of a float (round-trips to the same binary64 value)."""
+    v = float(value)
+    if not math.isfinite(v):
+        raise UsageError(f"cannot embed the non-finite value {v}")
+    return repr(v)
+
+
+def yaml_float(value: float) -> str:
+    """A YAML float that YAML 1.1 parsers (PyYAML, rosparam) and ROS 2 read as the same double.
+
+    PyYAML needs a dot in the mantissa (``1.0e-05``, not ``1e-05``, which it reads as a string).
+    """
+    text = py_float(value)
+    if "e" in text:
+        mantissa, exponent = text.split("e")
+        if "." not in mantissa:
+            mantissa += ".0"
+        text = f"{mantissa}e{exponent}"
+    elif "." not in text:
+        text += ".0"
+    return text
+
+
+def wrap(items: Iterable[str], *, indent: str, width: int = 96, sep: str = ", ") -> str:
+    """Items joined with ``sep`` into lines of at most ``width`` characters, each indented; every
+    line but the last ends with the separator (stripped of its trailing space)."""
+    lines: list[str] = []
+    line = ""
+    for item in items:
+        candidate = f"{line}{sep}{item}" if line else item
+        if line and len(indent) + len(candidate) + len(sep.rstrip()) > width:
+            lines.append(indent + line + sep.rstrip())
+            line = item
+        else:
+            line = candidate
+    if line:
+        lines.append(indent + line)
+    return "\n".join(lines)
+
+
+# ---------------------------------------------------------------------------------------------
+# The output tree
+# ---------------------------------------------------------------------------------------------
+@dataclass
+class Bundle:
+    """The files of one export, before they are written.
+
+    Attributes
+    ----------
+    files : dict
+        Relative path (POSIX) -> (content, executable).
+    summary : str
+        What was exported, for the command's output.
+    """
+
+    files: dict[str, tuple[bytes, bool]] = field(default_factory=dict)
+    summary: str = ""
+
+    def add(self, relpath: str, content: str | bytes, *, executable: bool = False) -> None:
+        """Add a file (text is written as UTF-8 with ``\\n`` line ends)."""
+        if relpath in self.files:
+            raise RuntimeError(f"{relpath} added twice")
+        data = content.encode("utf-8") if isinstance(content, str) else bytes(content)
+        self.files[relpath] = (data, executable)
+
+
+def check_output(out: Path, force: bool) -> None:
+    """Refuse, before anything is generated, an output that is a file or a non-empty folder."""
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"{out}: exists and is not a directory")
+    if out.is_dir() and any(out.iterdir()) and not force:
+        raise UsageError(f"{out}: exists and is not empty (use --force to replace it)")
+
+
+def write_bundle(bundle: Bundle, out: str | os.PathLike[str], *, force: bool) -> list[Path]:
+    """Write the files atomically as the directory ``out``; returns the paths written.
+
+    Modes are set explicitly (0755 folders and executables, 0644 files) and the files are
+    written in sorted order, so the tree does not depend on the umask.
+    """
+    out = Path(out)
+    check_output(out, force)
+    written: list[Path] = []
+    try:
+        with atomic_directory(out, force=force) as tmp:
+            os.chmod(tmp, 0o755)
+            for relpath in sorted(bundle.files):
+                data, executable = bundle.files[relpath]
+                target = tmp / relpath
+                for parent in reversed(target.relative_to(tmp).parents):
+                    folder = tmp / parent
+                    if not folder.exists():
+                        folder.mkdir()
+                        os.chmod(folder, 0o755)
+                target.write_bytes(data)
+                os.chmod(target, 0o755 if executable else 0o644)
+                written.append(out / relpath)
+    except FileExistsError as err:
+        raise UsageError(str(err)) from None
+    return written
+
+
+def float32_tuple(values: np.ndarray) -> tuple[float, ...]:
+    """Float32 samples as Python floats (exact binary64 images)."""
+    return tuple(float(v) for v in np.asarray(values, dtype=np.float32))
+
+
+def bits_hex(value: float) -> str:
+    """The binary32 bit pattern as 8 hexadecimal digits."""
+    return f"{f32_bits(value):08x}"
+
+
+def f32_from_bits(bits: int) -> float:
+    """The float32 value of a bit pattern, as a Python float."""
+    return struct.unpack("<f", struct.pack("<I", bits))[0]
+
+
+# ---------------------------------------------------------------------------------------------
+# ROS packages (ROS 1 and ROS 2)
+# ---------------------------------------------------------------------------------------------
+ROS_OPTIONS: dict[str, str] = {
+    "counts_per_rev": "encoder counts per revolution of the joint, JointState rad -> counts "
+    "(required unless the table carries it) [counts/rev]",
+    "joint_name": "joint to control in sensor_msgs/JointState (default: the first joint)",
+    "maintainer": "package.xml maintainer name",
+    "maintainer_email": "package.xml maintainer e-mail",
+    "license": "package.xml license (default BSD-3-Clause)",
+}
+"""Options of the ROS targets: option name -> description."""
+
+_EMAIL = re.compile(r"[^@\s<>\"']+@[^@\s<>\"']+\.[^@\s<>\"']+")
+
+
+@dataclass(frozen=True)
+class RosOptions:
+    """The checked options of a ROS export.
+
+    Parameters
+    ----------
+    package : str
+        Package name (REP 144).
+    counts_per_rev : int
+        Encoder counts per revolution [counts/rev].
+    joint_name : str
+        Joint to control; empty for the first joint of each message.
+    maintainer, maintainer_email, license : str
+        package.xml fields.
+    version : str
+        package.xml version (the toolkit's, when it is X.Y.Z).
+    """
+
+    package: str
+    counts_per_rev: int
+    joint_name: str
+    maintainer: str
+    maintainer_email: str
+    license: str
+    version: str
+
+
+def ros_options(
+    table: ControllerTable,
+    *,
+    name: str | None,
+    default_name: str,
+    counts_per_rev: int | None = None,
+    joint_name: str | None = None,
+    maintainer: str | None = None,
+    maintainer_email: str | None = None,
+    license: str | None = None,
+) -> RosOptions:
+    """Check the options of a ROS export; UsageError with a clear message otherwise."""
+    package = check_ros_package_name(default_name if name is None else name)
+    if counts_per_rev is None:
+        counts_per_rev = table.provenance.get("options", {}).get("counts_per_rev")
+    if counts_per_rev is None:
+        raise UsageError(
+            "the ROS targets need counts_per_rev (--counts-per-rev), the encoder counts per "
+            "revolution that convert JointState positions [rad] to counts"
+        )
+    if (
+        isinstance(counts_per_rev, bool)
+        or not isinstance(counts_per_rev, int | np.integer)
+        or not 0 < int(counts_per_rev) < 2**63
+    ):
+        raise UsageError(f"counts_per_rev must be a positive integer, got {counts_per_rev!r}")
+    joint = "" if joint_name is None else str(joint_name)
+    if not joint.isprintable() or joint != joint.strip():
+        raise UsageError(f"joint_name {joint_name!r} must be printable, without outer spaces")
+    who = "Pulse controller maintainer" if maintainer is None else str(maintainer)
+    if not who.strip() or not who.isprintable():
+        raise UsageError(f"maintainer {maintainer!r} must be a printable, non-empty name")
+    email = "maintainer@example.com" if maintainer_email is None else str(maintainer_email)
+    if not _EMAIL.fullmatch(email):
+        raise UsageError(f"maintainer_email {maintainer_email!r} is not an e-mail address")
+    lic = "BSD-3-Clause" if license is None else str(license)
+    if not lic.strip() or not lic.isprintable():
+        raise UsageError(f"license {license!r} must be a printable, non-empty name")
+    version = toolkit.__version__
+    if not re.fullmatch(r"\d+\.\d+\.\d+", version):
+        version = "0.0.0"
+    return RosOptions(package, int(counts_per_rev), joint, who, email, lic, version)
+
+
+def xml_text(text: str) -> str:
+    """Text escaped for XML character data and attribute values."""
+    return (
+        text.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;").replace('"', "&quot;")
+    )
+
+
+def yaml_string(text: str) -> str:
+    """A YAML double-quoted scalar (a JSON string is one)."""
+    return json.dumps(text, ensure_ascii=True)
