@@ -36,12 +36,14 @@ demo: $(VENV)/.installed
 	$(TK) export $(OUT)/certified.json --target python --out $(OUT)/export/python --force
 	$(TK) export $(OUT)/certified.json --target ros1 --counts-per-rev 1024000 --out $(OUT)/export/ros1 --force
 	$(TK) export $(OUT)/certified.json --target ros2 --counts-per-rev 1024000 --out $(OUT)/export/ros2 --force
+	$(TK) verify $(OUT)/certified.json --rig paper --runtime python,c,ros1 --episodes 1000 --seed 1 --export $(OUT)/export/python --export $(OUT)/export/c --export $(OUT)/export/ros1 --report $(OUT)/report --force
 	@echo
 	@echo "demo outputs in $(OUT)/:"
 	@echo "  response.parquet   statistics per pulse shape (summary: $(OUT)/ingest.txt)"
 	@echo "  controller.json    the minimal node set and its certificate (margin curve: $(OUT)/margin.png)"
 	@echo "  certified.json     the table with its out-of-sample certificate"
 	@echo "  export/            the C, Python, ROS 1 and ROS 2 runtimes of certified.json"
+	@echo "  report/index.html  closed-loop verification of every runtime against the guarantee"
 
 test: $(VENV)/.installed-test
 	$(BIN)/ruff check .

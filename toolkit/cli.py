@@ -388,6 +388,57 @@ def export(
     typer.echo(result.summary)
 
 
+@app.command()
+@handles_errors
+def verify(
+    controller: Annotated[Path, typer.Argument(help="The (certified) controller table.")],
+    rig: Annotated[str, typer.Option(help="Rig preset name or TOML path.")] = "paper",
+    runtime: Annotated[
+        str, typer.Option(help="Runtimes, comma-separated: reference, python, c, ros1.")
+    ] = "python",
+    episodes: Annotated[int, typer.Option(help="Closed-loop episodes per runtime.")] = 1000,
+    seed: Annotated[int, typer.Option(help="Seed of starts, targets and rig draws.")] = 1,
+    targets: Annotated[int, typer.Option(help="Targets within +-this many counts.")] = 100,
+    min_success: Annotated[
+        float, typer.Option(help="Exit 1 when the success rate is below this.")
+    ] = 0.99,
+    perturb: Annotated[
+        float, typer.Option(help="Draw rigs with friction and inertia within +-this fraction.")
+    ] = 0.0,
+    export: Annotated[
+        list[Path] | None,
+        typer.Option("--export", help="Export folder(s) to verify (default: export afresh)."),
+    ] = None,
+    pid: Annotated[bool, typer.Option(help="Run the conventional PID baseline beside it.")] = True,
+    report: Annotated[
+        Path | None, typer.Option(help="Write the HTML report (figures, JSON) to this folder.")
+    ] = None,
+    force: Annotated[bool, typer.Option(help="Replace a non-empty report folder.")] = False,
+) -> None:
+    """Closed-loop Monte Carlo of every runtime on the bundled rig, against the guarantee."""
+    from toolkit.verify import verify as run
+
+    with _progress("verifying") as progress:
+        result = run(
+            controller,
+            rig=rig,
+            runtimes=runtime,
+            episodes=episodes,
+            seed=seed,
+            targets=targets,
+            min_success=min_success,
+            perturb=perturb,
+            exports=export or None,
+            progress=progress,
+            pid=pid,
+        )
+    typer.echo(result.summary())
+    if report is not None:
+        typer.echo(f"report: {result.write_report(report, force=force)}")
+    if not result.passed:
+        raise typer.Exit(1)
+
+
 def main() -> None:
     """Console-script entry point."""
     app(prog_name="toolkit")

@@ -55,7 +55,6 @@ import pyarrow.parquet as pq
 import toolkit
 from toolkit.controller import SCHEMA_VERSION, ControllerTable, TableDocument, float32_list
 from toolkit.errors import DataError, InfeasibleDesign, UsageError
-from toolkit.io import atomic_path
 from toolkit.schemas import RESPONSE_COLUMNS, conform
 
 STATISTICS = ("inflated", "raw", "fitted")
@@ -1760,37 +1759,15 @@ class Design(TableDocument):
         -------
         matplotlib Axes
         """
-        if ax is None:
-            from matplotlib.backends.backend_agg import FigureCanvasAgg
-            from matplotlib.figure import Figure
+        from toolkit.plots import margin_curve
 
-            fig = Figure(figsize=(7.0, 3.6), layout="constrained")
-            FigureCanvasAgg(fig)
-            ax = fig.add_subplot(1, 1, 1)
-        c = self.certificate
-        d = c["displacement"].to_numpy()
-        lhs = c["lhs"].to_numpy(dtype=np.float64)
-        for side in (d < 0, d > 0):
-            ax.plot(d[side], lhs[side], color="C0", lw=1.2)
-        ax.axhline(self.alpha, color="C3", ls="--", lw=1.0, label=f"α = {self.alpha:g}")
-        ax.axvspan(-self.deadzone - 0.5, self.deadzone + 0.5, color="0.9", label="deadzone")
-        nd = self.nodes["displacement"].to_numpy()
-        on = (np.abs(nd) <= self.range) & (np.abs(nd) > self.deadzone)
-        ax.plot(nd[on], lhs[nd[on] + self.range], "o", color="C1", ms=4, label="nodes")
-        inside = np.abs(nd) <= self.deadzone
-        ax.plot(nd[inside], np.zeros(int(inside.sum())), "o", mfc="none", color="C1", ms=4)
-        ax.set_xlabel("desired displacement d [counts]")
-        ax.set_ylabel("left-hand side of (10)")
-        ax.set_xlim(-self.range - 1, self.range + 1)
-        ax.set_ylim(0, max(1.0, self.alpha * 1.2))
-        ax.legend(loc="upper right", fontsize=8)
-        return ax
+        return margin_curve(self.table, ax)
 
     def save_plot(self, path: str | os.PathLike[str]) -> None:
         """Write the margin curve as PNG, atomically and without a timestamp."""
-        ax = self.plot()
-        with atomic_path(path) as tmp:
-            ax.figure.savefig(tmp, format="png", dpi=120, metadata={"Software": None})
+        from toolkit.plots import save_png
+
+        save_png(self.plot(), path, dpi=120)
 
     def __repr__(self) -> str:
         return f"Design({self.summary()})"

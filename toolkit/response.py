@@ -32,7 +32,6 @@ import itertools
 import json
 import math
 import os
-import sys
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -1351,20 +1350,16 @@ class Response:
         durations : sequence of float, optional
             Durations to draw [s]; all rectangular durations by default.
         ax : matplotlib.axes.Axes, optional
-            Where to draw; a new figure otherwise (the Agg backend when none is set).
+            Where to draw; a new Agg figure otherwise (never through pyplot).
 
         Returns
         -------
         matplotlib.axes.Axes
         """
         if ax is None:
-            import matplotlib
+            from toolkit.plots import new_figure
 
-            if os.environ.get("MPLBACKEND") is None and "matplotlib.pyplot" not in sys.modules:
-                matplotlib.use("Agg")
-            import matplotlib.pyplot as plt
-
-            _, ax = plt.subplots(figsize=(7.0, 4.5))
+            ax = new_figure(7.0, 4.5).add_subplot(1, 1, 1)
         t = self.table[self.table["kind"] == "rectangular"]
         available = sorted(t["duration"].unique())
         chosen = available if durations is None else [float(d) for d in durations]

@@ -1,0 +1,316 @@
+"""Tests of toolkit.verify: closed-loop Monte Carlo of every runtime on the bundled rig."""
+
+from __future__ import annotations
+
+import copy
+import functools
+import json
+import re
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from toolkit.certify import certify
+from toolkit.controller import ControllerTable
+from toolkit.design import design
+from toolkit.errors import DataError, UsageError
+from toolkit.export import export
+from toolkit.ingest import ingest
+from toolkit.plan import plan_validation
+from toolkit.sim import load_rig, read_plan, simulate_campaign
+from toolkit.verify import (
+    RUNTIMES,
+    Verification,
+    episode_figures,
+    export_kind,
+    parse_runtimes,
+    static_errors,
+    verify,
+)
+
+SAMPLE = Path(__file__).resolve().parent.parent / "sample_data"
+
+
+@functools.lru_cache(maxsize=1)
+def designed_table() -> ControllerTable:
+    """The design from the sample data (alpha 0.5, range 128), as ``make demo`` makes it."""
+    response = ingest([SAMPLE / "paper_campaign.parquet", SAMPLE / "fine_campaign.parquet"])
+    return design(response.to_arrow(), alpha=0.5, range=128).table
+
+
+@functools.lru_cache(maxsize=1)
+def certified_table() -> ControllerTable:
+    """The design certified on a fresh simulated validation log of its emitted pulses."""
+    table = designed_table()
+    with tempfile.TemporaryDirectory() as tmp:
+        plan_file = Path(tmp) / "plan.parquet"
+        plan_validation(table, repeats=20).write(plan_file)
+        log = simulate_campaign(load_rig("paper"), read_plan(plan_file), reps=20, seed=7)
+    return certify(table, log).table
+
+
+@functools.lru_cache(maxsize=1)
+def paper_verification() -> Verification:
+    """Every runtime and the PID on the paper rig: 200 episodes, seed 1."""
+    return verify(
+        certified_table(), rig="paper", runtimes="reference,python,c,ros1", episodes=200, seed=1
+    )
+
+
+def test_certified_design_passes_on_every_runtime() -> None:
+    v = paper_verification()
+    table = certified_table()
+    assert list(v.runs) == ["reference", "python", "c", "ros1"]
+    for run in v.runs.values():
+        f = run.figures
+        assert f["episodes"] == 200
+        assert f["success_rate"] >= 0.99
+        assert f["pulses"]["max"] <= table.max_pulses
+        assert f["corollary_exceeded"] == 0
+        assert f["final_error"]["max"] <= table.deadzone
+        assert f["contraction"]["cycles"] > 150
+        assert f["contraction"]["fraction"] >= 0.95
+        assert f["time_to_position"]["max"] == pytest.approx(
+            f["pulses"]["max"] * table.pulse_period
+        )
+    # Identical pulse sequences on the same seeds, and bit-identical pulses on every error.
+    assert v.agreed
+    for run in v.runs.values():
+        assert run.differing_episodes == 0
+        assert run.static_mismatch_count == 0
+        assert run.static_checked == len(static_errors(table))
+    first = v.runs["reference"]
+    for run in v.runs.values():
+        assert run.errors == first.errors
+    assert v.passed
+
+
+def test_pid_stalls_at_least_five_times_further_than_the_pulses() -> None:
+    v = paper_verification()
+    assert v.pid is not None
+    pulse_errors = np.abs(v.runs["c"].final_errors)
+    pid_errors = np.abs(v.pid.final_errors)
+    assert pid_errors.mean() >= 5 * max(pulse_errors.mean(), 1.0)
+    assert np.percentile(pid_errors, 95) >= 5 * max(np.percentile(pulse_errors, 95), 1.0)
+    # "tens of counts short", as the paper's ±30 counts
+    assert 10 <= pid_errors.max() <= 40
+    assert v.pid_ratio["mean"] >= 5 and v.pid_ratio["p95"] >= 5
+    frame = v.to_frame()
+    assert list(frame["runtime"]) == ["reference", "python", "c", "ros1", "pid"]
+    pid_row = frame.set_index("runtime").loc["pid"]
+    assert pid_row["final_mean"] == pytest.approx(pid_errors.mean())
+
+
+def test_episodes_are_the_same_for_every_runtime_and_the_pid() -> None:
+    v = paper_verification()
+    offsets = v.targets - v.starts
+    assert np.abs(offsets).max() <= 100
+    assert len(np.unique(v.starts)) > 190  # random over a revolution
+    for run in v.runs.values():
+        assert [e[0] for e in run.errors] == list(offsets)
+    # traced episodes: closest to the paper's Fig. 8 (+8) and Fig. 9 (-30) displacements
+    assert [t.target - t.start for t in v.traces] == [
+        int(offsets[np.argmin(np.abs(offsets - d))]) for d in (8, -30)
+    ]
+    for t in v.traces:
+        assert t.pulse_position[0] == t.start
+        assert t.pid_position is not None and t.pid_position[0] == t.start
+        assert t.pulse_position[-1] - t.target == -v.runs["reference"].final_errors[t.episode]
+        assert t.pid_position[-1] == t.target - v.pid.final_errors[t.episode]
+
+
+def test_summary_json_and_text() -> None:
+    v = paper_verification()
+    data = json.loads(v.to_json())
+    assert data["passed"] is True and data["agreed"] is True
+    assert set(data["runtimes"]) == {"reference", "python", "c", "ros1"}
+    c = data["runtimes"]["c"]
+    assert c["export"] is None  # a temporary export: no path in the summary
+    assert sum(c["final_error"]["histogram"].values()) == 200
+    assert data["pid"]["gains"]["kp"] > 0
+    assert data["table"]["max_pulses"] == certified_table().max_pulses
+    assert "/tmp" not in v.to_json()
+    text = v.summary()
+    assert "PASSED" in text and "pid" in text
+    for name in ("reference", "python", "c", "ros1"):
+        assert re.search(rf"agreement {name}\s+0 of 200 episodes differ", text)
+
+
+def test_same_seed_same_result_other_seed_other_episodes() -> None:
+    table = certified_table()
+    a = verify(table, runtimes="reference", episodes=40, seed=3, pid=False)
+    b = verify(table, runtimes="reference", episodes=40, seed=3, pid=False)
+    c = verify(table, runtimes="reference", episodes=40, seed=4, pid=False)
+    assert a.to_json() == b.to_json()
+    assert not np.array_equal(a.starts, c.starts)
+
+
+def _edit_python_export(folder: Path) -> None:
+    """Change one torque sample of the embedded table, keeping the provenance."""
+    path = folder / "pulse_controller.py"
+    text = path.read_text(encoding="utf-8")
+    start = text.index("TORQUES = (")
+    match = re.compile(r"(-?\d+\.\d+)").search(text, start)
+    assert match is not None
+    value = float(match.group(1))
+    path.write_text(
+        text[: match.start()] + repr(value * 0.5) + text[match.end() :], encoding="utf-8"
+    )
+
+
+def test_a_runtime_that_differs_is_caught(tmp_path: Path) -> None:
+    table = certified_table()
+    export(table, target="python", out=tmp_path / "py")
+    _edit_python_export(tmp_path / "py")
+    v = verify(
+        table,
+        runtimes="reference,python",
+        exports=[tmp_path / "py"],
+        episodes=120,
+        seed=2,
+        pid=False,
+    )
+    run = v.runs["python"]
+    assert run.folder == str(tmp_path / "py")
+    assert run.static_mismatch_count > 0
+    assert run.differing_episodes > 0
+    assert v.runs["reference"].differing_episodes == 0
+    assert not v.agreed and not v.passed
+    assert "runtimes disagree" in v.summary()
+
+
+def test_export_of_another_table_is_refused(tmp_path: Path) -> None:
+    export(designed_table(), target="python", out=tmp_path / "py")
+    with pytest.raises(DataError, match="re-export") as err:
+        verify(certified_table(), runtimes="python", exports=[tmp_path / "py"], episodes=5)
+    assert str(tmp_path / "py") in str(err.value)
+    assert err.value.file == str(tmp_path / "py")
+
+
+def test_ros1_export_for_another_encoder_is_refused(tmp_path: Path) -> None:
+    export(certified_table(), target="ros1", out=tmp_path / "ros", counts_per_rev=262144)
+    with pytest.raises(DataError, match="counts_per_rev") as err:
+        verify(certified_table(), runtimes="ros1", exports=[tmp_path / "ros"], episodes=5)
+    assert err.value.column == "counts_per_rev"
+
+
+def test_given_exports_are_run_and_detected(tmp_path: Path) -> None:
+    table = certified_table()
+    export(table, target="c", out=tmp_path / "c", name="MY_TABLE")
+    export(table, target="ros1", out=tmp_path / "r", counts_per_rev=1024000, name="arm_pulses")
+    assert export_kind(tmp_path / "c") == "c"
+    assert export_kind(tmp_path / "r") == "ros1"
+    v = verify(
+        table,
+        runtimes="c,ros1",
+        exports=[tmp_path / "r", tmp_path / "c"],
+        episodes=60,
+        seed=5,
+        pid=False,
+    )
+    assert v.runs["c"].folder == str(tmp_path / "c")
+    assert "MY_TABLE" in v.runs["c"].description
+    assert v.agreed and v.passed
+    with pytest.raises(UsageError, match="not requested"):
+        verify(table, runtimes="python", exports=[tmp_path / "c"], episodes=5)
+    with pytest.raises(UsageError, match="not an export"):
+        verify(table, runtimes="python", exports=[tmp_path], episodes=5)
+
+
+def test_missing_compiler_says_how_to_install_it(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr("toolkit.verify.shutil.which", lambda name: None)
+    with pytest.raises(UsageError, match=r"gcc.*apt-get install gcc"):
+        verify(certified_table(), runtimes="python,c", episodes=5)
+
+
+def test_bad_options() -> None:
+    table = certified_table()
+    with pytest.raises(UsageError, match="unknown runtime 'rust'"):
+        verify(table, runtimes="python,rust")
+    with pytest.raises(UsageError, match="no runtime"):
+        parse_runtimes(" , ")
+    assert parse_runtimes("C, python,c") == ("c", "python")
+    assert set(RUNTIMES) == {"reference", "python", "c", "ros1"}
+    for kwargs in (
+        {"episodes": 0},
+        {"targets": -1},
+        {"min_success": 1.5},
+        {"perturb": 1.0},
+        {"seed": -1},
+        {"pid_duration": 0.0},
+        {"rigs": 0},
+    ):
+        with pytest.raises(UsageError):
+            verify(table, runtimes="reference", **kwargs)
+    with pytest.raises(UsageError, match="sampled every"):
+        verify(table, rig="benchtop", runtimes="reference", episodes=5)
+    broken = table.to_dict()
+    broken["deadzone"] = "four"
+    with pytest.raises(DataError):
+        verify(broken, runtimes="reference", episodes=5)
+
+
+def test_weak_table_fails_min_success() -> None:
+    """The same nodes at a fraction of their torque cannot move the joint: the run fails."""
+    doc = copy.deepcopy(certified_table().to_dict())
+    for node in doc["nodes"]:
+        if node["amplitude"]:
+            node["amplitude"] = float(np.float32(node["amplitude"] * 0.25))
+            node["torque"] = [node["amplitude"]] * len(node["torque"])
+    weak = ControllerTable(doc)
+    cap = weak.max_pulses + 1
+    v = verify(
+        weak, runtimes="reference", episodes=40, targets=10, pid=False, max_episode_pulses=cap
+    )
+    f = v.runs["reference"].figures
+    assert 0 < f["success"] == f["initial_inside"] < 40
+    assert f["pulses"]["max"] == 0 and f["over_max_pulses"] == 40 - f["success"]
+    assert f["success_rate"] < 0.99
+    assert f["contraction"]["fraction"] == 0.0
+    assert v.agreed and not v.passed
+    assert "success below" in v.summary()
+
+
+def test_perturbed_rigs() -> None:
+    table = certified_table()
+    v = verify(table, runtimes="reference", episodes=60, seed=1, perturb=0.1, rigs=3, pid=False)
+    assert len(v.groups) == 3
+    assert sorted(np.concatenate([g.episodes for g in v.groups]).tolist()) == list(range(60))
+    for g in v.groups:
+        assert g.rig.name.startswith("paper~0.1")
+        assert all(0.9 <= f <= 1.1 for f in g.factors.values())
+        assert any(abs(f - 1.0) > 0.01 for f in g.factors.values())
+    data = json.loads(v.to_json())
+    assert len(data["rig"]["rigs"]) == 3
+    assert data["settings"]["perturb"] == 0.1
+    nominal = verify(table, runtimes="reference", episodes=60, seed=1, pid=False)
+    assert nominal.runs["reference"].errors != v.runs["reference"].errors
+    assert np.array_equal(nominal.starts, v.starts)
+
+
+def test_episode_figures_from_error_sequences() -> None:
+    table = certified_table()  # deadzone, alpha 0.5, range 128, max_pulses
+    dz, n_o = table.deadzone, table.max_pulses
+    big = dz + 40
+    errors = [
+        (dz,),  # started inside: success with 0 pulses
+        (big, big // 4, 0),  # two contracting cycles
+        (big, big - 1, 0),  # one cycle that does not contract
+        tuple([big] * (n_o + 2) + [0]),  # reached, but after max_pulses
+        tuple([big] * 21),  # never reached
+    ]
+    f = episode_figures(errors, table, pulse_period=0.1)
+    assert f["episodes"] == 5 and f["initial_inside"] == 1
+    assert f["success"] == 3
+    assert f["success_rate"] == pytest.approx(0.6)
+    assert f["reached_rate"] == pytest.approx(0.8)
+    assert f["over_max_pulses"] == 2
+    assert f["pulses"]["max"] == n_o + 2
+    assert f["time_to_position"]["max"] == pytest.approx((n_o + 2) * 0.1)
+    # cycles from outside the deadzone: 2 + 2 + (n_o + 2) + 20; contracting: 2 + 1 + 1
+    assert f["contraction"]["cycles"] == 2 + 2 + n_o + 2 + 20
+    assert f["contraction"]["contracting"] == 4
+    assert f["corollary_exceeded"] == 2
+    assert f["final_error"]["histogram"] == {"0": 3, str(dz): 1, str(big): 1}
