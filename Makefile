@@ -5,7 +5,7 @@ BIN    := $(VENV)/bin
 OUT    := out/demo
 TK     := $(BIN)/toolkit
 
-.PHONY: demo test lint bench sample-data clean
+.PHONY: demo test lint bench sample-data figures clean
 
 $(BIN)/python:
 	@$(PYTHON) -c 'import ensurepip, venv' 2>/dev/null || { \
@@ -61,6 +61,10 @@ bench: $(VENV)/.installed-test
 sample-data: $(VENV)/.installed
 	$(TK) simulate --rig paper --grid paper --reps 10 --seed 1 --trajectories --out sample_data/paper_campaign.parquet
 	$(TK) simulate --rig paper --grid fine --reps 10 --seed 2 --trajectories --out sample_data/fine_campaign.parquet
+
+# The README's figures, from the sample campaigns through the notebook's library calls.
+figures: $(VENV)/.installed
+	$(BIN)/python docs/figures/make_figures.py
 
 clean:
 	rm -rf $(VENV) out .pytest_cache .ruff_cache
