@@ -314,7 +314,7 @@ def run_pid(
         command = new
         for i, row in rows.items():
             torque_trace[i][k] = command[row]
-        theta, v, z, u = plant._integrate_sample(theta, v, z, u, scale, command)
+        theta, v, z, u = plant.integrate_sample(theta, v, z, u, scale, command)
         after = encoder_reading(rig, theta)
         for i, row in rows.items():
             position_trace[i][k + 1] = after[row]

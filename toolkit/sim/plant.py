@@ -308,7 +308,7 @@ class Plant:
             if active.size == 0:
                 break
             r = commands[active, k] if k < m else np.zeros(active.size)
-            theta, v, z, u = self._integrate_sample(theta, v, z, u, scale, r)
+            theta, v, z, u = self.integrate_sample(theta, v, z, u, scale, r)
             t_end = (k + 1) * rig.sample_period
             if position is not None and k + 1 <= record_samples:
                 position[active, k + 1] = encoder_reading(rig, theta)
@@ -392,7 +392,7 @@ class Plant:
             [v, (u - friction) / rig.inertia, dz, (r - u) / rig.amplifier_time_constant]
         )
 
-    def _integrate_sample(
+    def integrate_sample(
         self,
         theta: np.ndarray,
         v: np.ndarray,
@@ -402,6 +402,24 @@ class Plant:
         r: np.ndarray,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Integrate one sample period with the command ``r`` held [N·m].
+
+        The per-sample step of the plant, public for controllers that close a loop at the sample
+        period (the PID baseline of ``toolkit.pid``); :meth:`run_pulses` is built on it.
+
+        Parameters
+        ----------
+        theta, v, z, u : ndarray
+            Joint angle [rad], velocity [rad/s], bristle deflection [rad] and amplifier output
+            [N·m] of each experiment at the start of the sample.
+        scale : ndarray
+            Per-experiment friction drift factor [-].
+        r : ndarray
+            Commanded torque held over the sample [N·m].
+
+        Returns
+        -------
+        tuple of ndarray
+            theta, v, z, u at the end of the sample.
 
         Written for speed: in-place numpy operations, direction-dependent levels selected by
         arithmetic on the sign of v, and the surface looked up in a table padded so that no
