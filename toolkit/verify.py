@@ -50,6 +50,7 @@ from toolkit.controller import INT32_MAX, INT32_MIN, ControllerTable, as_control
 from toolkit.design import max_pulses as corollary_pulses
 from toolkit.errors import DataError, UsageError
 from toolkit.sim import ClosedLoopResult, Rig, load_rig, run_episodes
+from toolkit.sim.rig import PERTURBED
 
 RUNTIMES = ("reference", "python", "c", "ros1")
 """The runtimes ``verify`` can run, by name."""
@@ -1287,15 +1288,7 @@ def _rig_groups(rig: Rig, episodes: int, perturb: float, rigs: int, seed: int) -
     if perturb == 0.0:
         return [RigGroup(rig=rig, episodes=np.arange(episodes), seed=int(seed))]
     groups = []
-    names = (
-        "inertia",
-        "static_friction_positive",
-        "coulomb_friction_positive",
-        "viscous_friction_positive",
-        "static_friction_negative",
-        "coulomb_friction_negative",
-        "viscous_friction_negative",
-    )
+    names = PERTURBED
     for k, part in enumerate(np.array_split(np.arange(episodes), min(rigs, episodes))):
         draw = int(np.random.default_rng([int(seed), 0x9E7, k]).integers(0, 2**31 - 1))
         other = rig.with_perturbation(perturb, draw)

@@ -77,6 +77,18 @@ def _unit_ok(given: str, canonical: str) -> bool:
     return compact in _UNIT_ALIASES[canonical]
 
 
+PERTURBED = (
+    "inertia",
+    "static_friction_positive",
+    "coulomb_friction_positive",
+    "viscous_friction_positive",
+    "static_friction_negative",
+    "coulomb_friction_negative",
+    "viscous_friction_negative",
+)
+"""The parameters :meth:`Rig.with_perturbation` draws anew: inertia and every friction level."""
+
+
 @dataclass(frozen=True)
 class Rig:
     """The physical parameters of the bundled rig: one rotary joint with stick-slip friction.
@@ -205,15 +217,7 @@ class Rig:
         if not (0.0 <= fraction < 1.0) or not math.isfinite(fraction):
             raise UsageError(f"perturbation fraction must be in [0, 1), got {fraction}")
         rng = np.random.default_rng([int(seed), 0x5EED])
-        names = (
-            "inertia",
-            "static_friction_positive",
-            "coulomb_friction_positive",
-            "viscous_friction_positive",
-            "static_friction_negative",
-            "coulomb_friction_negative",
-            "viscous_friction_negative",
-        )
+        names = PERTURBED
         factors = rng.uniform(1.0 - fraction, 1.0 + fraction, size=len(names))
         changes: dict[str, Any] = {
             n: getattr(self, n) * float(f) for n, f in zip(names, factors, strict=True)
