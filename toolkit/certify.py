@@ -14,8 +14,6 @@ cover the breaks (and ``max_pulses`` recomputed, Corollary 2.1), or, when that w
 
 from __future__ import annotations
 
-import hashlib
-import io as _io
 import math
 import os
 from dataclasses import dataclass
@@ -25,11 +23,11 @@ from typing import Any
 import numpy as np
 import pandas as pd
 import pyarrow as pa
-import pyarrow.parquet as pq
 
 from toolkit.controller import ControllerTable, TableDocument, as_controller
 from toolkit.design import BLEND_TOLERANCE, _ipc_sha256, lhs_bounds, load_response, max_pulses
 from toolkit.errors import DataError, InfeasibleDesign, UsageError
+from toolkit.io import read_parquet_hashed
 from toolkit.schemas import EXPERIMENTS_COLUMNS, conform
 
 CERTIFY_STATISTICS = ("raw", "inflated")
@@ -146,14 +144,7 @@ def _load_validation(log: Any, period: float, statistics: str) -> tuple[_Shapes,
     """A validation log (experiments) or its ingested response table, and its SHA-256."""
     if isinstance(log, str | os.PathLike):
         path = Path(log)
-        if not path.is_file():
-            raise UsageError(f"{path}: no such file")
-        raw = path.read_bytes()
-        try:
-            table = pq.read_table(_io.BytesIO(raw))
-        except (pa.ArrowInvalid, OSError) as err:
-            raise DataError(f"not a Parquet file ({err})", file=str(path)) from None
-        sha = hashlib.sha256(raw).hexdigest()
+        table, sha = read_parquet_hashed(path)
         file = str(path)
     elif isinstance(log, pd.DataFrame):
         table = pa.Table.from_pandas(log, preserve_index=False)

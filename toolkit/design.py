@@ -37,7 +37,6 @@ the stability margin by eye (Fig. 7b). Here the node set is computed, and proved
 from __future__ import annotations
 
 import hashlib
-import io as _io
 import json
 import math
 import os
@@ -50,11 +49,11 @@ from typing import Any
 import numpy as np
 import pandas as pd
 import pyarrow as pa
-import pyarrow.parquet as pq
 
 import toolkit
 from toolkit.controller import SCHEMA_VERSION, ControllerTable, TableDocument, float32_list
 from toolkit.errors import DataError, InfeasibleDesign, UsageError
+from toolkit.io import read_parquet_hashed
 from toolkit.schemas import RESPONSE_COLUMNS, conform
 
 STATISTICS = ("inflated", "raw", "fitted")
@@ -282,16 +281,9 @@ def load_response(response: Any) -> ResponseData:
         return response
     if isinstance(response, str | os.PathLike):
         path = Path(response)
-        if not path.is_file():
-            raise UsageError(f"{path}: no such file")
-        raw = path.read_bytes()
-        try:
-            table = pq.read_table(_io.BytesIO(raw))
-        except (pa.ArrowInvalid, OSError) as err:
-            raise DataError(f"not a Parquet file ({err})", file=str(path)) from None
+        table, sha = read_parquet_hashed(path)
         meta = _metadata(table.schema)
         table = conform(table, RESPONSE_COLUMNS, str(path))
-        sha = hashlib.sha256(raw).hexdigest()
         source: str | None = path.name
         file = str(path)
     else:

@@ -6,6 +6,8 @@ complete, so a failed run leaves nothing half-written.
 
 from __future__ import annotations
 
+import hashlib
+import io
 import json
 import os
 import shutil
@@ -82,3 +84,26 @@ def write_json(data: Any, path: str | os.PathLike[str]) -> None:
     """Write :func:`json_text` of ``data`` atomically."""
     with atomic_path(path) as tmp:
         tmp.write_text(json_text(data), encoding="utf-8")
+
+
+def read_parquet_hashed(path: str | os.PathLike[str]) -> tuple[pa.Table, str]:
+    """A Parquet file and the SHA-256 of its bytes (the provenance of what was read).
+
+    Raises
+    ------
+    UsageError
+        The file does not exist.
+    DataError
+        It is not Parquet.
+    """
+    from toolkit.errors import DataError, UsageError
+
+    path = Path(path)
+    if not path.is_file():
+        raise UsageError(f"{path}: no such file")
+    raw = path.read_bytes()
+    try:
+        table = pq.read_table(io.BytesIO(raw))
+    except (pa.ArrowInvalid, OSError) as err:
+        raise DataError(f"not a Parquet file ({err})", file=str(path)) from None
+    return table, hashlib.sha256(raw).hexdigest()
