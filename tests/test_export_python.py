@@ -253,3 +253,23 @@ def test_none_options_are_ignored_and_yaml_floats_have_a_dot() -> None:
         text = yaml_float(v)
         assert isinstance(yaml.safe_load(text), float) and yaml.safe_load(text) == v, text
     assert struct.pack("<d", yaml.safe_load(yaml_float(-0.0))) == struct.pack("<d", -0.0)
+
+
+def test_export_result_frame_and_pulse_map(tmp_path: Path) -> None:
+    table = toy_table()
+    result = export(table, target="python", out=tmp_path / "py")
+    frame = result.to_frame()
+    assert frame["path"].tolist() == sorted(frame["path"])
+    assert "pulse_controller.py" in set(frame["path"])
+    module = tmp_path / "py" / "pulse_controller.py"
+    row = frame.set_index("path").loc["pulse_controller.py"]
+    assert row["bytes"] == module.stat().st_size
+    assert row["sha256"] == hashlib.sha256(module.read_bytes()).hexdigest()
+    ax = result.plot()
+    image = ax.images[0].get_array()
+    errors = np.arange(-table.range - 10, table.range + 11)
+    for e in (0, table.deadzone + 1, -table.range):
+        samples = pulse(table, int(e))
+        column = np.asarray(image[:, int(np.flatnonzero(errors == e)[0])])
+        assert np.array_equal(column[: samples.size], samples)
+        assert not column[samples.size :].any()

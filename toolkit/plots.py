@@ -302,6 +302,55 @@ def margin_curve(table: ControllerTable, ax: Axes | None = None) -> Axes:
     return ax
 
 
+def pulse_map(table: ControllerTable, ax: Axes | None = None, *, margin: int = 10) -> Axes:
+    """The controller's pulses as an image: torque [N·m] against the error and the sample.
+
+    Every column is the pulse the reference runtime emits for one integer error (eq. 13: the
+    blend of the two bracketing nodes' samples, zero inside the deadzone), from −(range + margin)
+    to range + margin counts; rows are the samples, one per sample period.
+
+    Parameters
+    ----------
+    table : ControllerTable
+        The controller table.
+    ax : matplotlib Axes, optional
+        Where to draw.
+    margin : int
+        Errors beyond the range shown on each side [counts].
+
+    Returns
+    -------
+    matplotlib Axes
+    """
+    from toolkit.controller import pulse
+
+    ax = _axes(ax)
+    errors = np.arange(-table.range - margin, table.range + margin + 1)
+    image = np.zeros((table.capacity, errors.size))
+    for k, e in enumerate(errors):
+        samples = pulse(table, int(e))
+        image[: samples.size, k] = samples
+    limit = float(np.max(np.abs(image))) or 1.0
+    ms = table.sample_period * 1e3
+    mesh = ax.imshow(
+        image,
+        aspect="auto",
+        origin="lower",
+        cmap="RdBu_r",
+        vmin=-limit,
+        vmax=limit,
+        extent=(errors[0] - 0.5, errors[-1] + 0.5, 0, table.capacity * ms),
+        interpolation="nearest",
+    )
+    ax.figure.colorbar(mesh, ax=ax, label="torque [N·m]")
+    for n in table.to_dict()["nodes"]:
+        ax.axvline(n["displacement"], color="0.3", lw=0.6, ls=":")
+    ax.set_xlabel("error = desired − measured [counts] (dotted: nodes)")
+    ax.set_ylabel("time in the pulse [ms]")
+    ax.set_title(f"pulses of the controller (deadzone ±{table.deadzone} counts)")
+    return ax
+
+
 def plot(verification: Verification, kind: str, ax: Axes | None = None) -> Any:
     """One figure of a verification by name (see :data:`KINDS`).
 

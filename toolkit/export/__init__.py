@@ -9,16 +9,22 @@ re-export is byte-identical) and carries the table's provenance (its sha256, the
 
 from __future__ import annotations
 
+import hashlib
 import os
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+import pandas as pd
 
 from toolkit.controller import ControllerTable, as_controller
 from toolkit.errors import UsageError
 from toolkit.export import c, python, ros1, ros2
 from toolkit.export.common import Bundle, check_output, write_bundle
+
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
 
 __all__ = ["TARGETS", "ExportResult", "Target", "export"]
 
@@ -101,6 +107,32 @@ class ExportResult:
     out: Path
     files: tuple[Path, ...]
     summary: str
+    table: ControllerTable | None = None
+
+    def to_frame(self) -> pd.DataFrame:
+        """The files written: relative ``path``, ``bytes`` and ``sha256``, sorted by path."""
+        rows = []
+        for f in self.files:
+            data = Path(f).read_bytes()
+            rows.append(
+                {
+                    "path": Path(f).relative_to(self.out).as_posix(),
+                    "bytes": len(data),
+                    "sha256": hashlib.sha256(data).hexdigest(),
+                }
+            )
+        return pd.DataFrame(rows, columns=["path", "bytes", "sha256"])
+
+    def plot(self, ax: Axes | None = None) -> Axes:
+        """The pulses the exported runtime emits, torque against error and sample (eq. 13).
+
+        See :func:`toolkit.plots.pulse_map`; the runtime's test vectors hold the same values.
+        """
+        from toolkit.plots import pulse_map
+
+        if self.table is None:
+            raise UsageError("this export result carries no controller table to plot")
+        return pulse_map(self.table, ax)
 
 
 def build_bundle(
@@ -176,5 +208,9 @@ def export(
     bundle = build_bundle(controller, target=target, name=name, **options)
     files = write_bundle(bundle, out_path, force=force)
     return ExportResult(
-        target=target, out=out_path, files=tuple(files), summary=f"{bundle.summary}\n-> {out_path}"
+        target=target,
+        out=out_path,
+        files=tuple(files),
+        summary=f"{bundle.summary}\n-> {out_path}",
+        table=as_controller(controller),
     )
