@@ -56,8 +56,8 @@ class Experiments:
         All rows, in the order of the files, cast to ``toolkit.schemas.EXPERIMENTS``.
     files : list of SourceFile
         The files read, in order.
-    file_index, file_row : ndarray
-        For every row, the index of its file in ``files`` and its row within that file.
+    starts : ndarray of int64
+        The first row of each file in :attr:`table` (see :meth:`where`).
     displacement : ndarray of int64
         Steady-state displacement, final − initial position [counts] (0 where not settled).
     settling_time : ndarray of float64
@@ -68,8 +68,7 @@ class Experiments:
 
     table: pa.Table
     files: list[SourceFile]
-    file_index: np.ndarray
-    file_row: np.ndarray
+    starts: np.ndarray
     displacement: np.ndarray
     settling_time: np.ndarray
     settled: np.ndarray
@@ -77,7 +76,8 @@ class Experiments:
 
     def where(self, row: int) -> tuple[str, int]:
         """File and row within that file of a row of :attr:`table`."""
-        return self.files[int(self.file_index[row])].path, int(self.file_row[row])
+        index = int(np.searchsorted(self.starts, row, side="right")) - 1
+        return self.files[index].path, int(row - self.starts[index])
 
     def excluded(self) -> pd.DataFrame:
         """The experiments left out of the statistics, with the file, the row and the reason."""
@@ -86,8 +86,8 @@ class Experiments:
         return pd.DataFrame(
             {
                 "experiment_id": ids,
-                "file": [self.files[i].path for i in self.file_index[rows]],
-                "row": self.file_row[rows].astype(np.int64),
+                "file": [self.where(r)[0] for r in rows],
+                "row": np.array([self.where(r)[1] for r in rows], dtype=np.int64),
                 "reason": "not at rest by the end of its position record",
             }
         )
@@ -214,13 +214,11 @@ def read_experiments(
             tables.append(table)
             files.append(SourceFile(str(path), table.num_rows, digest.result()))
     table = pa.concat_tables(tables) if len(tables) > 1 else tables[0]
-    file_index = np.repeat(np.arange(len(files)), [f.rows for f in files])
-    file_row = np.concatenate([np.arange(f.rows) for f in files])
+    starts = np.cumsum([0] + [f.rows for f in files[:-1]]).astype(np.int64)
     experiments = Experiments(
         table=table,
         files=files,
-        file_index=file_index,
-        file_row=file_row,
+        starts=starts,
         displacement=np.zeros(table.num_rows, dtype=np.int64),
         settling_time=np.full(table.num_rows, np.nan),
         settled=np.ones(table.num_rows, dtype=bool),
@@ -671,13 +669,15 @@ def ingest(
     else:  # shapes whose every experiment was excluded have no statistics
         used, codes = np.unique(shapes.codes[keep], return_inverse=True)
         shape_table = shapes.table.iloc[used].reset_index(drop=True)
+    initial = exp.table.column("initial_position").to_numpy()
     samples = pd.DataFrame(
         {
-            "shape": codes.astype(np.int64),
-            "displacement": exp.displacement[keep],
-            "initial_position": exp.table.column("initial_position").to_numpy()[keep],
-            "settling_time": exp.settling_time[keep],
-        }
+            "shape": codes.astype(np.int64, copy=False),
+            "displacement": exp.displacement if keep.all() else exp.displacement[keep],
+            "initial_position": initial if keep.all() else initial[keep],
+            "settling_time": exp.settling_time if keep.all() else exp.settling_time[keep],
+        },
+        copy=False,
     )
     excluded = exp.excluded()
     metadata = {
@@ -704,4 +704,5 @@ def ingest(
         if value is not None:
             options[name] = value
     shape_table.index.name = "shape"
+    del exp, shapes, initial  # the table's other columns are not needed for the statistics
     return build_response(shape_table, samples, **options)
