@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -10,6 +12,12 @@ import pyarrow.parquet as pq
 import pytest
 
 from toolkit.schemas import EXPERIMENTS
+
+IN_CI = os.environ.get("CI", "").lower() == "true"
+#: Tests that compile C skip without gcc, except under CI=true, where .ci/run installs it.
+needs_gcc = pytest.mark.skipif(
+    shutil.which("gcc") is None and not IN_CI, reason="gcc is not installed (apt-get install gcc)"
+)
 
 
 def synthetic_experiments(

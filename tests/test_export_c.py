@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from tests.conftest import IN_CI, needs_gcc
 from tests.toy import synthetic_response
 from toolkit.controller import INT32_MAX, INT32_MIN, ControllerTable, pulse
 from toolkit.design import design
@@ -37,7 +38,6 @@ from toolkit.export.common import c_float, check_c_identifier, f32_bits, provena
 
 GCC = shutil.which("gcc")
 STRICT = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic"]
-needs_gcc = pytest.mark.skipif(GCC is None, reason="gcc is not installed")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -338,8 +338,8 @@ def test_gnu_mode_on_an_fma_target_still_matches(toy_c: Path, tmp_path: Path) ->
 
 @needs_gcc
 def test_shipped_makefile_and_cmake_build_and_test(toy_c: Path, tmp_path: Path) -> None:
-    if shutil.which("make") is None or shutil.which("cmake") is None:
-        pytest.skip("make or cmake is not installed")
+    if (shutil.which("make") is None or shutil.which("cmake") is None) and not IN_CI:
+        pytest.skip("make or cmake is not installed (apt-get install make cmake)")
     work = tmp_path / "copy"
     shutil.copytree(toy_c, work)
     run(["make", "CFLAGS=-O2 -Werror"], work)

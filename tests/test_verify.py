@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from tests.conftest import needs_gcc
 from toolkit.certify import certify
 from toolkit.controller import ControllerTable
 from toolkit.design import design
@@ -59,6 +60,7 @@ def paper_verification() -> Verification:
     )
 
 
+@needs_gcc
 def test_certified_design_passes_on_every_runtime() -> None:
     v = paper_verification()
     table = certified_table()
@@ -87,6 +89,7 @@ def test_certified_design_passes_on_every_runtime() -> None:
     assert v.passed
 
 
+@needs_gcc
 def test_pid_stalls_at_least_five_times_further_than_the_pulses() -> None:
     v = paper_verification()
     assert v.pid is not None
@@ -103,6 +106,7 @@ def test_pid_stalls_at_least_five_times_further_than_the_pulses() -> None:
     assert pid_row["final_mean"] == pytest.approx(pid_errors.mean())
 
 
+@needs_gcc
 def test_episodes_are_the_same_for_every_runtime_and_the_pid() -> None:
     v = paper_verification()
     offsets = v.targets - v.starts
@@ -121,6 +125,7 @@ def test_episodes_are_the_same_for_every_runtime_and_the_pid() -> None:
         assert t.pid_position[-1] == t.target - v.pid.final_errors[t.episode]
 
 
+@needs_gcc
 def test_summary_json_and_text() -> None:
     v = paper_verification()
     data = json.loads(v.to_json())
@@ -196,6 +201,7 @@ def test_ros1_export_for_another_encoder_is_refused(tmp_path: Path) -> None:
     assert err.value.column == "counts_per_rev"
 
 
+@needs_gcc
 def test_given_exports_are_run_and_detected(tmp_path: Path) -> None:
     table = certified_table()
     export(table, target="c", out=tmp_path / "c", name="MY_TABLE")
