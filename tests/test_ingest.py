@@ -274,3 +274,17 @@ def test_bad_input_is_one_clear_line_exit_2_and_nothing_written(tmp_path, name):
     assert expected in lines[0]
     assert not out.exists()
     assert not any(out.parent.glob("*")) if out.parent.exists() else True
+
+
+def test_duplicate_id_is_reported_before_a_later_row_error(tmp_path):
+    table = _small()
+    ids = table.column("experiment_id").to_pylist()
+    ids[7] = ids[1]
+    negative = table.column("duration").to_numpy().copy()
+    negative[3] = -0.001  # an earlier row, another error: the duplicate check still comes first
+    table = _replace(_replace(table, "experiment_id", ids), "duration", negative)
+    path = _write(table, tmp_path / "both.parquet")
+    for run in (read_experiments, lambda p: ingest(p, fit=False)):
+        with pytest.raises(DataError) as err:
+            run(path)
+        assert (err.value.column, err.value.row) == ("experiment_id", 7)

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import hashlib
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -21,7 +21,7 @@ import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
-from toolkit.errors import DataError, UsageError
+from toolkit.errors import DataError, ToolkitError, UsageError
 from toolkit.schemas import EXPERIMENTS_COLUMNS, conform
 
 if TYPE_CHECKING:
@@ -73,6 +73,7 @@ class Experiments:
     settling_time: np.ndarray
     settled: np.ndarray
     notes: list[str] = field(default_factory=list)
+    check_duplicates: Callable[[], None] = field(default=lambda: None, repr=False)
 
     def where(self, row: int) -> tuple[str, int]:
         """File and row within that file of a row of :attr:`table`."""
@@ -176,6 +177,7 @@ def read_experiments(
     mapping: Mapping[str, str] | None = None,
     settle_window: float = SETTLE_WINDOW,
     settle_band: int = 0,
+    defer_duplicates: bool = False,
 ) -> Experiments:
     """Read and validate experiment files, and compute each experiment's steady-state displacement.
 
@@ -190,6 +192,10 @@ def read_experiments(
         within ``settle_band``; experiments not at rest are excluded and reported.
     settle_band : int
         Largest spread of the final window still counted as rest [counts].
+    defer_duplicates : bool
+        Leave the check for duplicate ``experiment_id`` running on a thread; the caller must call
+        :meth:`Experiments.check_duplicates` before using the result (``ingest`` does, while it
+        computes the statistics on the other core).
 
     Returns
     -------
@@ -223,9 +229,22 @@ def read_experiments(
         settling_time=np.full(table.num_rows, np.nan),
         settled=np.ones(table.num_rows, dtype=bool),
     )
-    _check_rows(experiments)
+    pending = _check_rows(experiments)
     _steady_state(experiments, settle_window, settle_band)
+    if not defer_duplicates:
+        pending()
     return experiments
+
+
+_EXECUTOR: ThreadPoolExecutor | None = None
+
+
+def _executor() -> ThreadPoolExecutor:
+    """One worker thread for checks that overlap with the main work (numpy releases the GIL)."""
+    global _EXECUTOR
+    if _EXECUTOR is None:
+        _EXECUTOR = ThreadPoolExecutor(max_workers=1, thread_name_prefix="toolkit-ingest")
+    return _EXECUTOR
 
 
 def _fail(exp: Experiments, mask: np.ndarray, column: str, message: str) -> None:
@@ -242,23 +261,42 @@ def _null(table: pa.Table, name: str) -> np.ndarray:
     return np.asarray(col.is_null().to_numpy(zero_copy_only=False))
 
 
-def _check_rows(exp: Experiments) -> None:
-    """Row rules of the experiments contract beyond column types."""
-    t = exp.table
-    ids = t.column("experiment_id").combine_chunks()
-    dup = _first_duplicate(ids)
-    if dup is not None:
+def _check_rows(exp: Experiments) -> Callable[[], None]:
+    """Row rules of the experiments contract beyond column types.
+
+    The duplicate-id check runs on a thread meanwhile; the returned callable waits for it and
+    raises its error. It takes precedence over any other row error, as if it ran first.
+    """
+    ids = exp.table.column("experiment_id").combine_chunks()
+    future = _executor().submit(_first_duplicate, ids)
+    where = exp.where
+
+    def check_duplicates() -> None:
+        dup = future.result()
+        if dup is None:
+            return
         value = ids[dup].as_py()
-        file, row = exp.where(dup)
-        earlier = exp.where(
-            int(np.flatnonzero(pc.equal(ids, value).to_numpy(zero_copy_only=False))[0])
-        )
+        file, row = where(dup)
+        mask = pc.equal(ids, value).to_numpy(zero_copy_only=False)
+        earlier = where(int(np.flatnonzero(mask)[0]))
         raise DataError(
             f"duplicate experiment_id {value!r} (first seen in {earlier[0]} row {earlier[1]})",
             file=file,
             column="experiment_id",
             row=row,
         )
+
+    exp.check_duplicates = check_duplicates
+    try:
+        _check_other_rows(exp)
+    except DataError:
+        check_duplicates()
+        raise
+    return check_duplicates
+
+
+def _check_other_rows(exp: Experiments) -> None:
+    t = exp.table
     amp_null, dur_null = _null(t, "amplitude"), _null(t, "duration")
     torque_null, pos_null = _null(t, "torque"), _null(t, "position")
     period_null = _null(t, "sample_period")
@@ -487,9 +525,12 @@ def _factorize_keys(*columns: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         lows, spans = [0] * len(columns), [len(v) for v in values]
     else:
         values = [None] * len(columns)
-    combined = np.zeros(len(columns[0]), dtype=np.int64)
+    combined: np.ndarray | None = None  # one key whose order is the lexicographic one
     for col, lo, span in zip(columns, lows, spans, strict=True):
-        combined = combined * span + (col - lo)  # one key whose order is the lexicographic one
+        if span > 1:  # a constant column adds nothing to the key
+            combined = col - lo if combined is None else combined * span + (col - lo)
+    if combined is None:
+        combined = np.zeros(len(columns[0]), dtype=np.int64)
     # Hash-factorise, then number the few distinct keys in sorted order (cheaper than sort=True).
     codes, combined_uniques = pd.factorize(combined)
     order = np.argsort(combined_uniques)
@@ -516,6 +557,15 @@ def _group_min(codes: np.ndarray, values: np.ndarray, n: int) -> np.ndarray:
     return out
 
 
+def _rounded_keys(values: np.ndarray, scale: float, rows: np.ndarray) -> np.ndarray:
+    """``rint(values * scale)`` as int64 on ``rows``, 0 elsewhere (no masking when all rows)."""
+    if rows.all():
+        return np.rint(values * scale).astype(np.int64)
+    keys = np.zeros(len(values), dtype=np.int64)
+    keys[rows] = np.rint(values[rows] * scale).astype(np.int64)
+    return keys
+
+
 def match_shapes(
     exp: Experiments,
     *,
@@ -533,12 +583,10 @@ def match_shapes(
     t = exp.table
     a_scale, d_scale = 10.0**amplitude_decimals, 10.0**duration_decimals
     n = t.num_rows
-    amp_key = np.zeros(n, dtype=np.int64)
-    dur_key = np.zeros(n, dtype=np.int64)
     general = np.zeros(n, dtype=np.int64)  # 0: rectangular; otherwise 1 + index into gen_keys
     rect = _null(t, "torque") | ~_null(t, "amplitude")
-    amp_key[rect] = np.rint(t.column("amplitude").to_numpy()[rect] * a_scale).astype(np.int64)
-    dur_key[rect] = np.rint(t.column("duration").to_numpy()[rect] * d_scale).astype(np.int64)
+    amp_key = _rounded_keys(t.column("amplitude").to_numpy(), a_scale, rect)
+    dur_key = _rounded_keys(t.column("duration").to_numpy(), d_scale, rect)
     gen_keys: dict[tuple[int, tuple[int, ...]], int] = {}
     if not rect.all():
         rows = np.flatnonzero(~rect)
@@ -658,8 +706,13 @@ def ingest(
     if centre not in ("midrange", "median", "mean"):
         raise UsageError(f"--centre must be midrange, median or mean, not {centre!r}")
     exp = read_experiments(
-        paths, mapping=mapping, settle_window=settle_window, settle_band=settle_band
+        paths,
+        mapping=mapping,
+        settle_window=settle_window,
+        settle_band=settle_band,
+        defer_duplicates=True,
     )
+    check_duplicates = exp.check_duplicates
     shapes = match_shapes(
         exp, amplitude_decimals=amplitude_decimals, duration_decimals=duration_decimals
     )
@@ -705,4 +758,10 @@ def ingest(
             options[name] = value
     shape_table.index.name = "shape"
     del exp, shapes, initial  # the table's other columns are not needed for the statistics
-    return build_response(shape_table, samples, **options)
+    try:
+        response = build_response(shape_table, samples, **options)
+    except ToolkitError:
+        check_duplicates()  # a duplicate id is the first error, as if it had been found first
+        raise
+    check_duplicates()
+    return response
