@@ -230,6 +230,23 @@ def _check_plan_row(frame: pd.DataFrame, row: int, file: str) -> None:
         )
 
 
+class _PulseSet:
+    """Distinct pulses in first-seen order, each with the desired displacements it serves."""
+
+    def __init__(self) -> None:
+        self._index: dict[bytes, int] = {}
+        self.torques: list[np.ndarray] = []
+        self.desired: list[list[int]] = []
+
+    def add(self, torque: np.ndarray, desired: int) -> None:
+        """Record that ``torque`` [N·m per sample] is emitted for ``desired`` [counts]."""
+        k = self._index.setdefault(torque.tobytes(), len(self.torques))
+        if k == len(self.torques):
+            self.torques.append(torque)
+            self.desired.append([])
+        self.desired[k].append(desired)
+
+
 def _strip(samples: np.ndarray) -> np.ndarray:
     nz = np.flatnonzero(samples != 0)
     return samples[: nz[-1] + 1] if nz.size else samples[:0]
@@ -273,19 +290,11 @@ def plan_validation(
     """
     table = as_controller(controller)
     reps = check_count(repeats, "repeats", minimum=1)
-    seen: dict[bytes, int] = {}
-    torques: list[np.ndarray] = []
-    desired: list[list[int]] = []
+    pulses = _PulseSet()
     for d in range(-table.range, table.range + 1):
-        if abs(d) <= table.deadzone:
-            continue
-        p = _strip(table.pulse(d))
-        key = p.tobytes() + bytes([len(p) % 256])
-        if key not in seen:
-            seen[key] = len(torques)
-            torques.append(p)
-            desired.append([])
-        desired[seen[key]].append(d)
+        if abs(d) > table.deadzone:
+            pulses.add(_strip(table.pulse(d)), d)
+    torques, desired = pulses.torques, pulses.desired
     meta = {
         "schema_version": PLAN_VERSION,
         "kind": "validation",
@@ -481,13 +490,11 @@ def plan_blends(
         or best[0] < base[0]
         or (best[0] == base[0] and sum(best[1].values()) < sum(base[1].values()))
     )
-    torques: list[np.ndarray] = []
-    desired: list[list[int]] = []
+    pulses = _PulseSet()
     seg_rows: list[dict[str, Any]] = []
     if helps:
         assert best is not None
         dz = best[0]
-        seen: dict[bytes, int] = {}
         for sign in (1, -1):
             g = optimistic[sign]
             for e in best[2][sign]:
@@ -506,12 +513,7 @@ def plan_blends(
                     d = sign * int(v)
                     served.append(d)
                     p = _blend_samples(d, d_l, d_r, g.amplitude[left], g.amplitude[right], n_l, n_r)
-                    key = p.tobytes() + bytes([len(p) % 256])
-                    if key not in seen:
-                        seen[key] = len(torques)
-                        torques.append(p)
-                        desired.append([])
-                    desired[seen[key]].append(d)
+                    pulses.add(p, d)
                 seg_rows.append(
                     {
                         "direction": sign,
@@ -542,6 +544,7 @@ def plan_blends(
             "pulses",
         ],
     )
+    torques, desired = pulses.torques, pulses.desired
     meta = {
         "schema_version": PLAN_VERSION,
         "kind": "blends",

@@ -253,47 +253,63 @@ _VECTOR_HEADER = """\
 """
 
 
-def float_vectors(table: ControllerTable, prov: Provenance) -> str:
-    """The float runtime's test vectors (``test_vectors/pulse.txt``)."""
-    errors = vector_errors(table)
-    with np.errstate(all="ignore"):  # blends of huge torques overflow to inf, as in C
-        values = [tuple(bits_hex(v) for v in pulse(table, e)) for e in errors]
+def _vectors(
+    table: ControllerTable,
+    prov: Provenance,
+    values: list[tuple[str, ...]],
+    *,
+    title: str,
+    reference: str,
+    call: str,
+    sample: str,
+) -> str:
+    """A test-vector file: the header, then runs of errors with the same expected samples."""
     head = _VECTOR_HEADER.format(
-        title="pulse_controller test vectors: pc_pulse (float32)",
+        title=title,
         version=prov.exported_with,
-        reference="toolkit.controller.pulse",
+        reference=reference,
         provenance=prov.comment("# "),
-        call="pc_pulse(&table, e, torque, capacity)",
-        sample="Each S is the IEEE-754 binary32\n# bit pattern of a torque sample [N*m], "
-        "8 hexadecimal digits, most significant first.",
+        call=call,
+        sample=sample,
         span=vector_span(table),
         margin=VECTOR_MARGIN,
         lo=INT32_MIN,
         hi=INT32_MAX,
     )
-    lines = [f"{a} {b} {len(v)}" + "".join(f" {s}" for s in v) for a, b, v in _runs(errors, values)]
+    runs = _runs(vector_errors(table), values)
+    lines = [f"{a} {b} {len(v)}" + "".join(f" {s}" for s in v) for a, b, v in runs]
     return head + "\n".join(lines) + "\n"
+
+
+def float_vectors(table: ControllerTable, prov: Provenance) -> str:
+    """The float runtime's test vectors (``test_vectors/pulse.txt``)."""
+    with np.errstate(all="ignore"):  # blends of huge torques overflow to inf, as in C
+        values = [tuple(bits_hex(v) for v in pulse(table, e)) for e in vector_errors(table)]
+    return _vectors(
+        table,
+        prov,
+        values,
+        title="pulse_controller test vectors: pc_pulse (float32)",
+        reference="toolkit.controller.pulse",
+        call="pc_pulse(&table, e, torque, capacity)",
+        sample="Each S is the IEEE-754 binary32\n# bit pattern of a torque sample [N*m], "
+        "8 hexadecimal digits, most significant first.",
+    )
 
 
 def dac_vectors(table: ControllerTable, dac: DacTable, prov: Provenance) -> str:
     """The DAC runtime's test vectors (``test_vectors/pulse_dac.txt``)."""
-    errors = vector_errors(table)
-    values = [tuple(pulse_dac(dac, e)) for e in errors]
-    head = _VECTOR_HEADER.format(
+    values = [tuple(str(c) for c in pulse_dac(dac, e)) for e in vector_errors(table)]
+    return _vectors(
+        table,
+        prov,
+        values,
         title=f"pulse_controller test vectors: pc_pulse_dac ({dac.dac_bits}-bit DAC codes)",
-        version=prov.exported_with,
         reference="toolkit.export.c.pulse_dac",
-        provenance=prov.comment("# "),
         call="pc_pulse_dac(&table, e, codes, capacity)",
         sample=f"Each S is a signed DAC code in decimal\n# (code {dac.code_max} = "
         f"{dac.full_scale!r} N*m).",
-        span=vector_span(table),
-        margin=VECTOR_MARGIN,
-        lo=INT32_MIN,
-        hi=INT32_MAX,
     )
-    lines = [f"{a} {b} {len(v)}" + "".join(f" {s}" for s in v) for a, b, v in _runs(errors, values)]
-    return head + "\n".join(lines) + "\n"
 
 
 # ---------------------------------------------------------------------------------------------
