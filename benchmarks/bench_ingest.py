@@ -5,6 +5,10 @@ Ours: ``toolkit.ingest(..., fit=False)``: reading, the full validation of the ex
 shape matching, the statistics per shape, the inflated bounds and the initial-position check.
 Targets: at most 1.5x the baseline's time; peak memory at most 3x the table's in-memory size.
 Each side runs in a fresh subprocess (best of three) so neither warms the other's caches or heap.
+Peak memory is the rise of the child's resident-set high-water mark (``VmHWM``, reset after the
+imports through ``/proc/self/clear_refs``) over its size then. ``ru_maxrss`` would not do: Linux
+carries the parent's peak across ``exec``, so this parent's copy of the table would hide the
+child's.
 """
 
 from __future__ import annotations
@@ -23,12 +27,22 @@ N = 1_000_000
 REPEATS = 3
 
 CHILD = r"""
-import resource, sys, time
+import sys, time
 import numpy as np
 which, path = sys.argv[1], sys.argv[2]
 import pandas as pd
 import toolkit.ingest, toolkit.response
-base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+
+
+def status(key):
+    with open("/proc/self/status") as f:
+        line = next(l for l in f if l.startswith(key + ":"))
+    return int(line.split()[1]) * 1024
+
+
+base = status("VmRSS")
+with open("/proc/self/clear_refs", "w") as f:
+    f.write("5")  # reset the peak (VmHWM) to the resident size now, after the imports
 t0 = time.perf_counter()
 if which == "baseline":
     df = pd.read_parquet(path)
@@ -39,8 +53,7 @@ else:
     response = toolkit.ingest.ingest(path, fit=False)
     shapes = len(response.to_frame())
 seconds = time.perf_counter() - t0
-peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-print(seconds, (peak - base) * 1024, shapes)
+print(seconds, status("VmHWM") - base, shapes)
 """
 
 
@@ -89,13 +102,15 @@ def main() -> None:
     seconds = min(r[0] for r in ours)
     baseline_seconds = min(r[0] for r in baseline)
     peak = max(r[1] for r in ours)
+    baseline_peak = max(r[1] for r in baseline)
     assert ours[0][2] == baseline[0][2], "both sides must find the same shapes"
     ratio = seconds / baseline_seconds
     print(f"experiments:            {N:,} ({table_bytes / 1e6:.1f} MB in memory)")
     print(f"baseline (read+groupby): {baseline_seconds:.3f} s")
     print(f"toolkit.ingest:          {seconds:.3f} s  ({ratio:.2f}x the baseline; target <= 1.5x)")
     print(f"peak memory:             {peak / 1e6:.1f} MB ({peak / table_bytes:.2f}x the table; "
-          "target <= 3x)")  # fmt: skip
+          "target <= 3x; the baseline's: "
+          f"{baseline_peak / table_bytes:.2f}x)")  # fmt: skip
     print(
         json.dumps(
             {
@@ -107,6 +122,7 @@ def main() -> None:
                 "time_ratio": round(ratio, 3),
                 "target_time_ratio": 1.5,
                 "peak_memory_ratio": round(peak / table_bytes, 3),
+                "baseline_peak_memory_ratio": round(baseline_peak / table_bytes, 3),
                 "target_peak_memory_ratio": 3.0,
             }
         )

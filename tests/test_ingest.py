@@ -54,6 +54,30 @@ def test_one_file_many_files_and_a_directory_read_the_same(tmp_path):
     assert directory.where(half + 3) == (str(parts / "b.parquet"), 3)
 
 
+def test_row_groups_and_files_are_joined_into_one_chunk_per_column(tmp_path):
+    table = synthetic_experiments(seed=2)
+    whole = read_experiments(_write(table, tmp_path / "one.parquet"))
+    path = tmp_path / "groups.parquet"
+    pq.write_table(table, path, row_group_size=7)  # many row groups: many chunks as read
+    assert pq.ParquetFile(path).num_row_groups > 1
+    other = _write(synthetic_experiments(seed=3), tmp_path / "other.parquet")
+    for exp in (read_experiments(path), read_experiments([path, other])):
+        assert all(col.num_chunks == 1 for col in exp.table.columns)
+        n = whole.table.num_rows
+        assert exp.table.slice(0, n).equals(whole.table)
+        assert np.array_equal(exp.displacement[:n], whole.displacement)
+
+
+def test_dictionary_encoded_ids_are_checked_for_duplicates(tmp_path):
+    table = _small()
+    ids = table.column("experiment_id").to_pylist()
+    ids[5] = ids[2]
+    table = _replace(table, "experiment_id", pa.array(ids).dictionary_encode())
+    with pytest.raises(DataError) as err:
+        read_experiments(_write(table, tmp_path / "dict.parquet"))
+    assert (err.value.column, err.value.row) == ("experiment_id", 5)
+
+
 def test_column_mapping_renames_rig_columns(tmp_path):
     table = _small().rename_columns(
         [

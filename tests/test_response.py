@@ -451,6 +451,23 @@ def test_position_check_subsamples_deterministically():
     assert not const["tested"].any() and "never varied" in const["note"][0]
 
 
+@pytest.mark.parametrize("spare", [None, -3000.0])  # -3000: the first draw keeps too few rows
+def test_position_subsets_are_uniform_exact_and_seeded(spare):
+    rng = np.random.default_rng(5)
+    codes = rng.integers(0, 6, 50_000)
+    group = np.array([0, 0, 1, 1, -1, 2])  # code 4 is in no group
+    sets, totals = R._row_sets(group, codes, 3, 5000, seed=0, spare=spare)
+    again, _ = R._row_sets(group, codes, 3, 5000, seed=0, spare=spare)
+    for g, rows in enumerate(sets):
+        members = np.flatnonzero(group[codes] == g)
+        assert totals[g] == len(members) > 5000
+        assert len(rows) == 5000 and np.isin(rows, members).all() and (np.diff(rows) > 0).all()
+        assert abs(rows.mean() / len(codes) - 0.5) < 0.02  # spread over the whole log
+        assert np.array_equal(rows, again[g])
+    few, totals = R._row_sets(group, codes, 3, 20_000, seed=0, spare=spare)
+    assert [len(r) for r in few] == totals.tolist()  # small groups: every row
+
+
 # --------------------------------------------------------------------------------------------
 # xi
 # --------------------------------------------------------------------------------------------

@@ -10,7 +10,6 @@ from __future__ import annotations
 import hashlib
 import math
 from collections.abc import Callable, Mapping, Sequence
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -21,6 +20,7 @@ import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
+from toolkit import background
 from toolkit.errors import DataError, ToolkitError, UsageError
 from toolkit.schemas import EXPERIMENTS_COLUMNS, conform
 
@@ -60,8 +60,9 @@ class Experiments:
         The first row of each file in :attr:`table` (see :meth:`where`).
     displacement : ndarray of int64
         Steady-state displacement, final − initial position [counts] (0 where not settled).
-    settling_time : ndarray of float64
-        Time from the pulse start to rest [s]; NaN where no trajectory was logged.
+    settling_time : ndarray of float64 or None
+        Time from the pulse start to rest [s]; NaN where no trajectory was logged, and None when
+        no experiment logged one.
     settled : ndarray of bool
         False for experiments whose trajectory had not come to rest by the end of its record.
     """
@@ -70,7 +71,7 @@ class Experiments:
     files: list[SourceFile]
     starts: np.ndarray
     displacement: np.ndarray
-    settling_time: np.ndarray
+    settling_time: np.ndarray | None
     settled: np.ndarray
     notes: list[str] = field(default_factory=list)
     check_duplicates: Callable[[], None] = field(default=lambda: None, repr=False)
@@ -126,7 +127,7 @@ def _read_one(path: Path, mapping: Mapping[str, str]) -> pa.Table:
         raise DataError("file is empty", file=str(path))
     try:
         labels = [c for c in _LABEL_COLUMNS if c in pq.read_schema(path).names]
-        table = pq.read_table(path, read_dictionary=labels)
+        table = pq.ParquetFile(path, read_dictionary=labels).read()
     except (pa.ArrowInvalid, OSError) as err:
         raise DataError(f"not a readable Parquet file ({err})", file=str(path)) from None
     if table.num_rows == 0:
@@ -212,39 +213,46 @@ def read_experiments(
         raise UsageError(f"settle window must be positive, got {settle_window} s")
     if settle_band < 0:
         raise UsageError(f"settle band must be >= 0 counts, got {settle_band}")
-    files, tables = [], []
-    with ThreadPoolExecutor(max_workers=1) as hasher:  # hashing overlaps with parsing
-        for path in _expand(paths):
-            digest = hasher.submit(_sha256, path)
-            table = _read_one(path, mapping or {})
-            tables.append(table)
-            files.append(SourceFile(str(path), table.num_rows, digest.result()))
-    table = pa.concat_tables(tables) if len(tables) > 1 else tables[0]
-    starts = np.cumsum([0] + [f.rows for f in files[:-1]]).astype(np.int64)
+    read, tables = [], []
+    for path in _expand(paths):
+        tables.append(_read_one(path, mapping or {}))
+        # Hashed on the background worker (from the page cache) while the next stages run.
+        read.append((path, tables[-1].num_rows, background.submit(_sha256, path)))
+    table = _contiguous(tables)
+    pa.default_memory_pool().release_unused()  # the reader's buffers, for the arrays that follow
+    starts = np.cumsum([0] + [rows for _, rows, _ in read[:-1]]).astype(np.int64)
     experiments = Experiments(
         table=table,
-        files=files,
+        files=[SourceFile(str(p), rows, "") for p, rows, _ in read],  # hashes when ready
         starts=starts,
         displacement=np.zeros(table.num_rows, dtype=np.int64),
-        settling_time=np.full(table.num_rows, np.nan),
+        settling_time=None,
         settled=np.ones(table.num_rows, dtype=bool),
     )
     pending = _check_rows(experiments)
     _steady_state(experiments, settle_window, settle_band)
+    experiments.files = [SourceFile(str(p), rows, digest.result()) for p, rows, digest in read]
     if not defer_duplicates:
         pending()
     return experiments
 
 
-_EXECUTOR: ThreadPoolExecutor | None = None
+def _contiguous(tables: list[pa.Table]) -> pa.Table:
+    """The tables one after the other, each column in one chunk (so ``to_numpy`` is zero-copy).
 
-
-def _executor() -> ThreadPoolExecutor:
-    """One worker thread for checks that overlap with the main work (numpy releases the GIL)."""
-    global _EXECUTOR
-    if _EXECUTOR is None:
-        _EXECUTOR = ThreadPoolExecutor(max_workers=1, thread_name_prefix="toolkit-ingest")
-    return _EXECUTOR
+    Columns are joined one at a time and each is dropped from ``tables`` (emptied) as it is, so
+    the memory held at once is the tables plus one column, not twice the tables.
+    """
+    schema = tables[0].schema
+    columns = []
+    for name in schema.names:
+        chunks = [chunk for t in tables for chunk in t.column(name).chunks]
+        tables[:] = [t.drop_columns([name]) for t in tables]
+        whole = pa.chunked_array(chunks, type=schema.field(name).type)
+        columns.append(whole if len(chunks) == 1 else pa.chunked_array([whole.combine_chunks()]))
+        del chunks, whole
+    tables.clear()
+    return pa.Table.from_arrays(columns, schema=schema)
 
 
 def _fail(exp: Experiments, mask: np.ndarray, column: str, message: str) -> None:
@@ -267,8 +275,8 @@ def _check_rows(exp: Experiments) -> Callable[[], None]:
     The duplicate-id check runs on a thread meanwhile; the returned callable waits for it and
     raises its error. It takes precedence over any other row error, as if it ran first.
     """
-    ids = exp.table.column("experiment_id").combine_chunks()
-    future = _executor().submit(_first_duplicate, ids)
+    ids = _one_array(exp.table.column("experiment_id"))
+    future = background.submit(_first_duplicate, ids)
     where = exp.where
 
     def check_duplicates() -> None:
@@ -338,19 +346,33 @@ def _check_other_rows(exp: Experiments) -> None:
         _check_agree(exp, np.flatnonzero(both))
 
 
+#: Rows hashed at a time: the block's byte matrix and temporaries stay in cache (and small).
+_HASH_BLOCK = 1 << 16
+
+
 def _string_hashes(ids: pa.StringArray) -> np.ndarray:
-    """A 64-bit hash of every string, computed on the Arrow buffers in bulk."""
+    """A 64-bit hash of every string, computed on the Arrow buffers in blocks of rows."""
     offsets = np.frombuffer(ids.buffers()[1], dtype=np.int32)[
         ids.offset : ids.offset + len(ids) + 1
     ]
-    offsets = offsets.astype(np.int64)
-    data = np.frombuffer(ids.buffers()[2], dtype=np.uint8)
+    data_buffer = ids.buffers()[2]
+    data = np.frombuffer(data_buffer, dtype=np.uint8) if data_buffer else np.zeros(0, np.uint8)
+    out = np.empty(len(ids), dtype=np.uint64)
+    for start in range(0, len(ids), _HASH_BLOCK):
+        block = offsets[start : start + _HASH_BLOCK + 1].astype(np.int64)
+        out[start : start + len(block) - 1] = _hash_block(data, block)
+    return out
+
+
+def _hash_block(data: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+    """Hashes of the strings ``data[offsets[i]:offsets[i + 1]]``: 8-byte words, mixed in turn."""
+    n = len(offsets) - 1
     lengths = np.diff(offsets)
     longest = int(lengths.max(initial=0))
     width = max(-(-longest // 8) * 8, 8)
-    matrix = np.zeros((len(ids), width), dtype=np.uint8)
+    matrix = np.zeros((n, width), dtype=np.uint8)
     if longest and (lengths == longest).all():  # fixed width: the buffer is already a matrix
-        matrix[:, :longest] = data[offsets[0] : offsets[-1]].reshape(len(ids), longest)
+        matrix[:, :longest] = data[offsets[0] : offsets[-1]].reshape(n, longest)
     elif longest:
         index = offsets[:-1, None] + np.arange(longest)
         matrix[:, :longest] = np.take(data, index, mode="clip")
@@ -365,10 +387,13 @@ def _string_hashes(ids: pa.StringArray) -> np.ndarray:
 
 def _first_duplicate(ids: pa.StringArray) -> int | None:
     """Index of the first string equal to an earlier one, or None when all are unique."""
-    h = _string_hashes(ids)
-    sorted_h = np.sort(h)
+    if pa.types.is_dictionary(ids.type):
+        ids = ids.dictionary_decode()
+    sorted_h = _string_hashes(ids)
+    sorted_h.sort()  # in place: the common case, no duplicate, needs no second copy
     if not (sorted_h[1:] == sorted_h[:-1]).any():
         return None
+    h = _string_hashes(ids)
     order = np.argsort(h, kind="stable")
     same = h[order][1:] == h[order][:-1]
     # Equal hashes: compare the strings themselves (collisions are possible, if unlikely).
@@ -382,9 +407,14 @@ def _first_duplicate(ids: pa.StringArray) -> int | None:
     return None
 
 
+def _one_array(col: pa.ChunkedArray) -> pa.Array:
+    """The column as one array: its only chunk as it is, or the chunks joined (a copy)."""
+    return col.chunk(0) if col.num_chunks == 1 else col.combine_chunks()
+
+
 def _list_first(col: pa.ChunkedArray) -> np.ndarray:
     """First element of every list (0 for null or empty lists)."""
-    arr = col.combine_chunks()
+    arr = _one_array(col)
     offsets = arr.offsets.to_numpy()
     lengths = np.diff(offsets)
     flat = arr.values.to_numpy()
@@ -426,15 +456,18 @@ def _steady_state(exp: Experiments, window: float, band: int) -> None:
     t = exp.table
     initial = t.column("initial_position").to_numpy()
     final_null = _null(t, "final_position")
-    final = t.column("final_position").fill_null(0).to_numpy().copy()
+    final = t.column("final_position")
+    final = final.fill_null(0).to_numpy() if final_null.any() else final.to_numpy()
     pos_null = _null(t, "position")
     if not pos_null.all():
         rows = np.flatnonzero(~pos_null)
         positions = t.column("position").take(pa.array(rows)).combine_chunks()
         period = t.column("sample_period").to_numpy()[rows]
         rest, at_rest, settling = _trajectory_rest(positions, period, window, band)
+        exp.settling_time = np.full(t.num_rows, np.nan)
         exp.settling_time[rows] = settling
         use = final_null[rows]
+        final = final.copy()
         final[rows[use]] = rest[use]
         exp.settled[rows[use]] = at_rest[use]
         unsettled = int((~at_rest[use]).sum())
@@ -443,7 +476,10 @@ def _steady_state(exp: Experiments, window: float, band: int) -> None:
                 f"{unsettled} experiment(s) not at rest by the end of their position record "
                 "were excluded"
             )
-    exp.displacement = np.where(exp.settled, final - initial, 0).astype(np.int64)
+    displacement = np.subtract(final, initial, dtype=np.int64)
+    if not exp.settled.all():
+        displacement[~exp.settled] = 0
+    exp.displacement = displacement
 
 
 def _trajectory_rest(
@@ -527,14 +563,24 @@ def _factorize_keys(*columns: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         values = [None] * len(columns)
     combined: np.ndarray | None = None  # one key whose order is the lexicographic one
     for col, lo, span in zip(columns, lows, spans, strict=True):
-        if span > 1:  # a constant column adds nothing to the key
-            combined = col - lo if combined is None else combined * span + (col - lo)
+        if span == 1:  # a constant column adds nothing to the key
+            continue
+        if combined is None:
+            combined = col - lo
+        else:
+            combined *= span
+            combined += col
+            combined -= lo
     if combined is None:
         combined = np.zeros(len(columns[0]), dtype=np.int64)
-    # Hash-factorise, then number the few distinct keys in sorted order (cheaper than sort=True).
-    codes, combined_uniques = pd.factorize(combined)
+    # Hash-factorise (Arrow's table grows with the distinct keys, not with the rows as pandas'
+    # does), then number the few distinct keys in sorted order.
+    encoded = pc.dictionary_encode(combined)
+    del combined
+    codes = encoded.indices.to_numpy()
+    combined_uniques = encoded.dictionary.to_numpy()
     order = np.argsort(combined_uniques)
-    rank = np.empty_like(order)
+    rank = np.empty(len(order), dtype=np.int64)
     rank[order] = np.arange(len(order))
     codes, combined_uniques = rank[codes], combined_uniques[order]
     keys = np.empty((len(combined_uniques), len(columns)), dtype=np.int64)
@@ -542,7 +588,7 @@ def _factorize_keys(*columns: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     for j in range(len(columns) - 1, -1, -1):
         rest, index = np.divmod(rest, spans[j])
         keys[:, j] = index + lows[j] if values[j] is None else values[j][index]
-    return codes.astype(np.int64), keys
+    return codes, keys
 
 
 def _group_min(codes: np.ndarray, values: np.ndarray, n: int) -> np.ndarray:
@@ -559,11 +605,13 @@ def _group_min(codes: np.ndarray, values: np.ndarray, n: int) -> np.ndarray:
 
 def _rounded_keys(values: np.ndarray, scale: float, rows: np.ndarray) -> np.ndarray:
     """``rint(values * scale)`` as int64 on ``rows``, 0 elsewhere (no masking when all rows)."""
-    if rows.all():
-        return np.rint(values * scale).astype(np.int64)
-    keys = np.zeros(len(values), dtype=np.int64)
-    keys[rows] = np.rint(values[rows] * scale).astype(np.int64)
-    return keys
+    if not rows.all():
+        keys = np.zeros(len(values), dtype=np.int64)
+        keys[rows] = _rounded_keys(values[rows], scale, rows[rows])
+        return keys
+    scaled = values * scale
+    np.rint(scaled, out=scaled)
+    return scaled.astype(np.int64)
 
 
 def match_shapes(
@@ -722,16 +770,18 @@ def ingest(
     else:  # shapes whose every experiment was excluded have no statistics
         used, codes = np.unique(shapes.codes[keep], return_inverse=True)
         shape_table = shapes.table.iloc[used].reset_index(drop=True)
-    initial = exp.table.column("initial_position").to_numpy()
-    samples = pd.DataFrame(
-        {
-            "shape": codes.astype(np.int64, copy=False),
-            "displacement": exp.displacement if keep.all() else exp.displacement[keep],
-            "initial_position": initial if keep.all() else initial[keep],
-            "settling_time": exp.settling_time if keep.all() else exp.settling_time[keep],
-        },
-        copy=False,
-    )
+    columns = {
+        "shape": codes.astype(np.int64, copy=False),
+        "displacement": exp.displacement,
+        "initial_position": exp.table.column("initial_position").to_numpy(),
+    }
+    if exp.settling_time is not None:
+        columns["settling_time"] = exp.settling_time
+    if not keep.all():
+        columns = {
+            name: values[keep] if name != "shape" else values for name, values in columns.items()
+        }
+    samples = pd.DataFrame(columns, copy=False)
     excluded = exp.excluded()
     metadata = {
         "files": [
@@ -757,7 +807,7 @@ def ingest(
         if value is not None:
             options[name] = value
     shape_table.index.name = "shape"
-    del exp, shapes, initial  # the table's other columns are not needed for the statistics
+    del exp, shapes, columns  # the table's other columns are not needed for the statistics
     try:
         response = build_response(shape_table, samples, **options)
     except ToolkitError:

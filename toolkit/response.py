@@ -44,6 +44,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 from scipy import stats
 
+from toolkit import background
 from toolkit.errors import DataError, ToolkitError, UsageError
 from toolkit.io import write_parquet
 from toolkit.schemas import RESPONSE, RESPONSE_COLUMNS, RESPONSE_VERSION, conform
@@ -199,9 +200,10 @@ def _runs_by_code(codes: np.ndarray, values: np.ndarray, n_codes: int) -> _Runs:
             ukey = np.flatnonzero(hist)
             weights = hist[ukey].astype(np.int64)
         else:
-            key = np.sort(key)
+            key = key.astype(np.int32) if size <= 2**31 else key  # half the bytes to sort
+            key.sort()
             head = np.flatnonzero(np.concatenate(([True], key[1:] != key[:-1])))
-            ukey = key[head]
+            ukey = key[head].astype(np.int64)
             weights = np.diff(np.append(head, len(key))).astype(np.int64)
         ucodes, rest = np.divmod(ukey, span)
         uvalues = rest + lo
@@ -832,6 +834,7 @@ def position_check(
     values, dcode = np.unique(duration, return_inverse=True)
     return _position_check(
         values,
+        np.arange(len(values)),
         dcode.astype(np.int64),
         lambda rows: residual[rows],
         position,
@@ -844,7 +847,8 @@ def position_check(
 
 def _position_check(
     values: np.ndarray,
-    dcode: np.ndarray,
+    group: np.ndarray,
+    codes: np.ndarray,
     residual_of: Any,
     position: np.ndarray,
     *,
@@ -853,24 +857,14 @@ def _position_check(
     seed: int = POSITION_SEED,
     bins: int = POSITION_BINS,
 ) -> pd.DataFrame:
-    """The check with durations given as codes (-1: not tested); residuals computed on demand."""
-    if len(values) > 1:
-        # A stable radix sort of small integer codes; rows stay ascending within a duration.
-        small = np.int16 if len(values) < 2**15 else np.int32
-        order = np.argsort(dcode.astype(small), kind="stable")
-        bounds = np.searchsorted(dcode[order], np.arange(len(values) + 1))
-        row_sets = [order[bounds[d] : bounds[d + 1]] for d in range(len(values))]
-    else:
-        row_sets = [np.flatnonzero(dcode == d) for d in range(len(values))]
+    """The check with row i's duration ``values[group[codes[i]]]`` (group -1: not tested) and
+    the residuals of a set of rows computed on demand by ``residual_of``."""
+    row_sets, totals = _row_sets(group, codes, len(values), max_rows, seed)
     records = []
-    for value, rows in zip(values, row_sets, strict=True):
-        total = len(rows)
-        if total > max_rows:
-            rng = np.random.default_rng(seed)
-            rows = rows[np.sort(rng.choice(total, max_rows, replace=False))]
+    for value, total, rows in zip(values, totals, row_sets, strict=True):
         r = np.asarray(residual_of(rows), dtype=np.float64)
         pos = position[rows].astype(np.float64)
-        records.append(_check_one(float(value), total, r, pos, bins))
+        records.append(_check_one(float(value), int(total), r, pos, bins))
     frame = pd.DataFrame.from_records(records, columns=list(_CHECK_COLUMNS))
     tested = int(frame["tested"].sum()) if len(frame) else 0
     threshold = alpha / max(tested, 1)
@@ -880,6 +874,59 @@ def _position_check(
     frame.attrs["threshold"] = threshold
     frame.attrs["alpha"] = alpha
     return frame
+
+
+def _row_sets(
+    group: np.ndarray,
+    codes: np.ndarray,
+    n_groups: int,
+    max_rows: int,
+    seed: int,
+    spare: float | None = None,
+) -> tuple[list[np.ndarray], np.ndarray]:
+    """The rows of each group, ascending; beyond ``max_rows``, a seeded uniform random subset.
+
+    Row i is in group ``group[codes[i]]`` (-1: in none). Rather than sort every row by group, a
+    seeded Bernoulli draw keeps each row of a large group with a probability a little above
+    ``max_rows / rows`` (``spare`` expected rows more: six standard deviations and 20 by
+    default), and ``max_rows`` rows are then drawn from those kept. A group the first draw left
+    short (rarely) is drawn from all its rows. Either way the subset is uniform.
+
+    Returns
+    -------
+    row_sets : list of ndarray of int64
+        The rows used, per group.
+    totals : ndarray of int64
+        The rows of each group.
+    """
+    codes = np.asarray(codes, dtype=np.int64)
+    group = np.asarray(group, dtype=np.int64)
+    valid = group >= 0
+    per_code = np.bincount(codes, minlength=len(group))
+    totals = np.bincount(group[valid], weights=per_code[valid], minlength=n_groups)
+    totals = totals.astype(np.int64)
+    large = totals > max_rows
+    rng = np.random.default_rng(seed)
+    if large.any():
+        extra = 6.0 * math.sqrt(max_rows) + 20.0 if spare is None else spare
+        keep = np.where(large, np.minimum((max_rows + extra) / np.maximum(totals, 1), 1.0), 1.0)
+        keep_code = np.where(valid, keep[np.maximum(group, 0)], 0.0).astype(np.float32)
+        rows = np.flatnonzero(rng.random(len(codes), dtype=np.float32) < keep_code[codes])
+    else:
+        rows = np.flatnonzero(valid[codes])
+    of_row = group[codes[rows]]
+    if n_groups > 1:  # a stable radix sort of small integers; rows stay ascending in a group
+        order = np.argsort(of_row.astype(np.int16 if n_groups < 2**15 else np.int32), kind="stable")
+        edges = np.searchsorted(of_row[order], np.arange(n_groups + 1))
+        row_sets = [rows[order[edges[g] : edges[g + 1]]] for g in range(n_groups)]
+    else:
+        row_sets = [rows] if n_groups else []
+    for g in np.flatnonzero(large):
+        kept = row_sets[g]
+        if len(kept) < max_rows:  # the draw fell short: draw from all the group's rows
+            kept = np.flatnonzero(group[codes] == g)
+        row_sets[g] = kept[np.sort(rng.choice(len(kept), max_rows, replace=False))]
+    return row_sets, totals
 
 
 def _check_one(
@@ -1483,7 +1530,8 @@ def build_response(
         ``torque`` (tuple of samples [N·m] or None), ``direction`` (-1, 0, +1).
     samples : pandas.DataFrame
         One row per experiment kept: ``shape`` (code), ``displacement`` [counts],
-        ``initial_position`` [counts], ``settling_time`` [s] (NaN without a trajectory).
+        ``initial_position`` [counts] and, optionally, ``settling_time`` [s] (NaN without a
+        trajectory; the column may be left out when no experiment logged one).
     centre : {"midrange", "median", "mean"}
         Centre rule (midrange minimises the scatter term of (10)).
     coverage, confidence : float
@@ -1525,7 +1573,11 @@ def build_response(
     n_codes = len(shapes)
     codes = samples["shape"].to_numpy(dtype=np.int64)
     x = samples["displacement"].to_numpy(dtype=np.int64)
-    settle = samples["settling_time"].to_numpy(dtype=np.float64)
+    settle = (
+        samples["settling_time"].to_numpy(dtype=np.float64)
+        if "settling_time" in samples.columns
+        else None
+    )
     runs = _runs_by_code(codes, x, n_codes)
     st = _statistics_from_runs(runs, centre, codes, settle)
     kind = shapes["kind"].to_numpy(dtype=object)
@@ -1535,6 +1587,20 @@ def build_response(
 
     c = st["centre"].to_numpy()
     scale, noise = noise_scale(c, st["scatter"].to_numpy(), st["n"].to_numpy())
+    # Initial-position check on residuals about each shape's own centre (shapes with repeats),
+    # on the background worker while the bounds are computed here.
+    repeated = st["n"].to_numpy() >= 2
+    dvalues, dshape = np.unique(duration[repeated], return_inverse=True)
+    dcode_shape = np.full(n_codes, -1, dtype=np.int64)
+    dcode_shape[repeated] = dshape
+    pending_check = background.submit(
+        _position_check,
+        dvalues,
+        dcode_shape,
+        codes,
+        lambda rows: (x[rows] - c[codes[rows]]) / scale[codes[rows]],
+        samples["initial_position"].to_numpy(dtype=np.int64),
+    )
     lower = np.full(n_codes, np.nan)
     upper = np.full(n_codes, np.nan)
     bounds_meta: dict[str, Any] = {"computed": bool(bounds)}
@@ -1577,17 +1643,7 @@ def build_response(
                 "(metadata bounds.below_confidence)"
             )
 
-    # Initial-position check on residuals about each shape's own centre (shapes with repeats).
-    repeated = st["n"].to_numpy() >= 2
-    dvalues, dshape = np.unique(duration[repeated], return_inverse=True)
-    dcode_shape = np.full(n_codes, -1, dtype=np.int64)
-    dcode_shape[repeated] = dshape
-    check = _position_check(
-        dvalues,
-        dcode_shape[codes],
-        lambda rows: (x[rows] - c[codes[rows]]) / scale[codes[rows]],
-        samples["initial_position"].to_numpy(dtype=np.int64),
-    )
+    check = pending_check.result()
     for rec in check[check["warn"]].itertuples(index=False):
         warnings.append(
             f"duration {rec.duration * 1e3:g} ms: the displacement depends on the initial "
@@ -1715,7 +1771,7 @@ def _check_inputs(shapes: pd.DataFrame, samples: pd.DataFrame) -> None:
     missing = [c for c in need_shapes if c not in shapes.columns]
     if missing:
         raise UsageError(f"shapes lacks columns {missing}")
-    need_samples = ("shape", "displacement", "initial_position", "settling_time")
+    need_samples = ("shape", "displacement", "initial_position")
     missing = [c for c in need_samples if c not in samples.columns]
     if missing:
         raise UsageError(f"samples lacks columns {missing}")

@@ -146,6 +146,8 @@ def _cast_float(col: pa.ChunkedArray, name: str, file: str) -> pa.ChunkedArray:
     if not (pa.types.is_floating(t) or pa.types.is_integer(t) or pa.types.is_null(t)):
         raise DataError(f"type {_type_name(t)} is not a number", file=file, column=name)
     col = col.cast(pa.float64())
+    if col.null_count == 0 and all(np.isfinite(c.to_numpy()).all() for c in col.chunks):
+        return col  # the common case, checked without Arrow's intermediate arrays
     bad = pc.invert(pc.is_finite(col)).combine_chunks()
     bad = pc.fill_null(bad, False)
     if pc.any(bad).as_py():
