@@ -151,6 +151,23 @@ def test_shapes_match_within_tolerance_and_general_constant_is_rectangular(tmp_p
     assert general["direction"] == -1
 
 
+@pytest.mark.parametrize("magnitude", [20.0, 1e12])  # 1e12 N·m: keys too wide for one int64
+def test_rectangular_shapes_group_as_naive_rounding_does(tmp_path, magnitude):
+    table = synthetic_experiments(np.array([1.0]), np.array([0.001]), 3000)
+    rng = np.random.default_rng(7)
+    grid_a = rng.uniform(-magnitude, magnitude, 37)
+    grid_d = rng.integers(0, 10_000, 13) * 1e-6
+    a = grid_a[rng.integers(0, 37, table.num_rows)] + rng.uniform(-4e-7, 4e-7, table.num_rows)
+    d = grid_d[rng.integers(0, 13, table.num_rows)]
+    table = _replace(_replace(table, "amplitude", a), "duration", d)
+    shapes = match_shapes(read_experiments(_write(table, tmp_path / "wide.parquet")))
+    pairs = list(zip(np.rint(d * 1e7).astype(int).tolist(), np.rint(a * 1e6).tolist(), strict=True))
+    naive = sorted(set(pairs))
+    expected = [naive.index(p) for p in pairs]
+    assert shapes.codes.tolist() == expected  # the same groups, numbered in (duration, A) order
+    assert len(shapes.table) == len(naive)
+
+
 # --- the command end to end -----------------------------------------------------------------
 
 

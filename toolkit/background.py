@@ -7,9 +7,9 @@ statistics. One worker, so queued work runs in the order it was submitted.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
-from typing import Any, TypeVar
+from typing import Any, Generic, TypeVar
 
 T = TypeVar("T")
 
@@ -22,3 +22,29 @@ def submit(fn: Callable[..., T], *args: Any) -> Future[T]:
     if _WORKER is None:
         _WORKER = ThreadPoolExecutor(max_workers=1, thread_name_prefix="toolkit-background")
     return _WORKER.submit(fn, *args)
+
+
+class Shared(Generic[T]):
+    """Calls of one function started on the worker; :meth:`results` runs here the ones it has not
+    begun, from the last, so the caller's thread and the worker finish them together.
+
+    Parameters
+    ----------
+    fn : callable
+        A function without side effects (who runs a call does not change its result).
+    calls : sequence of tuple
+        The arguments of each call.
+    """
+
+    def __init__(self, fn: Callable[..., T], calls: Sequence[tuple[Any, ...]]) -> None:
+        self._fn = fn
+        self._calls = list(calls)
+        self._futures = [submit(fn, *args) for args in self._calls]
+
+    def results(self) -> list[T]:
+        """The results in the order of the calls (raising the first call's error, if any)."""
+        here: dict[int, T] = {}
+        for i in reversed(range(len(self._futures))):
+            if self._futures[i].cancel():  # not begun: run it on this thread instead
+                here[i] = self._fn(*self._calls[i])
+        return [here[i] if i in here else f.result() for i, f in enumerate(self._futures)]

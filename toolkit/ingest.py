@@ -10,6 +10,7 @@ from __future__ import annotations
 import hashlib
 import math
 from collections.abc import Callable, Mapping, Sequence
+from concurrent.futures import Future
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -22,7 +23,8 @@ import pyarrow.parquet as pq
 
 from toolkit import background
 from toolkit.errors import DataError, ToolkitError, UsageError
-from toolkit.schemas import EXPERIMENTS_COLUMNS, conform
+from toolkit.keys import combine_keys
+from toolkit.schemas import EXPERIMENTS_COLUMNS, arrow_schema, conform
 
 if TYPE_CHECKING:
     from toolkit.response import Response
@@ -65,6 +67,10 @@ class Experiments:
         no experiment logged one.
     settled : ndarray of bool
         False for experiments whose trajectory had not come to rest by the end of its record.
+    finish : callable
+        Waits for the work :func:`read_experiments` left on the background worker with
+        ``defer=True`` (the duplicate-id check, the file hashes in :attr:`files`) and raises the
+        duplicate-id error; a no-op otherwise.
     """
 
     table: pa.Table
@@ -74,7 +80,7 @@ class Experiments:
     settling_time: np.ndarray | None
     settled: np.ndarray
     notes: list[str] = field(default_factory=list)
-    check_duplicates: Callable[[], None] = field(default=lambda: None, repr=False)
+    finish: Callable[[], None] = field(default=lambda: None, repr=False)
 
     def where(self, row: int) -> tuple[str, int]:
         """File and row within that file of a row of :attr:`table`."""
@@ -122,34 +128,73 @@ def _expand(paths: Sequence[str | Path]) -> list[Path]:
     return out
 
 
-def _read_one(path: Path, mapping: Mapping[str, str]) -> pa.Table:
+#: The experiment-id column of the contract, read apart from the others (see _read_one).
+_ID_COLUMN = next(c for c in EXPERIMENTS_COLUMNS if c.name == "experiment_id")
+_OTHER_COLUMNS = tuple(c for c in EXPERIMENTS_COLUMNS if c is not _ID_COLUMN)
+
+
+def _read_one(path: Path, mapping: Mapping[str, str]) -> tuple[pa.Table, Future[pa.Array]]:
+    """One file's columns, conformed, but for the experiment ids, and a future of those.
+
+    The ids (strings: the slowest column to decode, needed only for the duplicate check and for
+    messages) are read and checked on the background worker meanwhile. Their errors come first,
+    as their column does in the contract.
+    """
     if path.stat().st_size == 0:
         raise DataError("file is empty", file=str(path))
     try:
-        labels = [c for c in _LABEL_COLUMNS if c in pq.read_schema(path).names]
-        table = pq.ParquetFile(path, read_dictionary=labels).read()
+        parquet = pq.ParquetFile(path)
+        names = parquet.schema_arrow.names
     except (pa.ArrowInvalid, OSError) as err:
         raise DataError(f"not a readable Parquet file ({err})", file=str(path)) from None
-    if table.num_rows == 0:
+    if parquet.metadata.num_rows == 0:
         raise DataError("file holds no experiments (0 rows)", file=str(path))
-    if mapping:
-        names = list(table.column_names)
-        for canonical, source in mapping.items():
-            if source not in names:
-                raise DataError(
-                    f"mapped column not found (--map {canonical}={source})",
-                    file=str(path),
-                    column=source,
-                )
-            if canonical in names and canonical != source:
-                raise DataError(
-                    f"file has both '{canonical}' and the column mapped to it, '{source}'",
-                    file=str(path),
-                    column=canonical,
-                )
-        rename = {source: canonical for canonical, source in mapping.items()}
-        table = table.rename_columns([rename.get(n, n) for n in names])
-    return conform(table, EXPERIMENTS_COLUMNS, str(path))
+    rename = _renames(names, mapping, path)
+    canonical = [rename.get(n, n) for n in names]
+    if _ID_COLUMN.name not in canonical:
+        raise DataError("required column is missing", file=str(path), column=_ID_COLUMN.name)
+    id_source = names[canonical.index(_ID_COLUMN.name)]
+    ids = background.submit(_read_ids, path, id_source)
+    try:
+        labels = [n for n in names if rename.get(n, n) in _LABEL_COLUMNS]
+        others = [n for n in names if n != id_source]
+        try:
+            table = pq.ParquetFile(path, read_dictionary=labels).read(columns=others)
+        except (pa.ArrowInvalid, OSError) as err:
+            raise DataError(f"not a readable Parquet file ({err})", file=str(path)) from None
+        table = table.rename_columns([rename.get(n, n) for n in table.column_names])
+        return conform(table, _OTHER_COLUMNS, str(path)), ids
+    except DataError:
+        ids.result()  # an error in the ids comes first, as their column does
+        raise
+
+
+def _read_ids(path: Path, source: str) -> pa.Array:
+    """The experiment ids of a file (column ``source``), checked, as one string array."""
+    try:
+        column = pq.ParquetFile(path).read(columns=[source]).column(0)
+    except (pa.ArrowInvalid, OSError) as err:
+        raise DataError(f"not a readable Parquet file ({err})", file=str(path)) from None
+    ids = _one_array(conform(pa.table({_ID_COLUMN.name: column}), (_ID_COLUMN,), str(path))[0])
+    return ids.dictionary_decode() if pa.types.is_dictionary(ids.type) else ids
+
+
+def _renames(names: Sequence[str], mapping: Mapping[str, str], path: Path) -> dict[str, str]:
+    """The file's column name -> canonical name of a ``--map``, checked against the file."""
+    for canonical, source in mapping.items():
+        if source not in names:
+            raise DataError(
+                f"mapped column not found (--map {canonical}={source})",
+                file=str(path),
+                column=source,
+            )
+        if canonical in names and canonical != source:
+            raise DataError(
+                f"file has both '{canonical}' and the column mapped to it, '{source}'",
+                file=str(path),
+                column=canonical,
+            )
+    return {source: canonical for canonical, source in mapping.items()}
 
 
 def parse_mapping(items: Sequence[str]) -> dict[str, str]:
@@ -178,7 +223,7 @@ def read_experiments(
     mapping: Mapping[str, str] | None = None,
     settle_window: float = SETTLE_WINDOW,
     settle_band: int = 0,
-    defer_duplicates: bool = False,
+    defer: bool = False,
 ) -> Experiments:
     """Read and validate experiment files, and compute each experiment's steady-state displacement.
 
@@ -193,10 +238,10 @@ def read_experiments(
         within ``settle_band``; experiments not at rest are excluded and reported.
     settle_band : int
         Largest spread of the final window still counted as rest [counts].
-    defer_duplicates : bool
-        Leave the check for duplicate ``experiment_id`` running on a thread; the caller must call
-        :meth:`Experiments.check_duplicates` before using the result (``ingest`` does, while it
-        computes the statistics on the other core).
+    defer : bool
+        Leave the duplicate-id check and the file hashes running on the background worker; the
+        caller must call :meth:`Experiments.finish` before using the result (``ingest`` does,
+        after the statistics).
 
     Returns
     -------
@@ -213,27 +258,50 @@ def read_experiments(
         raise UsageError(f"settle window must be positive, got {settle_window} s")
     if settle_band < 0:
         raise UsageError(f"settle band must be >= 0 counts, got {settle_band}")
-    read, tables = [], []
-    for path in _expand(paths):
-        tables.append(_read_one(path, mapping or {}))
-        # Hashed on the background worker (from the page cache) while the next stages run.
-        read.append((path, tables[-1].num_rows, background.submit(_sha256, path)))
+    paths = _expand(paths)
+    tables: list[pa.Table] = []
+    ids: list[Future[pa.Array]] = []
+    for path in paths:
+        try:
+            table, file_ids = _read_one(path, mapping or {})
+        except DataError:
+            for earlier in ids:  # an earlier file's error comes first
+                earlier.result()
+            raise
+        tables.append(table)
+        ids.append(file_ids)
+    rows = [t.num_rows for t in tables]
     table = _contiguous(tables)
     pa.default_memory_pool().release_unused()  # the reader's buffers, for the arrays that follow
-    starts = np.cumsum([0] + [rows for _, rows, _ in read[:-1]]).astype(np.int64)
+    id_arrays = [f.result() for f in ids]
+    id_column = pa.chunked_array(
+        [id_arrays[0] if len(id_arrays) == 1 else pa.concat_arrays(id_arrays)], pa.string()
+    )
+    table = table.add_column(0, arrow_schema((_ID_COLUMN,)).field(0), id_column)
+    starts = np.cumsum([0, *rows[:-1]]).astype(np.int64)
     experiments = Experiments(
         table=table,
-        files=[SourceFile(str(p), rows, "") for p, rows, _ in read],  # hashes when ready
+        files=[SourceFile(str(p), n, "") for p, n in zip(paths, rows, strict=True)],
         starts=starts,
         displacement=np.zeros(table.num_rows, dtype=np.int64),
         settling_time=None,
         settled=np.ones(table.num_rows, dtype=bool),
     )
-    pending = _check_rows(experiments)
+    check_duplicates = _check_rows(experiments)
+    # Hashed on the background worker, after the duplicate check, from the page cache.
+    hashes = [background.submit(_sha256, p) for p in paths]
     _steady_state(experiments, settle_window, settle_band)
-    experiments.files = [SourceFile(str(p), rows, digest.result()) for p, rows, digest in read]
-    if not defer_duplicates:
-        pending()
+
+    def finish() -> None:
+        check_duplicates()
+        experiments.files = [
+            SourceFile(f.path, f.rows, digest.result())
+            for f, digest in zip(experiments.files, hashes, strict=True)
+        ]
+
+    experiments.finish = finish
+    if not defer:
+        finish()
     return experiments
 
 
@@ -294,7 +362,6 @@ def _check_rows(exp: Experiments) -> Callable[[], None]:
             row=row,
         )
 
-    exp.check_duplicates = check_duplicates
     try:
         _check_other_rows(exp)
     except DataError:
@@ -387,8 +454,6 @@ def _hash_block(data: np.ndarray, offsets: np.ndarray) -> np.ndarray:
 
 def _first_duplicate(ids: pa.StringArray) -> int | None:
     """Index of the first string equal to an earlier one, or None when all are unique."""
-    if pa.types.is_dictionary(ids.type):
-        ids = ids.dictionary_decode()
     sorted_h = _string_hashes(ids)
     sorted_h.sort()  # in place: the common case, no duplicate, needs no second copy
     if not (sorted_h[1:] == sorted_h[:-1]).any():
@@ -542,8 +607,17 @@ class Shapes:
     codes: np.ndarray
 
 
-def _factorize_keys(*columns: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Codes of the distinct rows of integer key columns, numbered in lexicographic order.
+def _factorize_keys(
+    *columns: np.ndarray, scales: Sequence[float] | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Codes of the distinct rows of key columns, numbered in lexicographic order.
+
+    Parameters
+    ----------
+    *columns : ndarray
+        Integer key columns, or float columns keyed by ``rint(value * scale)`` with ``scales``.
+    scales : sequence of float, optional
+        One per column: the keys are rounded block by block, never held whole.
 
     Returns
     -------
@@ -552,26 +626,32 @@ def _factorize_keys(*columns: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     keys : ndarray of int64, shape (n_codes, n_columns)
         The key of each code, sorted.
     """
-    lows = [int(c.min(initial=0)) for c in columns]
-    spans = [int(c.max(initial=0)) - lo + 1 for c, lo in zip(columns, lows, strict=True)]
+    if scales is None:
+        lows = [int(c.min(initial=0)) for c in columns]
+        highs = [int(c.max(initial=0)) for c in columns]
+    else:  # rint(v * scale) is monotone in v: the extremes' keys bound every key
+        lows = [int(np.rint(c.min(initial=0.0) * s)) for c, s in zip(columns, scales, strict=True)]
+        highs = [int(np.rint(c.max(initial=0.0) * s)) for c, s in zip(columns, scales, strict=True)]
+    spans = [hi - lo + 1 for lo, hi in zip(lows, highs, strict=True)]
     if math.prod(spans) >= 2**62:  # too wide for one key: number each column's values first
+        if scales is not None:
+            columns = tuple(_rounded_keys(c, s, None) for c, s in zip(columns, scales, strict=True))
+            scales = None
         factorized = [pd.factorize(c, sort=True) for c in columns]
         columns = tuple(codes for codes, _ in factorized)
         values = [np.asarray(v, dtype=np.int64) for _, v in factorized]
         lows, spans = [0] * len(columns), [len(v) for v in values]
     else:
         values = [None] * len(columns)
-    combined: np.ndarray | None = None  # one key whose order is the lexicographic one
-    for col, lo, span in zip(columns, lows, spans, strict=True):
-        if span == 1:  # a constant column adds nothing to the key
-            continue
-        if combined is None:
-            combined = col - lo
-        else:
-            combined *= span
-            combined += col
-            combined -= lo
-    if combined is None:
+    used = [j for j, span in enumerate(spans) if span > 1]  # a constant column adds nothing
+    if used:
+        combined = combine_keys(
+            [columns[j] for j in used],
+            [lows[j] for j in used],
+            [spans[j] for j in used],
+            scales=None if scales is None else [scales[j] for j in used],
+        )
+    else:
         combined = np.zeros(len(columns[0]), dtype=np.int64)
     # Hash-factorise (Arrow's table grows with the distinct keys, not with the rows as pandas'
     # does), then number the few distinct keys in sorted order.
@@ -603,11 +683,11 @@ def _group_min(codes: np.ndarray, values: np.ndarray, n: int) -> np.ndarray:
     return out
 
 
-def _rounded_keys(values: np.ndarray, scale: float, rows: np.ndarray) -> np.ndarray:
-    """``rint(values * scale)`` as int64 on ``rows``, 0 elsewhere (no masking when all rows)."""
-    if not rows.all():
+def _rounded_keys(values: np.ndarray, scale: float, rows: np.ndarray | None) -> np.ndarray:
+    """``rint(values * scale)`` as int64 on ``rows`` (None: all), 0 elsewhere."""
+    if rows is not None and not rows.all():
         keys = np.zeros(len(values), dtype=np.int64)
-        keys[rows] = _rounded_keys(values[rows], scale, rows[rows])
+        keys[rows] = _rounded_keys(values[rows], scale, None)
         return keys
     scaled = values * scale
     np.rint(scaled, out=scaled)
@@ -631,12 +711,16 @@ def match_shapes(
     t = exp.table
     a_scale, d_scale = 10.0**amplitude_decimals, 10.0**duration_decimals
     n = t.num_rows
-    general = np.zeros(n, dtype=np.int64)  # 0: rectangular; otherwise 1 + index into gen_keys
     rect = _null(t, "torque") | ~_null(t, "amplitude")
-    amp_key = _rounded_keys(t.column("amplitude").to_numpy(), a_scale, rect)
-    dur_key = _rounded_keys(t.column("duration").to_numpy(), d_scale, rect)
     gen_keys: dict[tuple[int, tuple[int, ...]], int] = {}
-    if not rect.all():
+    if rect.all():  # rectangular pulses only: amplitude and duration are keyed block by block
+        columns = (t.column("duration").to_numpy(), t.column("amplitude").to_numpy())
+        codes_raw, dur_amp = _factorize_keys(*columns, scales=(d_scale, a_scale))
+        keys = np.column_stack([np.zeros(len(dur_amp), dtype=np.int64), dur_amp])
+    else:
+        general = np.zeros(n, dtype=np.int64)  # 0: rectangular; else 1 + index into gen_keys
+        amp_key = _rounded_keys(t.column("amplitude").to_numpy(), a_scale, rect)
+        dur_key = _rounded_keys(t.column("duration").to_numpy(), d_scale, rect)
         rows = np.flatnonzero(~rect)
         torque = t.column("torque").take(pa.array(rows)).to_pylist()
         period = t.column("sample_period").to_numpy()[rows]
@@ -651,7 +735,7 @@ def match_shapes(
                 continue
             key = (p_key, tuple(int(v) for v in q))
             general[r] = gen_keys.setdefault(key, len(gen_keys)) + 1
-    codes_raw, keys = _factorize_keys(general, dur_key, amp_key)
+        codes_raw, keys = _factorize_keys(general, dur_key, amp_key)
     period_all = t.column("sample_period").to_numpy()
     period_by_code = _group_min(codes_raw, period_all, len(keys))
     gen_list = [None, *sorted(gen_keys, key=gen_keys.__getitem__)]
@@ -758,9 +842,8 @@ def ingest(
         mapping=mapping,
         settle_window=settle_window,
         settle_band=settle_band,
-        defer_duplicates=True,
+        defer=True,
     )
-    check_duplicates = exp.check_duplicates
     shapes = match_shapes(
         exp, amplitude_decimals=amplitude_decimals, duration_decimals=duration_decimals
     )
@@ -784,9 +867,6 @@ def ingest(
     samples = pd.DataFrame(columns, copy=False)
     excluded = exp.excluded()
     metadata = {
-        "files": [
-            {"name": Path(f.path).name, "rows": f.rows, "sha256": f.sha256} for f in exp.files
-        ],
         "experiments": int(exp.table.num_rows),
         "excluded": {
             "count": len(excluded),
@@ -807,11 +887,13 @@ def ingest(
         if value is not None:
             options[name] = value
     shape_table.index.name = "shape"
-    del exp, shapes, columns  # the table's other columns are not needed for the statistics
+    del shapes, columns
     try:
         response = build_response(shape_table, samples, **options)
     except ToolkitError:
-        check_duplicates()  # a duplicate id is the first error, as if it had been found first
+        exp.finish()  # a duplicate id is the first error, as if it had been found first
         raise
-    check_duplicates()
+    exp.finish()  # the files' hashes are ready now (build_response sorts the metadata keys)
+    files = [{"name": Path(f.path).name, "rows": f.rows, "sha256": f.sha256} for f in exp.files]
+    response.metadata = {"files": files, **response.metadata}
     return response

@@ -32,7 +32,7 @@ import itertools
 import json
 import math
 import os
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -47,6 +47,7 @@ from scipy import stats
 from toolkit import background
 from toolkit.errors import DataError, ToolkitError, UsageError
 from toolkit.io import write_parquet
+from toolkit.keys import combine_keys
 from toolkit.schemas import RESPONSE, RESPONSE_COLUMNS, RESPONSE_VERSION, conform
 
 if TYPE_CHECKING:
@@ -193,14 +194,16 @@ def _runs_by_code(codes: np.ndarray, values: np.ndarray, n_codes: int) -> _Runs:
     lo, hi = int(values.min()), int(values.max())
     span = hi - lo + 1
     if n_codes * span < 2**62:
-        key = codes * span + (values - lo)
         size = n_codes * span
         if size <= 4 * len(values) + (1 << 16):
-            hist = np.bincount(key, minlength=size)
+            hist = np.bincount(
+                combine_keys((codes, values), (0, lo), (n_codes, span)), minlength=size
+            )
             ukey = np.flatnonzero(hist)
             weights = hist[ukey].astype(np.int64)
         else:
-            key = key.astype(np.int32) if size <= 2**31 else key  # half the bytes to sort
+            dtype = np.int32 if size <= 2**31 else np.int64  # half the bytes to sort when it fits
+            key = combine_keys((codes, values), (0, lo), (n_codes, span), dtype)
             key.sort()
             head = np.flatnonzero(np.concatenate(([True], key[1:] != key[:-1])))
             ukey = key[head].astype(np.int64)
@@ -849,7 +852,7 @@ def _position_check(
     values: np.ndarray,
     group: np.ndarray,
     codes: np.ndarray,
-    residual_of: Any,
+    residual_of: Callable[[np.ndarray], np.ndarray],
     position: np.ndarray,
     *,
     alpha: float = POSITION_ALPHA,
@@ -859,21 +862,63 @@ def _position_check(
 ) -> pd.DataFrame:
     """The check with row i's duration ``values[group[codes[i]]]`` (group -1: not tested) and
     the residuals of a set of rows computed on demand by ``residual_of``."""
-    row_sets, totals = _row_sets(group, codes, len(values), max_rows, seed)
-    records = []
-    for value, total, rows in zip(values, totals, row_sets, strict=True):
+    check = _PositionCheck(values, group, codes, position, max_rows=max_rows, seed=seed, bins=bins)
+    check.start(residual_of)
+    return check.result(alpha)
+
+
+class _PositionCheck:
+    """The initial-position check in steps, so that most of it overlaps the caller's work.
+
+    Constructing it starts drawing each duration's rows on the background worker (that needs
+    only the shape codes); :meth:`start` starts the tests of each duration once the residuals
+    can be computed; :meth:`result` runs on the caller's thread the tests the worker has not
+    begun, and assembles the table.
+    """
+
+    def __init__(
+        self,
+        values: np.ndarray,
+        group: np.ndarray,
+        codes: np.ndarray,
+        position: np.ndarray,
+        *,
+        max_rows: int,
+        seed: int,
+        bins: int,
+    ) -> None:
+        self._values = values
+        self._rows = background.submit(_row_sets, group, codes, len(values), max_rows, seed)
+        self._position = position
+        self._bins = bins
+        self._tests: background.Shared[dict[str, Any]] | None = None
+
+    def start(self, residual_of: Callable[[np.ndarray], np.ndarray]) -> None:
+        """Start the tests; ``residual_of(rows)`` gives the normalised residuals of rows."""
+        calls = [(d, residual_of) for d in range(len(self._values))]
+        self._tests = background.Shared(self._test, calls)
+
+    def _test(self, d: int, residual_of: Callable[[np.ndarray], np.ndarray]) -> dict[str, Any]:
+        row_sets, totals = self._rows.result()
+        rows = row_sets[d]
         r = np.asarray(residual_of(rows), dtype=np.float64)
-        pos = position[rows].astype(np.float64)
-        records.append(_check_one(float(value), int(total), r, pos, bins))
-    frame = pd.DataFrame.from_records(records, columns=list(_CHECK_COLUMNS))
-    tested = int(frame["tested"].sum()) if len(frame) else 0
-    threshold = alpha / max(tested, 1)
-    if len(frame):
-        frame["warn"] = frame["tested"] & (frame["p_value"] < threshold)
-    frame = frame.astype({"tested": bool, "warn": bool})
-    frame.attrs["threshold"] = threshold
-    frame.attrs["alpha"] = alpha
-    return frame
+        pos = self._position[rows].astype(np.float64)
+        return _check_one(float(self._values[d]), int(totals[d]), r, pos, self._bins)
+
+    def result(self, alpha: float = POSITION_ALPHA) -> pd.DataFrame:
+        """The table of :func:`position_check`, with the warning threshold in its attrs."""
+        if self._tests is None:
+            raise RuntimeError("start() the position check before asking for its result")
+        records = self._tests.results()
+        frame = pd.DataFrame.from_records(records, columns=list(_CHECK_COLUMNS))
+        tested = int(frame["tested"].sum()) if len(frame) else 0
+        threshold = alpha / max(tested, 1)
+        if len(frame):
+            frame["warn"] = frame["tested"] & (frame["p_value"] < threshold)
+        frame = frame.astype({"tested": bool, "warn": bool})
+        frame.attrs["threshold"] = threshold
+        frame.attrs["alpha"] = alpha
+        return frame
 
 
 def _row_sets(
@@ -1578,29 +1623,31 @@ def build_response(
         if "settling_time" in samples.columns
         else None
     )
+    # Initial-position check on residuals about each shape's own centre (shapes with repeats):
+    # its rows are drawn on the background worker while the statistics are computed here.
+    duration = shapes["duration"].to_numpy(dtype=np.float64)
+    repeated = np.bincount(codes, minlength=n_codes) >= 2
+    dvalues, dshape = np.unique(duration[repeated], return_inverse=True)
+    dcode_shape = np.full(n_codes, -1, dtype=np.int64)
+    dcode_shape[repeated] = dshape
+    assumption_check = _PositionCheck(
+        dvalues,
+        dcode_shape,
+        codes,
+        samples["initial_position"].to_numpy(dtype=np.int64),
+        max_rows=POSITION_MAX_ROWS,
+        seed=POSITION_SEED,
+        bins=POSITION_BINS,
+    )
     runs = _runs_by_code(codes, x, n_codes)
     st = _statistics_from_runs(runs, centre, codes, settle)
     kind = shapes["kind"].to_numpy(dtype=object)
-    duration = shapes["duration"].to_numpy(dtype=np.float64)
     direction = shapes["direction"].to_numpy(dtype=np.int64)
     warnings: list[str] = []
 
     c = st["centre"].to_numpy()
     scale, noise = noise_scale(c, st["scatter"].to_numpy(), st["n"].to_numpy())
-    # Initial-position check on residuals about each shape's own centre (shapes with repeats),
-    # on the background worker while the bounds are computed here.
-    repeated = st["n"].to_numpy() >= 2
-    dvalues, dshape = np.unique(duration[repeated], return_inverse=True)
-    dcode_shape = np.full(n_codes, -1, dtype=np.int64)
-    dcode_shape[repeated] = dshape
-    pending_check = background.submit(
-        _position_check,
-        dvalues,
-        dcode_shape,
-        codes,
-        lambda rows: (x[rows] - c[codes[rows]]) / scale[codes[rows]],
-        samples["initial_position"].to_numpy(dtype=np.int64),
-    )
+    assumption_check.start(lambda rows: (x[rows] - c[codes[rows]]) / scale[codes[rows]])
     lower = np.full(n_codes, np.nan)
     upper = np.full(n_codes, np.nan)
     bounds_meta: dict[str, Any] = {"computed": bool(bounds)}
@@ -1643,7 +1690,7 @@ def build_response(
                 "(metadata bounds.below_confidence)"
             )
 
-    check = pending_check.result()
+    check = assumption_check.result()
     for rec in check[check["warn"]].itertuples(index=False):
         warnings.append(
             f"duration {rec.duration * 1e3:g} ms: the displacement depends on the initial "
