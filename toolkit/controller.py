@@ -43,7 +43,7 @@ from toolkit.errors import DataError, UsageError
 from toolkit.io import json_text, write_json
 
 SCHEMA_VERSION = 1
-SCHEMA_FILE = Path(__file__).resolve().parent.parent / "schemas" / "controller.schema.json"
+SCHEMA_FILE = Path(__file__).resolve().parent / "schema_files" / "controller.schema.json"
 INT32_MIN = -(2**31)
 INT32_MAX = 2**31 - 1
 MAX_DISPLACEMENT = 2**23

@@ -17,7 +17,8 @@ import pyarrow.compute as pc
 
 from toolkit.errors import DataError
 
-SCHEMA_DIR = Path(__file__).resolve().parent.parent / "schemas"
+#: The documented schemas, shipped inside the package (``schemas/`` in the repository links here).
+SCHEMA_DIR = Path(__file__).resolve().parent / "schema_files"
 
 EXPERIMENTS_VERSION = 1
 RESPONSE_VERSION = 1
