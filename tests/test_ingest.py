@@ -68,6 +68,20 @@ def test_row_groups_and_files_are_joined_into_one_chunk_per_column(tmp_path):
         assert np.array_equal(exp.displacement[:n], whole.displacement)
 
 
+def test_an_error_in_the_ids_comes_first_as_their_column_does(tmp_path):
+    good = _small()
+    bad_ids = _replace(good, "experiment_id", pa.array(np.arange(good.num_rows)))
+    both = _replace(bad_ids, "amplitude", ["x"] * good.num_rows)  # a later column, also bad
+    later = _replace(good, "amplitude", ["x"] * good.num_rows)
+    one_file = [_write(both, tmp_path / "both.parquet")]
+    two_files = [_write(bad_ids, tmp_path / "ids.parquet"), _write(later, tmp_path / "amp.parquet")]
+    for paths in (one_file, two_files):
+        with pytest.raises(DataError) as err:
+            read_experiments(paths)
+        assert (err.value.file, err.value.column) == (str(paths[0]), "experiment_id")
+        assert "is not a string" in str(err.value)
+
+
 def test_dictionary_encoded_ids_are_checked_for_duplicates(tmp_path):
     table = _small()
     ids = table.column("experiment_id").to_pylist()
