@@ -31,7 +31,7 @@ import sys, time
 import numpy as np
 which, path = sys.argv[1], sys.argv[2]
 import pandas as pd
-import toolkit.ingest, toolkit.response
+import toolkit, toolkit.ingest, toolkit.response
 
 
 def status(key):
@@ -50,7 +50,7 @@ if which == "baseline":
     out = df.groupby(["amplitude", "duration"])["displacement"].agg(["min", "max", "count"])
     shapes = len(out)
 else:
-    response = toolkit.ingest.ingest(path, fit=False)
+    response = toolkit.ingest(path, fit=False)
     shapes = len(response.to_frame())
 seconds = time.perf_counter() - t0
 print(seconds, status("VmHWM") - base, shapes)

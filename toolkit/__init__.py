@@ -2,17 +2,38 @@
 
 The method is Popović, Gorinevsky and Goldenberg, "High precision positioning of a mechanism with
 nonlinear friction using a fuzzy logic pulse controller". The library mirrors the pipeline of
-commands: ``toolkit.ingest`` (experiments -> response statistics), ``toolkit.design`` (response ->
-controller table), ``toolkit.export`` and ``toolkit.verify``.
+commands: ``toolkit.simulate`` (rig -> experiments), ``toolkit.ingest`` (experiments -> response
+statistics), ``toolkit.design`` (response -> controller table), ``toolkit.certify``,
+``toolkit.export`` and ``toolkit.verify``. Each stage is a module too (``toolkit.ingest.
+read_experiments``, ...), callable as its stage function; stages load on first use.
 """
 
 from __future__ import annotations
 
+import importlib
 from importlib.metadata import PackageNotFoundError, version
+from typing import Any
 
 try:
     __version__ = version("pulse-toolkit")
 except PackageNotFoundError:  # running from a source tree without installation
     __version__ = "0.0.0+unknown"
 
-__all__ = ["__version__"]
+_STAGES = ("ingest", "design", "certify", "export", "verify")
+
+__all__ = ["__version__", "simulate", *_STAGES]
+
+
+def __getattr__(name: str) -> Any:
+    """Import a stage on first use (PEP 562): ``import toolkit`` stays light (no cvxpy)."""
+    if name in _STAGES:
+        return importlib.import_module(f"toolkit.{name}")
+    if name == "simulate":
+        from toolkit.sim import simulate_campaign
+
+        return simulate_campaign
+    raise AttributeError(f"module 'toolkit' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *__all__})

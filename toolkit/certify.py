@@ -24,6 +24,7 @@ import numpy as np
 import pandas as pd
 import pyarrow as pa
 
+from toolkit._stage import callable_as
 from toolkit.controller import ControllerTable, TableDocument, as_controller
 from toolkit.design import BLEND_TOLERANCE, _ipc_sha256, lhs_bounds, load_response, max_pulses
 from toolkit.errors import DataError, InfeasibleDesign, UsageError
@@ -355,3 +356,6 @@ def certify(
         }
     )
     return Certified(certified, frame, dz0, broken)
+
+
+callable_as(__name__, certify)  # toolkit.certify(...) is toolkit.certify.certify(...)

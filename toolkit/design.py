@@ -51,6 +51,7 @@ import pandas as pd
 import pyarrow as pa
 
 import toolkit
+from toolkit._stage import callable_as
 from toolkit.controller import SCHEMA_VERSION, ControllerTable, TableDocument, float32_list
 from toolkit.errors import DataError, InfeasibleDesign, UsageError
 from toolkit.io import read_parquet_hashed
@@ -2138,3 +2139,6 @@ def _verify(table: ControllerTable, model: ResponseModel, frame: pd.DataFrame) -
     if fails.size:
         d = int(again["displacement"].to_numpy()[fails[0]])
         raise RuntimeError(f"certificate re-check: condition (10) fails at d = {d}")
+
+
+callable_as(__name__, design)  # toolkit.design(...) is toolkit.design.design(...)

@@ -22,6 +22,7 @@ import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
 from toolkit import background
+from toolkit._stage import callable_as
 from toolkit.errors import DataError, ToolkitError, UsageError
 from toolkit.keys import combine_keys
 from toolkit.schemas import EXPERIMENTS_COLUMNS, arrow_schema, conform
@@ -897,3 +898,6 @@ def ingest(
     files = [{"name": Path(f.path).name, "rows": f.rows, "sha256": f.sha256} for f in exp.files]
     response.metadata = {"files": files, **response.metadata}
     return response
+
+
+callable_as(__name__, ingest)  # toolkit.ingest(...) is toolkit.ingest.ingest(...)

@@ -46,6 +46,7 @@ from typing import Any
 
 import numpy as np
 
+from toolkit._stage import callable_as
 from toolkit.controller import INT32_MAX, INT32_MIN, ControllerTable, as_controller, pulse
 from toolkit.design import max_pulses as corollary_pulses
 from toolkit.errors import DataError, UsageError
@@ -1605,3 +1606,6 @@ def _run_pid(
         stall_band=gains.stall_band(rig),
         figures=figures,
     )
+
+
+callable_as(__name__, verify)  # toolkit.verify(...) is toolkit.verify.verify(...)

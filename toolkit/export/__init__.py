@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING, Any
 
 import pandas as pd
 
+from toolkit._stage import callable_as
 from toolkit.controller import ControllerTable, as_controller
 from toolkit.errors import UsageError
 from toolkit.export import c, python, ros1, ros2
@@ -214,3 +215,6 @@ def export(
         summary=f"{bundle.summary}\n-> {out_path}",
         table=as_controller(controller),
     )
+
+
+callable_as(__name__, export)  # toolkit.export(...) is toolkit.export.export(...)

@@ -1,0 +1,48 @@
+"""The library API mirrors the commands: ``toolkit.ingest(...)``, ``toolkit.design(...)``, ..."""
+
+from __future__ import annotations
+
+import inspect
+import subprocess
+import sys
+
+import pandas as pd
+import pytest
+
+import toolkit
+
+STAGES = ("ingest", "design", "certify", "export", "verify")
+
+
+def test_import_toolkit_loads_no_stage_and_no_solver():
+    probe = "import sys, toolkit; print(sorted(m for m in sys.modules if m.startswith(('toolkit.', 'cvxpy'))))"  # noqa: E501
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"
+
+
+@pytest.mark.parametrize("name", STAGES)
+def test_each_stage_module_is_callable_as_its_function(name):
+    module = getattr(toolkit, name)
+    function = getattr(module, name)
+    assert callable(module) and module._stage is function
+    assert inspect.signature(module) == inspect.signature(function)
+    assert name in toolkit.__all__ and name in dir(toolkit)
+
+
+def test_ingest_and_design_through_the_package(experiments_file):
+    response = toolkit.ingest(experiments_file, fit=False)
+    again = toolkit.ingest.ingest(experiments_file, fit=False)
+    pd.testing.assert_frame_equal(response.to_frame(), again.to_frame())
+    design = toolkit.design(response.to_frame(), alpha=0.5, range=60, deadzone=4, pulse_period=0.05)
+    direct = toolkit.design.design(
+        response.to_frame(), alpha=0.5, range=60, deadzone=4, pulse_period=0.05
+    )
+    pd.testing.assert_frame_equal(design.to_frame(), direct.to_frame())
+
+
+def test_simulate_is_the_campaign_and_unknown_names_fail():
+    from toolkit.sim import simulate_campaign
+
+    assert toolkit.simulate is simulate_campaign
+    with pytest.raises(AttributeError, match="no attribute 'nope'"):
+        _ = toolkit.nope
