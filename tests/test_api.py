@@ -40,9 +40,16 @@ def test_ingest_and_design_through_the_package(experiments_file):
     pd.testing.assert_frame_equal(design.to_frame(), direct.to_frame())
 
 
-def test_simulate_is_the_campaign_and_unknown_names_fail():
-    from toolkit.sim import simulate_campaign
+def test_simulate_takes_the_commands_names_and_unknown_names_fail(tmp_path):
+    from toolkit.errors import UsageError
+    from toolkit.sim import grid_shapes, load_rig, simulate_campaign
 
-    assert toolkit.simulate is simulate_campaign
+    table = toolkit.simulate("paper", "fine", durations=[0.002], reps=2, seed=3)
+    shapes = grid_shapes("fine", durations=[0.002])
+    assert table.equals(simulate_campaign(load_rig("paper"), shapes, reps=2, seed=3))
+    with pytest.raises(UsageError, match=r"plan file .* does not exist"):
+        toolkit.simulate("paper", tmp_path / "paper")  # a Path named like a grid is a plan
+    with pytest.raises(UsageError, match="not from a plan"):
+        toolkit.simulate("paper", tmp_path / "plan.parquet", durations=[0.001])
     with pytest.raises(AttributeError, match="no attribute 'nope'"):
         _ = toolkit.nope

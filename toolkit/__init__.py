@@ -29,9 +29,9 @@ def __getattr__(name: str) -> Any:
     if name in _STAGES:
         return importlib.import_module(f"toolkit.{name}")
     if name == "simulate":
-        from toolkit.sim import simulate_campaign
+        from toolkit.sim import simulate
 
-        return simulate_campaign
+        return simulate
     raise AttributeError(f"module 'toolkit' has no attribute {name!r}")
 
 

@@ -124,10 +124,11 @@ def simulate(
 ) -> None:
     """Run an identification campaign on the bundled stick-slip rig."""
     from toolkit.io import write_parquet
-    from toolkit.sim import grid_shapes, load_rig, read_plan, simulate_campaign
+    from toolkit.sim import load_rig, simulate_campaign
+    from toolkit.sim.campaign import campaign_shapes
 
     preset = load_rig(rig)
-    shapes = read_plan(plan) if plan else grid_shapes(grid, durations=_durations(durations))
+    shapes = campaign_shapes(plan or grid, durations=None if plan else _durations(durations))
     with _progress("simulating") as progress:
         table = simulate_campaign(
             preset, shapes, reps=reps, seed=seed, trajectories=trajectories, progress=progress

@@ -8,6 +8,7 @@ it. Nothing downstream can tell it from a real rig's log.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
@@ -15,8 +16,8 @@ import pyarrow as pa
 from toolkit.errors import UsageError
 from toolkit.schemas import EXPERIMENTS_COLUMNS, conform
 from toolkit.sim.plant import Plant, PlantState
-from toolkit.sim.rig import Rig
-from toolkit.sim.shapes import PulseShape, check_shapes
+from toolkit.sim.rig import Rig, load_rig
+from toolkit.sim.shapes import GRIDS, PulseShape, check_shapes, grid_shapes, read_plan
 
 # Experiments integrated together; bounds memory, not results (each experiment is independent).
 CHUNK = 8192
@@ -183,3 +184,60 @@ def _table(
         }
     )
     return conform(table, EXPERIMENTS_COLUMNS, file=f"simulated rig '{rig.name}'")
+
+
+def simulate(
+    rig: Rig | str | Path = "paper",
+    shapes: Sequence[PulseShape] | str | Path = "paper",
+    *,
+    durations: Sequence[float] | None = None,
+    reps: int = 10,
+    seed: int = 1,
+    trajectories: bool = False,
+    progress: Callable[[int, int], None] | None = None,
+) -> pa.Table:
+    """An identification campaign as ``toolkit simulate`` runs it.
+
+    Parameters
+    ----------
+    rig : Rig, str or path
+        A rig, a preset name (``paper``, ``benchtop``) or a TOML file (:func:`load_rig`).
+    shapes : sequence of PulseShape, str or path
+        Pulse shapes, a grid name (``paper``, ``fine``: :func:`grid_shapes`) or a Parquet plan
+        (``toolkit plan`` output: :func:`read_plan`).
+    durations : sequence of float, optional
+        Of a grid only: the pulse durations to keep [s].
+    reps, seed, trajectories, progress
+        As for :func:`simulate_campaign`.
+
+    Returns
+    -------
+    pyarrow.Table
+        The experiments (``toolkit.schemas.EXPERIMENTS``).
+    """
+    preset = rig if isinstance(rig, Rig) else load_rig(rig)
+    return simulate_campaign(
+        preset,
+        campaign_shapes(shapes, durations=durations),
+        reps=reps,
+        seed=seed,
+        trajectories=trajectories,
+        progress=progress,
+    )
+
+
+def campaign_shapes(
+    shapes: Sequence[PulseShape] | str | Path, *, durations: Sequence[float] | None = None
+) -> list[PulseShape]:
+    """The pulse shapes of a grid name (``paper``, ``fine``) or a Parquet plan, or those given.
+
+    A ``str`` that names a grid is the grid; any other ``str`` and every ``Path`` is a plan.
+    ``durations`` [s] selects from a grid; given with a plan, it is refused.
+    """
+    if not isinstance(shapes, (str, Path)):
+        return list(shapes)
+    if isinstance(shapes, str) and shapes in GRIDS:
+        return grid_shapes(shapes, durations=durations)
+    if durations is not None:
+        raise UsageError("durations select from a grid, not from a plan")
+    return read_plan(shapes)
