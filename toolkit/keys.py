@@ -1,4 +1,4 @@
-"""One integer key for rows of several integer columns, computed block by block.
+"""One integer key for rows of several columns (integers, or floats at a tolerance), by blocks.
 
 Grouping a million experiments by (shape, displacement) or by (duration, amplitude) starts from
 one key per row whose order is the lexicographic order of the columns. Computed a block of rows
