@@ -28,12 +28,10 @@ import scipy.sparse as sp
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from tests.toy import synthetic_response
-from toolkit.design import (
-    ResponseModel,
-    build_graph,
-    design,
-    load_response,
-)
+from toolkit.design import design
+from toolkit.design.graph import build_graph
+from toolkit.design.model import ResponseModel
+from toolkit.response import as_response
 
 ALPHA, RANGE = 0.5, 128
 
@@ -92,7 +90,7 @@ def main() -> None:
     ours_bottleneck = max(p.bottleneck for p in d.paths.values())
 
     start = time.perf_counter()
-    model = ResponseModel(load_response(resp), statistics="inflated")
+    model = ResponseModel(as_response(resp), statistics="inflated")
     graphs = {s: build_graph(model, s, alpha=ALPHA, range=RANGE) for s in (1, -1)}
     graph_seconds = time.perf_counter() - start
     start = time.perf_counter()

@@ -27,11 +27,10 @@ from pathlib import Path
 
 import numpy as np
 
-from toolkit.certify import certify
+from toolkit.certify import certify, plan_validation
 from toolkit.controller import ControllerTable
 from toolkit.design import design
 from toolkit.ingest import ingest
-from toolkit.plan import plan_validation
 from toolkit.sim import Rig, load_rig, read_plan, run_episodes, simulate_campaign
 from toolkit.verify import draw_episodes, open_runtime, verify
 

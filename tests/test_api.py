@@ -41,13 +41,13 @@ def test_ingest_and_design_through_the_package(experiments_file):
 
 
 def test_simulate_takes_the_commands_names_and_unknown_names_fail(tmp_path):
-    from toolkit.errors import UsageError
+    from toolkit.errors import MissingFileError, UsageError
     from toolkit.sim import grid_shapes, load_rig, simulate_campaign
 
     table = toolkit.simulate("paper", "fine", durations=[0.002], reps=2, seed=3)
     shapes = grid_shapes("fine", durations=[0.002])
     assert table.equals(simulate_campaign(load_rig("paper"), shapes, reps=2, seed=3))
-    with pytest.raises(UsageError, match=r"plan file .* does not exist"):
+    with pytest.raises(MissingFileError, match=r"paper: no such file"):
         toolkit.simulate("paper", tmp_path / "paper")  # a Path named like a grid is a plan
     with pytest.raises(UsageError, match="not from a plan"):
         toolkit.simulate("paper", tmp_path / "plan.parquet", durations=[0.001])

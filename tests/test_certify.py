@@ -13,12 +13,13 @@ import pyarrow.parquet as pq
 import pytest
 
 from tests.toy import PERIOD, stats_row, synthetic_response, toy_measure
-from toolkit.certify import certify
+from toolkit.certify import certify, plan_validation
+from toolkit.condition import max_pulses
 from toolkit.controller import SCHEMA_FILE, load_controller
-from toolkit.design import design, max_pulses
+from toolkit.design import design
 from toolkit.errors import DataError, InfeasibleDesign, UsageError
-from toolkit.plan import plan_validation
-from toolkit.schemas import EXPERIMENTS
+from toolkit.plans import read_plan
+from toolkit.schemas import EXPERIMENTS, PLAN
 
 
 @pytest.fixture(scope="module")
@@ -169,3 +170,55 @@ def test_missing_pulses_and_breaks(toy_design, validation) -> None:
         certify(toy_design.table, resp, statistics="fitted")
     with pytest.raises(UsageError):
         certify(toy_design.table, resp, max_deadzone=-1)
+
+
+# ---------------------------------------------------------------------------------------------
+# The validation plan
+# ---------------------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def toy_table():
+    return design(synthetic_response(seed=3), alpha=0.5, range=128, statistics="raw").table
+
+
+def _strip(p: np.ndarray) -> np.ndarray:
+    nz = np.flatnonzero(p != 0)
+    return p[: nz[-1] + 1] if nz.size else p[:0]
+
+
+def test_validation_plan_lists_every_emitted_pulse(toy_table, tmp_path: Path) -> None:
+    plan = plan_validation(toy_table, repeats=20)
+    meta = plan.metadata
+    assert meta["kind"] == "validation" and meta["repeats"] == 20
+    served = [d for ds in meta["desired"] for d in ds]
+    want = [d for d in range(-128, 129) if abs(d) > toy_table.deadzone]
+    assert sorted(served) == want  # every d once, both directions, outside the deadzone
+    assert len(plan) == len(meta["desired"]) < len(want)  # the end pulses are shared
+    keys = set()
+    for torque, ds in zip(plan.frame["torque"], meta["desired"], strict=True):
+        keys.add(np.asarray(torque).tobytes())
+        for d in ds:
+            emitted = _strip(toy_table.pulse(d)).astype(np.float64)
+            np.testing.assert_array_equal(torque, emitted)
+    assert len(keys) == len(plan)
+    assert (plan.frame["repeats"] == 20).all()
+    assert (plan.frame["sample_period"] == toy_table.sample_period).all()
+    assert plan.frame["amplitude"].isna().all() and plan.frame["duration"].isna().all()
+    path = tmp_path / "validation_plan.parquet"
+    plan.write(path)
+    again = read_plan(path)
+    assert again.metadata == meta
+    for a, b in zip(again.frame["torque"], plan.frame["torque"], strict=True):
+        np.testing.assert_array_equal(a, b)
+    copy = tmp_path / "again.parquet"
+    plan_validation(toy_table, repeats=20).write(copy)
+    assert copy.read_bytes() == path.read_bytes()
+    assert pq.read_schema(path).remove_metadata().equals(PLAN.remove_metadata())
+    assert "validation plan" in plan.summary()
+
+
+def test_validation_plan_accepts_a_path(toy_table, tmp_path: Path) -> None:
+    path = tmp_path / "controller.json"
+    toy_table.write(path)
+    assert len(plan_validation(path, repeats=3)) == len(plan_validation(toy_table, repeats=3))
+    with pytest.raises(UsageError, match="repeats"):
+        plan_validation(toy_table, repeats=0)

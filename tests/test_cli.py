@@ -79,7 +79,7 @@ def test_infeasible_design_exits_1_with_a_diagnosis(response_file: Path, tmp_pat
 
 def test_plan_validate_then_certify_roundtrip(response_file: Path, tmp_path: Path) -> None:
     from tests.toy import measure_pulses
-    from toolkit.plan import read_plan
+    from toolkit.plans import read_plan
 
     controller = tmp_path / "controller.json"
     args = ["design", str(response_file), "--deadzone", "4", "--out", str(controller)]

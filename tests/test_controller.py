@@ -11,6 +11,7 @@ import jsonschema
 import numpy as np
 import pytest
 
+from toolkit.condition import max_pulses
 from toolkit.controller import (
     INT32_MAX,
     INT32_MIN,
@@ -20,8 +21,7 @@ from toolkit.controller import (
     load_controller,
     pulse,
 )
-from toolkit.design import max_pulses
-from toolkit.errors import DataError, UsageError
+from toolkit.errors import DataError, MissingFileError, UsageError
 
 PERIOD = 1e-3
 
@@ -226,7 +226,7 @@ def test_unreadable_files(tmp_path: Path) -> None:
     bad.write_text("[1, 2]")
     with pytest.raises(DataError, match="JSON object"):
         load_controller(bad)
-    with pytest.raises(UsageError, match="no such file"):
+    with pytest.raises(MissingFileError, match=r"missing\.json: no such file"):
         load_controller(tmp_path / "missing.json")
 
 

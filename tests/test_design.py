@@ -1,4 +1,4 @@
-"""Tests of toolkit.design: condition (10), the node graph, the minimal node set, Corollary 2.1."""
+"""Tests of toolkit.design: the response model, the node graph, the minimal node set, the design."""
 
 from __future__ import annotations
 
@@ -22,21 +22,14 @@ from tests.toy import (
     reference_pulse,
     synthetic_response,
 )
+from toolkit.condition import max_pulses
 from toolkit.controller import SCHEMA_FILE, load_controller
-from toolkit.design import (
-    ResponseModel,
-    bottleneck_by_count,
-    build_graph,
-    design,
-    flow_path,
-    lhs_bounds,
-    load_response,
-    margin,
-    max_pulses,
-    shortest_path,
-    smallest_deadzone,
-)
+from toolkit.design import design
+from toolkit.design.graph import build_graph
+from toolkit.design.model import ResponseModel
+from toolkit.design.paths import bottleneck_by_count, flow_path, shortest_path, smallest_deadzone
 from toolkit.errors import DataError, InfeasibleDesign, UsageError
+from toolkit.response import as_response
 from toolkit.schemas import RESPONSE_COLUMNS
 
 
@@ -48,36 +41,6 @@ def toy() -> pd.DataFrame:
 @pytest.fixture(scope="module")
 def toy_design(toy: pd.DataFrame):
     return design(toy, alpha=0.5, range=128)
-
-
-# ---------------------------------------------------------------------------------------------
-# Condition (10) and Corollary 2.1
-# ---------------------------------------------------------------------------------------------
-def test_lhs_of_bounds_is_condition_10_with_the_midrange_centre() -> None:
-    rng = np.random.default_rng(3)
-    lo = rng.uniform(-50, 50, 1000)
-    hi = lo + rng.uniform(0, 20, 1000)
-    d = rng.integers(1, 80, 1000) * rng.choice([-1, 1], 1000)
-    paper = margin((hi - lo) / 2, (hi + lo) / 2, d)
-    np.testing.assert_allclose(lhs_bounds(lo, hi, d), paper, rtol=1e-12, atol=1e-12)
-    assert np.isinf(lhs_bounds(np.nan, 3.0, 2))
-
-
-def test_max_pulses_matches_the_paper_and_the_definition() -> None:
-    assert max_pulses(0.5, 4, 128) == 6  # paper, section 4.3
-    assert max_pulses(0.5, 0, 128) == max_pulses(0.5, 1, 128) == 8
-    rng = np.random.default_rng(0)
-    for _ in range(300):
-        a = float(rng.uniform(0.05, 0.95))
-        rng_ = int(rng.integers(2, 5000))
-        dz = int(rng.integers(1, rng_))
-        n = max_pulses(a, dz, rng_)
-        # smallest n with a**n * range < deadzone (Corollary 2.1 proof)
-        assert a**n * rng_ < dz * (1 + 1e-12)
-        assert n == 1 or a ** (n - 1) * rng_ >= dz * (1 - 1e-12)
-        x = (math.log(dz) - math.log(rng_)) / math.log(a)
-        if abs(x - round(x)) > 1e-9:
-            assert n == math.floor(x) + 1
 
 
 # ---------------------------------------------------------------------------------------------
@@ -192,7 +155,7 @@ def _brute_force(graph, deadzone: int) -> tuple[int, float, float] | None:
     "seed, alpha", [(0, 0.6), (1, 0.45), (2, 0.6), (3, 0.45), (4, 0.6), (5, 0.5)]
 )
 def test_dynamic_programme_equals_brute_force_and_flow_model(seed: int, alpha: float) -> None:
-    model = ResponseModel(load_response(_random_response(seed)), statistics="raw")
+    model = ResponseModel(as_response(_random_response(seed)), statistics="raw")
     reach = min(model.reach.values())
     rng = int(min(reach, 40))
     for sign in (1, -1):
@@ -248,7 +211,7 @@ def _brute_force_by_count(graph, deadzone: int, max_count: int) -> list[float]:
 
 @pytest.mark.parametrize("seed", [1, 3, 5])
 def test_node_budget_programme_equals_brute_force(seed: int) -> None:
-    model = ResponseModel(load_response(_random_response(seed)), statistics="raw")
+    model = ResponseModel(as_response(_random_response(seed)), statistics="raw")
     rng = int(min(min(model.reach.values()), 40))
     for sign in (1, -1):
         g = build_graph(model, sign, alpha=0.5, range=rng)
@@ -284,7 +247,7 @@ def test_design_with_a_node_budget(toy: pd.DataFrame) -> None:
 
 
 def test_flow_model_as_milp_with_highs() -> None:
-    model = ResponseModel(load_response(_random_response(7)), statistics="raw")
+    model = ResponseModel(as_response(_random_response(7)), statistics="raw")
     g = build_graph(model, 1, alpha=0.6, range=int(min(min(model.reach.values()), 40)))
     dz = smallest_deadzone(g)
     assert dz is not None

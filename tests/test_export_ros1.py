@@ -39,9 +39,9 @@ from toolkit.design import design
 from toolkit.errors import UsageError
 from toolkit.export import export
 from toolkit.export.common import template_text
-from toolkit.export.ros1_rig import RigBridge
 from toolkit.ingest import ingest
 from toolkit.sim import grid_shapes, load_rig, simulate_campaign
+from toolkit.sim.ros1_rig import RigBridge
 
 SYSTEM_PYTHON = "/usr/bin/python3"
 SYSTEM_PATH = "/usr/bin:/bin:/usr/sbin:/sbin"

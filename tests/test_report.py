@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from tests.test_verify import certified_table, paper_verification
-from toolkit import plots
+from toolkit import plots, report
 from toolkit.errors import UsageError
 from toolkit.report import FIGURES, html_page, write_report
 from toolkit.verify import verify
@@ -76,11 +76,11 @@ def test_perturbed_report_lists_the_rigs() -> None:
 
 def test_plots_by_name() -> None:
     v = paper_verification()
-    for kind in plots.KINDS:
+    for kind in report.KINDS:
         out = v.plot(kind)
         fig = out if kind == "episodes" else out.figure
         assert fig.axes
-    fig = plots.episodes_figure(v)
+    fig = report.episodes_figure(v)
     assert len(fig.axes) == 2 * len(v.traces) == 4
     ax = plots.new_figure().add_subplot(1, 1, 1)
     assert v.plot("final_error", ax=ax) is ax

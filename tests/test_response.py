@@ -17,6 +17,9 @@ from scipy import stats
 
 from toolkit import response as R
 from toolkit.errors import DataError, UsageError
+from toolkit.response import fits as F
+from toolkit.response import position as P
+from toolkit.response import statistics as S
 from toolkit.schemas import RESPONSE, RESPONSE_COLUMNS
 
 SHAPE_COLUMNS = [
@@ -339,17 +342,17 @@ def test_pigeonhole_shortcut_brackets_the_exact_order_statistic():
     n_codes = 60
     codes = rng.integers(0, n_codes, 20_000)
     x = rng.integers(-40, 40, len(codes)) * rng.integers(1, 4, n_codes)[codes]
-    runs = R._runs_by_code(codes, x, n_codes)
+    runs = S._runs_by_code(codes, x, n_codes)
     r = runs.values / 7.0
     group = np.repeat(np.arange(6), 10)
-    lo, hi = R._pool_positions(group, 2)
+    lo, hi = S._pool_positions(group, 2)
     pool = np.array([runs.counts[a : b + 1].sum() for a, b in zip(lo, hi, strict=True)])
-    m, _ = R._order_index(pool, 0.9, 0.9)
+    m, _ = S._order_index(pool, 0.9, 0.9)
     q = pool - m + 1
     args = (r, runs.weights, runs.first, runs.distinct, lo, hi, 2, q)
     for largest in (True, False):
-        exact = R._pool_order_statistic(*args, largest=largest)
-        bound = R._pigeonhole_bound(*args, largest=largest)
+        exact = S._pool_order_statistic(*args, largest=largest)
+        bound = S._pigeonhole_bound(*args, largest=largest)
         for i in range(n_codes):
             values = np.sort(np.concatenate([x[codes == j] / 7.0 for j in range(lo[i], hi[i] + 1)]))
             truth = values[-q[i]] if largest else values[q[i] - 1]
@@ -359,7 +362,7 @@ def test_pigeonhole_shortcut_brackets_the_exact_order_statistic():
 
 def test_order_index_is_the_smallest_rank():
     n = np.array([1, 10, 21, 22, 50, 1000])
-    m, achieved = R._order_index(n, 0.9, 0.9)
+    m, achieved = S._order_index(n, 0.9, 0.9)
     for ni, mi, ai in zip(n, m, achieved, strict=True):
         if ai >= 0.9:
             assert stats.binom.cdf(mi - 1, ni, 0.9) >= 0.9
@@ -378,14 +381,14 @@ def test_rank_tests_match_scipy():
     rng = np.random.default_rng(2)
     x = rng.integers(0, 30, 700).astype(float)  # many ties
     y = x * 0.1 + rng.integers(0, 5, 700)
-    rx, _ = R._ranks(x)
-    ry, ties = R._ranks(y)
-    rho, p = R._spearman(rx, ry)
+    rx, _ = P._ranks(x)
+    ry, ties = P._ranks(y)
+    rho, p = P._spearman(rx, ry)
     ref = stats.spearmanr(x, y)
     assert rho == pytest.approx(ref.statistic, rel=1e-10)
     assert p == pytest.approx(ref.pvalue, rel=1e-6)
     group = rng.integers(0, 6, 700)
-    h, k, p_kw = R._kruskal(ry, ties, group)
+    h, k, p_kw = P._kruskal(ry, ties, group)
     ref = stats.kruskal(*[y[group == g] for g in range(6)])
     assert k == 6
     assert h == pytest.approx(ref.statistic, rel=1e-10)
@@ -456,15 +459,15 @@ def test_position_subsets_are_uniform_exact_and_seeded(spare):
     rng = np.random.default_rng(5)
     codes = rng.integers(0, 6, 50_000)
     group = np.array([0, 0, 1, 1, -1, 2])  # code 4 is in no group
-    sets, totals = R._row_sets(group, codes, 3, 5000, seed=0, spare=spare)
-    again, _ = R._row_sets(group, codes, 3, 5000, seed=0, spare=spare)
+    sets, totals = P._row_sets(group, codes, 3, 5000, seed=0, spare=spare)
+    again, _ = P._row_sets(group, codes, 3, 5000, seed=0, spare=spare)
     for g, rows in enumerate(sets):
         members = np.flatnonzero(group[codes] == g)
         assert totals[g] == len(members) > 5000
         assert len(rows) == 5000 and np.isin(rows, members).all() and (np.diff(rows) > 0).all()
         assert abs(rows.mean() / len(codes) - 0.5) < 0.02  # spread over the whole log
         assert np.array_equal(rows, again[g])
-    few, totals = R._row_sets(group, codes, 3, 20_000, seed=0, spare=spare)
+    few, totals = P._row_sets(group, codes, 3, 20_000, seed=0, spare=spare)
     assert [len(r) for r in few] == totals.tolist()  # small groups: every row
 
 
@@ -540,11 +543,11 @@ def test_fit_problem_is_dpp_and_cached_by_knots():
     R.build_response(shapes, samples, bounds=False)
     info = R.fit_cache_info()
     assert info == {"hits": 1, "misses": 1, "sizes": [11]}  # two durations of 11 knots
-    problem = R._CACHE.problems[11].problem
+    problem = F._CACHE.problems[11].problem
     assert problem.is_dcp(dpp=True)
     R.build_response(shapes, samples, bounds=False)
     assert R.fit_cache_info()["hits"] == 3 and R.fit_cache_info()["misses"] == 1
-    assert R._CACHE.problems[11].problem is problem
+    assert F._CACHE.problems[11].problem is problem
 
 
 def test_general_shapes_and_fit_false_give_null_fits():

@@ -11,7 +11,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
-from toolkit.errors import DataError, UsageError
+from toolkit.errors import DataError, MissingFileError, UsageError
 from toolkit.io import write_parquet
 from toolkit.schemas import EXPERIMENTS, EXPERIMENTS_COLUMNS, conform
 from toolkit.sim.calibration import TABLE_2, figures_from_campaign
@@ -180,7 +180,7 @@ def test_bad_plans_name_file_column_and_row(tmp_path: Path) -> None:
         with pytest.raises(DataError) as err:
             read_plan(_write_plan(tmp_path, columns))
         assert err.value.column == column and err.value.row == row, columns
-    with pytest.raises(UsageError, match="does not exist"):
+    with pytest.raises(MissingFileError, match="no such file"):
         read_plan(tmp_path / "nope.parquet")
     (tmp_path / "junk.parquet").write_text("not parquet")
     with pytest.raises(DataError, match="Parquet"):

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from toolkit.errors import DataError, UsageError
+from toolkit.errors import DataError, MissingFileError, UsageError
 from toolkit.sim.rig import RIG_DIR, Rig, bundled_rigs, load_rig, rig_from_dict
 
 PAPER_TOML = RIG_DIR / "paper.toml"
@@ -80,7 +80,7 @@ def test_bundled_presets_and_path_loading(tmp_path: Path) -> None:
 def test_unknown_rig_name_is_a_usage_error() -> None:
     with pytest.raises(UsageError, match=r"unknown rig 'nosuchrig'.*paper"):
         load_rig("nosuchrig")
-    with pytest.raises(UsageError, match="does not exist"):
+    with pytest.raises(MissingFileError, match="no such file"):
         load_rig("missing/dir/rig.toml")
 
 

@@ -13,19 +13,17 @@ import numpy as np
 import pytest
 
 from tests.conftest import needs_gcc
-from toolkit.certify import certify
+from toolkit.certify import certify, plan_validation
 from toolkit.controller import ControllerTable
 from toolkit.design import design
 from toolkit.errors import DataError, UsageError
-from toolkit.export import export
+from toolkit.export import export, export_kind
 from toolkit.ingest import ingest
-from toolkit.plan import plan_validation
 from toolkit.sim import load_rig, read_plan, simulate_campaign
 from toolkit.verify import (
     RUNTIMES,
     Verification,
     episode_figures,
-    export_kind,
     parse_runtimes,
     static_errors,
     verify,
@@ -226,7 +224,7 @@ def test_given_exports_are_run_and_detected(tmp_path: Path) -> None:
 
 
 def test_missing_compiler_says_how_to_install_it(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr("toolkit.verify.shutil.which", lambda name: None)
+    monkeypatch.setattr("toolkit.export.c.shutil.which", lambda name: None)
     with pytest.raises(UsageError, match=r"gcc.*apt-get install gcc"):
         verify(certified_table(), runtimes="python,c", episodes=5)
 

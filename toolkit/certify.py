@@ -10,6 +10,8 @@ so its raw extremes are an unbiased check (``statistics="raw"``, the default); t
 of an ingested log are available too. Where the fresh data breaks (10) the deadzone is raised to
 cover the breaks (and ``max_pulses`` recomputed, Corollary 2.1), or, when that would exceed
 ``max_deadzone``, the certificate fails with the displacements that break it.
+
+:func:`plan_validation` writes the validation plan; :func:`certify` reads its log.
 """
 
 from __future__ import annotations
@@ -24,19 +26,67 @@ import numpy as np
 import pandas as pd
 import pyarrow as pa
 
+import toolkit
+from toolkit._checks import check_count
 from toolkit._stage import callable_as
-from toolkit.controller import ControllerTable, TableDocument, as_controller
-from toolkit.design import BLEND_TOLERANCE, _ipc_sha256, lhs_bounds, load_response, max_pulses
+from toolkit.condition import lhs_bounds, max_pulses
+from toolkit.controller import (
+    ControllerTable,
+    TableDocument,
+    as_controller,
+    strip_trailing_zeros,
+    table_sha256,
+)
+from toolkit.design.model import BLEND_TOLERANCE
 from toolkit.errors import DataError, InfeasibleDesign, UsageError
-from toolkit.io import read_parquet_hashed
-from toolkit.schemas import EXPERIMENTS_COLUMNS, conform
+from toolkit.io import ipc_sha256, read_parquet_hashed
+from toolkit.plans import Plan, PulseSet, plan_frame
+from toolkit.response import as_response
+from toolkit.schemas import EXPERIMENTS_COLUMNS, PLAN_VERSION, conform
+
+__all__ = ["CERTIFY_STATISTICS", "Certified", "certify", "plan_validation"]
 
 CERTIFY_STATISTICS = ("raw", "inflated")
+"""Bounds of the fresh data: the raw extremes, or the inflated bounds of an ingested log."""
 
 
-def _strip(samples: np.ndarray) -> np.ndarray:
-    nz = np.flatnonzero(samples != 0)
-    return samples[: nz[-1] + 1] if nz.size else samples[:0]
+def plan_validation(
+    controller: ControllerTable | str | os.PathLike[str], *, repeats: int = 20
+) -> Plan:
+    """The pulses a controller emits for every integer d in range, as a plan.
+
+    Parameters
+    ----------
+    controller : ControllerTable or path
+        The table to validate.
+    repeats : int
+        Experiments per pulse shape [-].
+
+    Returns
+    -------
+    Plan
+        One row per distinct emitted pulse (trailing zeros removed), as float32 torque samples
+        [N·m]; ``metadata["desired"]`` lists the d each row serves [counts], both directions,
+        deadzone < |d| <= range.
+    """
+    table = as_controller(controller)
+    reps = check_count(repeats, "repeats", minimum=1)
+    pulses = PulseSet()
+    for d in range(-table.range, table.range + 1):
+        if abs(d) > table.deadzone:
+            pulses.add(strip_trailing_zeros(table.pulse(d)), d)
+    torques, desired = pulses.torques, pulses.desired
+    meta = {
+        "schema_version": PLAN_VERSION,
+        "kind": "validation",
+        "repeats": reps,
+        "range": table.range,
+        "deadzone": table.deadzone,
+        "desired": desired,
+        "controller_sha256": table_sha256(table),
+        "toolkit_version": toolkit.__version__,
+    }
+    return Plan(plan_frame(torques, table.sample_period, reps), meta)
 
 
 @dataclass
@@ -53,7 +103,7 @@ class _Shapes:
 
     def match(self, pulse: np.ndarray, tol: float) -> np.ndarray:
         """Rows measured as this pulse (within tol on every sample)."""
-        p = _strip(np.asarray(pulse, dtype=np.float64))
+        p = strip_trailing_zeros(np.asarray(pulse, dtype=np.float64))
         mat = self.vectors.get(len(p))
         if mat is None or mat.shape[0] == 0:
             return np.zeros(0, dtype=np.int64)
@@ -83,11 +133,11 @@ def _response_shapes(frame: pd.DataFrame, period: float, statistics: str, file: 
     vectors = []
     for i in range(len(frame)):
         if frame.at[i, "kind"] == "general" and frame.at[i, "torque"] is not None:
-            v = _strip(np.asarray(frame.at[i, "torque"], dtype=np.float64))
+            v = strip_trailing_zeros(np.asarray(frame.at[i, "torque"], dtype=np.float64))
         else:
             n = round(float(frame.at[i, "duration"]) / period)
             amp = frame.at[i, "amplitude"]
-            v = _strip(np.full(n, 0.0 if pd.isna(amp) else float(amp)))
+            v = strip_trailing_zeros(np.full(n, 0.0 if pd.isna(amp) else float(amp)))
         vectors.append(v)
     mats, rows = _group(vectors)
     return _Shapes(
@@ -125,10 +175,10 @@ def _experiment_shapes(table: pa.Table, period: float, file: str) -> _Shapes:
                     column="sample_period",
                     row=i,
                 )
-            vectors.append(_strip(np.asarray(t, dtype=np.float64)))
+            vectors.append(strip_trailing_zeros(np.asarray(t, dtype=np.float64)))
         else:
             n = round(float(f.at[i, "duration"]) / period)
-            vectors.append(_strip(np.full(n, float(f.at[i, "amplitude"]))))
+            vectors.append(strip_trailing_zeros(np.full(n, float(f.at[i, "amplitude"]))))
     mats, rows = _group(vectors)
     return _Shapes(
         mats,
@@ -158,8 +208,8 @@ def _load_validation(log: Any, period: float, statistics: str) -> tuple[_Shapes,
         raise UsageError(f"a validation log is a Parquet path or a table, not {type(log).__name__}")
     names = set(table.column_names)
     if "shape_id" in names and "centre" in names:
-        data = load_response(table if not sha else log)
-        shapes = _response_shapes(data.frame.reset_index(drop=True), period, statistics, file)
+        data = as_response(table if not sha else log)
+        shapes = _response_shapes(data.table.reset_index(drop=True), period, statistics, file)
         return shapes, sha or data.sha256
     if "experiment_id" in names:
         if statistics != "raw":
@@ -168,7 +218,7 @@ def _load_validation(log: Any, period: float, statistics: str) -> tuple[_Shapes,
                 "log, or certify with statistics='raw'"
             )
         shapes = _experiment_shapes(table, period, file)
-        return shapes, sha or _ipc_sha256(table)
+        return shapes, sha or ipc_sha256(table)
     raise DataError(
         "neither a response table (shape_id, centre, ...) nor an experiments log "
         "(experiment_id, ...)",

@@ -289,7 +289,8 @@ def plan(
     sample_period: SamplePeriod = None,
 ) -> None:
     """Write the pulses worth measuring: blends that allow fewer nodes, or a validation plan."""
-    from toolkit.plan import plan_blends, plan_validation
+    from toolkit.certify import plan_validation
+    from toolkit.design.blends import plan_blends
 
     if validate:
         result = plan_validation(source, repeats=20 if repeats is None else repeats)

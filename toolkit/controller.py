@@ -30,17 +30,43 @@ exactly this weighted sum (Sugeno defuzzification, eq. 13, with a unit denominat
 from __future__ import annotations
 
 import copy
+import hashlib
 import json
 import math
 import os
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from toolkit.errors import DataError, UsageError
+from toolkit.condition import max_pulses
+from toolkit.errors import DataError, MissingFileError, UsageError
 from toolkit.io import json_text, write_json
+
+if TYPE_CHECKING:
+    import pandas as pd
+
+__all__ = [
+    "INT32_MAX",
+    "INT32_MIN",
+    "MAX_DISPLACEMENT",
+    "SCHEMA_FILE",
+    "SCHEMA_VERSION",
+    "ControllerTable",
+    "TableDocument",
+    "as_controller",
+    "canonical_json",
+    "float32_list",
+    "is_float32",
+    "load_controller",
+    "pulse",
+    "pulses",
+    "saturate_int32",
+    "strip_trailing_zeros",
+    "table_sha256",
+    "validate_controller",
+]
 
 SCHEMA_VERSION = 1
 SCHEMA_FILE = Path(__file__).resolve().parent / "schema_files" / "controller.schema.json"
@@ -57,6 +83,16 @@ def float32_list(values: np.ndarray | list[float]) -> list[float]:
 
     Python's ``json`` writes these with ``repr``, which round-trips to the same binary64 value and
     hence to the same float32.
+
+    Parameters
+    ----------
+    values : array_like
+        Torque samples [N·m].
+
+    Returns
+    -------
+    list of float
+        The samples rounded to float32 [N·m].
     """
     return [float(v) for v in np.asarray(values, dtype=np.float32)]
 
@@ -148,8 +184,6 @@ def validate_controller(data: Mapping[str, Any], *, file: str | None = None) -> 
                     file=file,
                     column=f"{key}/{arr}",
                 )
-    from toolkit.design import max_pulses
-
     expect_np = max_pulses(float(data["alpha"]), dz, rng)
     if int(data["max_pulses"]) != expect_np:
         raise DataError(
@@ -246,8 +280,9 @@ class ControllerTable:
         """A deep copy of the document."""
         return copy.deepcopy(self._data)
 
-    def nodes_frame(self):  # -> pandas.DataFrame
-        """The nodes as a frame (node, displacement, amplitude, duration, samples)."""
+    def nodes_frame(self) -> pd.DataFrame:
+        """The nodes as a frame: node, displacement [counts], amplitude [N·m], duration [s],
+        samples."""
         import pandas as pd
 
         rows = [
@@ -263,11 +298,28 @@ class ControllerTable:
         return pd.DataFrame(rows)
 
     def pulse(self, error_counts: int) -> np.ndarray:
-        """The reference pulse for an error; see :func:`pulse`."""
+        """The reference pulse for an error; see :func:`pulse`.
+
+        Parameters
+        ----------
+        error_counts : int
+            Desired minus measured position [counts].
+
+        Returns
+        -------
+        ndarray of float32
+            Torque samples, one per sample period [N·m].
+        """
         return pulse(self, error_counts)
 
     def write(self, path: str | os.PathLike[str]) -> None:
-        """Write ``controller.json`` atomically (sorted keys, no timestamps)."""
+        """Write ``controller.json`` atomically (sorted keys, no timestamps).
+
+        Parameters
+        ----------
+        path : path-like
+            The file to write.
+        """
         write_json(self._data, path)
 
     def __repr__(self) -> str:
@@ -291,7 +343,13 @@ class TableDocument:
         return json_text(self.to_dict())
 
     def write(self, path: str | os.PathLike[str]) -> None:
-        """Write the document atomically."""
+        """Write the document atomically.
+
+        Parameters
+        ----------
+        path : path-like
+            The file to write.
+        """
         self.table.write(path)
 
 
@@ -303,8 +361,14 @@ def load_controller(path: str | os.PathLike[str]) -> ControllerTable:
     path : path-like
         The controller file.
 
+    Returns
+    -------
+    ControllerTable
+
     Raises
     ------
+    MissingFileError
+        The file does not exist.
     DataError
         The file is not JSON or breaks the controller schema.
     """
@@ -312,7 +376,7 @@ def load_controller(path: str | os.PathLike[str]) -> ControllerTable:
     try:
         text = path.read_text(encoding="utf-8")
     except FileNotFoundError:
-        raise UsageError(f"{path}: no such file") from None
+        raise MissingFileError(path) from None
     try:
         data = json.loads(text)
     except json.JSONDecodeError as err:
@@ -322,8 +386,20 @@ def load_controller(path: str | os.PathLike[str]) -> ControllerTable:
     return ControllerTable(data, file=str(path))
 
 
-def as_controller(controller: ControllerTable | Mapping[str, Any] | str | os.PathLike[str]):
-    """Accept a table, a parsed document or a path; return a :class:`ControllerTable`."""
+def as_controller(
+    controller: ControllerTable | Mapping[str, Any] | str | os.PathLike[str],
+) -> ControllerTable:
+    """Accept a table, a parsed document or a path; return a :class:`ControllerTable`.
+
+    Parameters
+    ----------
+    controller : ControllerTable, mapping or path-like
+        The table, its parsed ``controller.json``, or the file.
+
+    Returns
+    -------
+    ControllerTable
+    """
     if isinstance(controller, ControllerTable):
         return controller
     if isinstance(controller, Mapping):
@@ -332,7 +408,18 @@ def as_controller(controller: ControllerTable | Mapping[str, Any] | str | os.Pat
 
 
 def saturate_int32(error_counts: int) -> int:
-    """Clamp an integer to the int32 range (the runtimes take an ``int32_t``)."""
+    """Clamp an integer to the int32 range (the runtimes take an ``int32_t``).
+
+    Parameters
+    ----------
+    error_counts : int
+        An error [counts].
+
+    Returns
+    -------
+    int
+        The error clamped to [-2**31, 2**31 - 1] [counts].
+    """
     if isinstance(error_counts, bool) or not isinstance(error_counts, int | np.integer):
         raise UsageError(f"error_counts must be an integer, not {type(error_counts).__name__}")
     return int(min(max(int(error_counts), INT32_MIN), INT32_MAX))
@@ -379,10 +466,83 @@ def pulse(table: ControllerTable, error_counts: int) -> np.ndarray:
 
 
 def pulses(table: ControllerTable, errors: np.ndarray | list[int]) -> list[np.ndarray]:
-    """The reference pulse for each error of a sequence (see :func:`pulse`)."""
+    """The reference pulse for each error of a sequence (see :func:`pulse`).
+
+    Parameters
+    ----------
+    table : ControllerTable
+        The controller table.
+    errors : array_like of int
+        Errors, desired minus measured position [counts].
+
+    Returns
+    -------
+    list of ndarray of float32
+        Torque samples of each pulse [N·m].
+    """
     return [pulse(table, int(e)) for e in errors]
 
 
+def strip_trailing_zeros(samples: np.ndarray) -> np.ndarray:
+    """A pulse up to its last non-zero sample: trailing zeros apply no torque.
+
+    Parameters
+    ----------
+    samples : ndarray
+        Torque samples [N·m].
+
+    Returns
+    -------
+    ndarray
+        The samples up to the last non-zero one (empty for the zero pulse) [N·m].
+    """
+    nz = np.flatnonzero(samples != 0)
+    return samples[: nz[-1] + 1] if nz.size else samples[:0]
+
+
 def is_float32(value: float) -> bool:
-    """True when a number is exactly representable in float32."""
+    """True when a number is exactly representable in float32.
+
+    Parameters
+    ----------
+    value : float
+        The number.
+
+    Returns
+    -------
+    bool
+    """
     return math.isfinite(value) and float(_f32(value)) == value
+
+
+def canonical_json(table: ControllerTable) -> bytes:
+    """The table as the toolkit writes ``controller.json`` (sorted keys, indent 2, newline).
+
+    Parameters
+    ----------
+    table : ControllerTable
+        The controller table.
+
+    Returns
+    -------
+    bytes
+        The UTF-8 text of the file.
+    """
+    return json_text(table.to_dict()).encode("utf-8")
+
+
+def table_sha256(table: ControllerTable) -> str:
+    """SHA-256 of the table's canonical JSON: the sha256 of a ``controller.json`` the toolkit
+    wrote, whether the table is read from that file or held in memory.
+
+    Parameters
+    ----------
+    table : ControllerTable
+        The controller table.
+
+    Returns
+    -------
+    str
+        The hash in hexadecimal.
+    """
+    return hashlib.sha256(canonical_json(table)).hexdigest()

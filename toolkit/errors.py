@@ -1,4 +1,4 @@
-"""Exception classes of the toolkit.
+"""Exception classes of the toolkit, one per kind of failure.
 
 Each subclasses the builtin a caller would expect (bad data is a ``ValueError``, a missing file a
 ``FileNotFoundError``), so library users can catch either. The CLI turns them into one line and an
@@ -6,6 +6,17 @@ exit code: 2 for usage and data errors, 1 for a well-posed problem without a sol
 """
 
 from __future__ import annotations
+
+import os
+
+__all__ = [
+    "DataError",
+    "FitError",
+    "InfeasibleDesign",
+    "MissingFileError",
+    "ToolkitError",
+    "UsageError",
+]
 
 
 class ToolkitError(Exception):
@@ -58,7 +69,33 @@ class UsageError(ToolkitError, ValueError):
     """An option or argument out of its domain (alpha outside (0, 1), an unknown name, ...)."""
 
 
+class MissingFileError(ToolkitError, FileNotFoundError):
+    """An input file (or folder) that does not exist: ``FILE: no such file``.
+
+    Parameters
+    ----------
+    path : path-like
+        The file that was asked for.
+    what : str
+        What it should have been (``file``, ``file or directory``, ``export folder``).
+    """
+
+    def __init__(self, path: str | os.PathLike[str], what: str = "file") -> None:
+        self.what = what
+        super().__init__(f"{os.fspath(path)}: no such {what}")
+        self.filename = os.fspath(path)
+
+    def __str__(self) -> str:
+        return str(self.args[0])
+
+
 class InfeasibleDesign(ToolkitError, ValueError):
     """No node set satisfies condition (10) at the requested alpha and deadzone."""
+
+    exit_code = 1
+
+
+class FitError(ToolkitError, RuntimeError):
+    """A fit of the response curves that the solver could not solve."""
 
     exit_code = 1

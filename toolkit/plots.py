@@ -1,35 +1,31 @@
-"""The toolkit's figures: the paper's Fig. 1, 7a, 7b, 8 and 9 from the toolkit's own artefacts.
+"""Figures of the toolkit's artefacts: the paper's Fig. 1, 6, 7a and 7b from response and design.
 
-Response and design: :func:`centre_map` (the centre displacement Φ(A, τ) of eq. (2) as a heat map,
-Fig. 1), :func:`node_curve` (a duration's centre curve with the design's nodes and the eq. (13)
-model between them, Fig. 7a), :func:`margin_curve` (condition (10) against d, Fig. 7b; also
-:meth:`toolkit.design.Design.plot`). :meth:`toolkit.response.Response.plot` draws Fig. 6.
+- :func:`centre_map`: the centre displacement Φ(A, τ) of eq. (2) as a heat map (Fig. 1);
+- :func:`response_curves`: centre, min and max against amplitude per duration, with the fits
+  (Fig. 6; also :meth:`toolkit.response.Response.plot`);
+- :func:`node_curve`: a duration's centre curve with the design's nodes and the eq. (13) model
+  between them (Fig. 7a);
+- :func:`margin_curve`: the left-hand side of condition (10) against the desired displacement
+  (Fig. 7b; also :meth:`toolkit.design.Design.plot`), with the out-of-sample curve of
+  ``toolkit certify``;
+- :func:`pulse_map`: the pulses a controller table emits for every error.
 
-A verification:
-
-Every function draws with matplotlib's Agg backend (no pyplot, no display): into the Axes it is
-given, or into a new figure, and returns the Axes (or the Figure for the multi-panel episode
-figure). :func:`plot` picks one by name, as :meth:`toolkit.verify.Verification.plot` does.
-
-- :func:`episodes_figure`: control action and displacement against time for the traced
-  episodes, the pulse controller beside the PID baseline, like the paper's Fig. 8 and Fig. 9;
-- :func:`pulses_histogram`: pulses to reach the deadzone, with ``max_pulses`` (Corollary 2.1);
-- :func:`final_error_histogram`: final errors of the pulse controller and the PID;
-- :func:`contraction_plot`: |e(n+1)| against |e(n)| for every cycle, with the line α|e(n)| of
-  Theorem 2.1;
-- :func:`margin_curve`: the design's margin curve, the left-hand side of condition (10) against
-  the desired displacement (Fig. 7b), with the out-of-sample curve of ``toolkit certify``.
+The figures of a verification are in :mod:`toolkit.report`. Every function draws with
+matplotlib's Agg backend (no pyplot, no display) into the Axes it is given, or into a new figure,
+and returns the Axes. They take objects and frames, never files: read an artefact with its reader
+(:func:`toolkit.response.read_response`, :func:`toolkit.controller.load_controller`) first.
 """
 
 from __future__ import annotations
 
 import os
-from typing import TYPE_CHECKING, Any
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 import pandas as pd
 
-from toolkit.controller import ControllerTable
+from toolkit.controller import ControllerTable, pulse
 from toolkit.errors import UsageError
 from toolkit.io import atomic_path
 
@@ -37,17 +33,43 @@ if TYPE_CHECKING:
     from matplotlib.axes import Axes
     from matplotlib.figure import Figure
 
-    from toolkit.response import Response
-    from toolkit.verify import Verification
+__all__ = [
+    "SCALES",
+    "HasTable",
+    "axes",
+    "centre_map",
+    "margin_curve",
+    "new_figure",
+    "node_curve",
+    "node_durations",
+    "nodes_frame",
+    "pulse_map",
+    "response_curves",
+    "save_png",
+]
 
-PULSE_COLOUR = "C0"
-PID_COLOUR = "C3"
-KINDS = ("episodes", "pulses", "final_error", "contraction", "margin")
-"""The figures :func:`plot` draws, by name."""
+
+class HasTable(Protocol):
+    """What the figures take of a :class:`toolkit.response.Response`: its ``table`` (the
+    response module is not imported here, since ``Response.plot`` draws through this one)."""
+
+    table: pd.DataFrame
 
 
 def new_figure(width: float = 7.0, height: float = 3.6) -> Figure:
-    """A figure on the Agg canvas, constrained layout [inches]."""
+    """A figure on the Agg canvas, constrained layout.
+
+    Parameters
+    ----------
+    width : float
+        Width [in].
+    height : float
+        Height [in].
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
@@ -56,210 +78,25 @@ def new_figure(width: float = 7.0, height: float = 3.6) -> Figure:
     return fig
 
 
-def _axes(ax: Axes | None, width: float = 7.0, height: float = 3.6) -> Axes:
+def axes(ax: Axes | None = None, width: float = 7.0, height: float = 3.6) -> Axes:
+    """``ax``, or the Axes of a new Agg figure when None [inches].
+
+    Parameters
+    ----------
+    ax : matplotlib.axes.Axes, optional
+        Where to draw.
+    width : float
+        Width of a new figure [in].
+    height : float
+        Height of a new figure [in].
+
+    Returns
+    -------
+    matplotlib.axes.Axes
+    """
     if ax is not None:
         return ax
     return new_figure(width, height).add_subplot(1, 1, 1)
-
-
-def episodes_figure(verification: Verification, fig: Figure | None = None) -> Figure:
-    """Control action and displacement against time for the traced episodes (Fig. 8 and 9).
-
-    One column per traced episode: the torque [N·m] on top, the displacement from the start
-    [counts] below, the pulse controller and the PID baseline on the same start and target, the
-    target and the deadzone around it shaded.
-
-    Parameters
-    ----------
-    verification : Verification
-        The run (its ``traces``).
-    fig : matplotlib Figure, optional
-        Where to draw; a new figure when None.
-
-    Returns
-    -------
-    matplotlib Figure
-    """
-    traces = verification.traces
-    cols = max(len(traces), 1)
-    if fig is None:
-        fig = new_figure(4.2 * cols, 5.0)
-    axes = fig.subplots(2, cols, squeeze=False, sharex="col")
-    dz = verification.table.deadzone
-    for c, tr in enumerate(traces):
-        top, bottom = axes[0, c], axes[1, c]
-        ts = tr.sample_period
-        pulse_end = tr.pulse_position.size * ts
-        # Show the pulse controller's episode and the PID until it stalls (or to its end).
-        end = pulse_end
-        if tr.pid_torque is not None and tr.pid_position is not None:
-            pid_end = tr.pid_position.size * ts
-            rest = tr.pid_rest_time
-            shown = pid_end if rest is None or not np.isfinite(rest) else min(1.25 * rest, pid_end)
-            end = max(end, shown)
-        end = max(end, 10 * ts)
-        d = tr.target - tr.start
-        if tr.pid_torque is not None and tr.pid_position is not None:
-            _hold(top, tr.pid_torque, ts, end, PID_COLOUR, 0.9, "PID")
-            _hold(bottom, tr.pid_position - tr.start, ts, end, PID_COLOUR, 0.9, "PID")
-        _hold(top, tr.pulse_torque, ts, end, PULSE_COLOUR, 1.1, "pulses")
-        _hold(bottom, tr.pulse_position - tr.start, ts, end, PULSE_COLOUR, 1.3, "pulses")
-        bottom.axhspan(d - dz - 0.5, d + dz + 0.5, color="0.9", zorder=0, label="deadzone")
-        bottom.axhline(d, color="0.4", lw=0.8, ls="--", label=f"target {d:+d}")
-        top.set_title(f"episode {tr.episode}: desired displacement {d:+d} counts", fontsize=9)
-        top.set_ylabel("torque [N·m]")
-        bottom.set_ylabel("displacement [counts]")
-        bottom.set_xlabel("time [s]")
-        bottom.set_xlim(0, end)
-        top.legend(loc="upper right", fontsize=7)
-        bottom.legend(loc="best", fontsize=7)
-    if not traces:
-        axes[0, 0].text(0.5, 0.5, "no traced episodes", ha="center", transform=axes[0, 0].transAxes)
-    return fig
-
-
-def _hold(
-    ax: Axes, values: np.ndarray, ts: float, end: float, colour: str, lw: float, label: str
-) -> None:
-    """A sampled signal as a zero-order-hold staircase, its last value held until ``end``."""
-    y = np.asarray(values, dtype=np.float64)
-    if y.size == 0:
-        return
-    t = np.arange(y.size) * ts
-    keep = t <= end
-    t, y = np.append(t[keep], end), np.append(y[keep], y[keep][-1])
-    ax.step(t, y, where="post", color=colour, lw=lw, label=label)
-
-
-def pulses_histogram(verification: Verification, ax: Axes | None = None) -> Axes:
-    """Pulses each episode needed to reach the deadzone, with ``max_pulses`` marked.
-
-    Parameters
-    ----------
-    verification : Verification
-        The run (its first runtime; the runtimes agree when the run passed).
-    ax : matplotlib Axes, optional
-        Where to draw.
-
-    Returns
-    -------
-    matplotlib Axes
-    """
-    ax = _axes(ax)
-    run = verification.runs[verification.primary]
-    table = verification.table
-    reach = []
-    missed = 0
-    for seq in run.errors:
-        inside = np.flatnonzero(np.abs(np.asarray(seq)) <= table.deadzone)
-        if inside.size:
-            reach.append(int(inside[0]))
-        else:
-            missed += 1
-    values = np.asarray(reach, dtype=np.int64)
-    top = int(max(values.max() if values.size else 0, table.max_pulses)) + 1
-    counts = np.bincount(values, minlength=top + 1) if values.size else np.zeros(top + 1)
-    ax.bar(np.arange(counts.size), counts, color=PULSE_COLOUR, width=0.8, label="episodes")
-    ax.axvline(
-        table.max_pulses + 0.5,
-        color="C3",
-        ls="--",
-        lw=1.0,
-        label=f"max_pulses = {table.max_pulses} (Corollary 2.1)",
-    )
-    if missed:
-        ax.text(
-            0.98,
-            0.7,
-            f"{missed} episodes never reached the deadzone",
-            ha="right",
-            transform=ax.transAxes,
-            fontsize=8,
-        )
-    ax.set_xlabel("pulses to reach the deadzone")
-    ax.set_ylabel("episodes")
-    ax.set_title(f"{run.name}: {len(run.errors)} episodes", fontsize=9)
-    ax.set_xticks(np.arange(counts.size))
-    ax.legend(loc="upper center", fontsize=8)
-    return ax
-
-
-def final_error_histogram(verification: Verification, ax: Axes | None = None) -> Axes:
-    """Final errors of the pulse controller and of the PID baseline, one bar per count.
-
-    Parameters
-    ----------
-    verification : Verification
-        The run.
-    ax : matplotlib Axes, optional
-        Where to draw.
-
-    Returns
-    -------
-    matplotlib Axes
-    """
-    ax = _axes(ax)
-    run = verification.runs[verification.primary]
-    dz = verification.table.deadzone
-    series = [(f"pulse controller ({run.name})", run.final_errors, PULSE_COLOUR)]
-    if verification.pid is not None:
-        series.append(("PID baseline", verification.pid.final_errors, PID_COLOUR))
-    lo = min(int(s.min()) for _, s, _ in series)
-    hi = max(int(s.max()) for _, s, _ in series)
-    edges = np.arange(lo, hi + 2) - 0.5
-    ax.axvspan(-dz - 0.5, dz + 0.5, color="0.9", zorder=0, label=f"deadzone ±{dz}")
-    for label, values, colour in series:
-        ax.hist(values, bins=edges, histtype="stepfilled", alpha=0.55, color=colour, label=label)
-    ax.set_xlabel("final error [counts]")
-    ax.set_ylabel("episodes")
-    ax.legend(loc="upper left", fontsize=8)
-    return ax
-
-
-def contraction_plot(verification: Verification, ax: Axes | None = None) -> Axes:
-    """|e(n+1)| against |e(n)| for every pulse, with α|e(n)| (Theorem 2.1, eq. 8).
-
-    Parameters
-    ----------
-    verification : Verification
-        The run (its first runtime).
-    ax : matplotlib Axes, optional
-        Where to draw.
-
-    Returns
-    -------
-    matplotlib Axes
-    """
-    ax = _axes(ax)
-    run = verification.runs[verification.primary]
-    table = verification.table
-    before, after = [], []
-    for seq, p in zip(run.errors, run.pulses, strict=True):
-        a = np.abs(np.asarray(seq[: int(p) + 1]))
-        before.append(a[:-1])
-        after.append(a[1:])
-    x = np.concatenate(before) if before else np.zeros(0)
-    y = np.concatenate(after) if after else np.zeros(0)
-    top = max(float(x.max()) if x.size else 1.0, table.deadzone + 1.0)
-    ok = y < table.alpha * x
-    ax.plot(x[ok], y[ok], ".", ms=3, color=PULSE_COLOUR, alpha=0.5, label="contracting")
-    ax.plot(x[~ok], y[~ok], ".", ms=4, color="C3", alpha=0.8, label="not contracting")
-    line = np.array([0.0, top])
-    ax.plot(
-        line,
-        table.alpha * line,
-        color="0.3",
-        ls="--",
-        lw=1.0,
-        label=f"α|e(n)|, α = {table.alpha:g}",
-    )
-    ax.axhspan(0, table.deadzone + 0.5, color="0.9", zorder=0, label="deadzone")
-    ax.set_xlabel("|e(n)| [counts]")
-    ax.set_ylabel("|e(n+1)| [counts]")
-    ax.set_xlim(0, top * 1.02)
-    ax.set_ylim(0, max(float(y.max()) if y.size else 1.0, table.alpha * top) * 1.05)
-    ax.legend(loc="upper left", fontsize=8)
-    return ax
 
 
 def margin_curve(table: ControllerTable, ax: Axes | None = None) -> Axes:
@@ -276,7 +113,7 @@ def margin_curve(table: ControllerTable, ax: Axes | None = None) -> Axes:
     -------
     matplotlib Axes
     """
-    ax = _axes(ax)
+    ax = axes(ax)
     curves = [("design", table.certificate, "C0")]
     if table.out_of_sample is not None:
         curves.append(("out of sample (certify)", table.out_of_sample, "C2"))
@@ -322,9 +159,7 @@ def pulse_map(table: ControllerTable, ax: Axes | None = None, *, margin: int = 1
     -------
     matplotlib Axes
     """
-    from toolkit.controller import pulse
-
-    ax = _axes(ax)
+    ax = axes(ax)
     errors = np.arange(-table.range - margin, table.range + margin + 1)
     image = np.zeros((table.capacity, errors.size))
     for k, e in enumerate(errors):
@@ -351,46 +186,20 @@ def pulse_map(table: ControllerTable, ax: Axes | None = None, *, margin: int = 1
     return ax
 
 
-def plot(verification: Verification, kind: str, ax: Axes | None = None) -> Any:
-    """One figure of a verification by name (see :data:`KINDS`).
-
-    Raises
-    ------
-    UsageError
-        For an unknown kind.
-    """
-    if kind == "episodes":
-        if ax is not None:
-            raise UsageError("the episodes figure draws a grid of its own: call it without ax")
-        return episodes_figure(verification)
-    if kind == "pulses":
-        return pulses_histogram(verification, ax)
-    if kind == "final_error":
-        return final_error_histogram(verification, ax)
-    if kind == "contraction":
-        return contraction_plot(verification, ax)
-    if kind == "margin":
-        return margin_curve(verification.table, ax)
-    raise UsageError(f"unknown figure {kind!r} (known: {', '.join(KINDS)})")
-
-
 SCALES = ("symlog", "linear")
 """Colour scales of :func:`centre_map`."""
 
 
-def _response_table(response: Response | pd.DataFrame | str | os.PathLike[str]) -> pd.DataFrame:
-    """The response table of a Response, a frame of one, or a ``response.parquet`` path."""
+def _response_table(response: HasTable | pd.DataFrame) -> pd.DataFrame:
+    """The response table of a Response, or a frame of one."""
     if isinstance(response, pd.DataFrame):
         table = response
     elif hasattr(response, "table") and isinstance(response.table, pd.DataFrame):
         table = response.table
-    elif isinstance(response, str | os.PathLike):
-        from toolkit.response import read_response
-
-        table = read_response(response).table
     else:
         raise UsageError(
-            f"expected a Response, a response table or a path, not {type(response).__name__}"
+            f"expected a Response or a response table (read a file with "
+            f"toolkit.response.read_response), not {type(response).__name__}"
         )
     missing = [
         c for c in ("kind", "amplitude", "duration", "centre", "min", "max") if c not in table
@@ -415,7 +224,7 @@ def _edges(values: np.ndarray, outer: tuple[float, float] | None = None) -> np.n
 
 
 def centre_map(
-    response: Response | pd.DataFrame | str | os.PathLike[str],
+    response: HasTable | pd.DataFrame,
     ax: Axes | None = None,
     *,
     scale: str = "symlog",
@@ -431,7 +240,7 @@ def centre_map(
 
     Parameters
     ----------
-    response : Response, pandas.DataFrame or path
+    response : Response or pandas.DataFrame
         The response table (``toolkit ingest`` output).
     ax : matplotlib.axes.Axes, optional
         Where to draw; a new Agg figure otherwise.
@@ -553,7 +362,7 @@ def _on_curve(nodes: pd.DataFrame, duration: float) -> np.ndarray:
 
 
 def node_curve(
-    response: Response | pd.DataFrame | str | os.PathLike[str],
+    response: HasTable | pd.DataFrame,
     design: Any,
     duration: float,
     ax: Axes | None = None,
@@ -572,7 +381,7 @@ def node_curve(
 
     Parameters
     ----------
-    response : Response, pandas.DataFrame or path
+    response : Response or pandas.DataFrame
         The response table the design was made from.
     design : Design, ControllerTable, Certified or pandas.DataFrame
         The nodes (see :func:`nodes_frame`).
@@ -648,6 +457,69 @@ def node_curve(
     ax.set_title(f"τ = {tau * 1e3:g} ms")
     ax.legend(fontsize="small")
     return ax
+
+
+def response_curves(
+    response: HasTable | pd.DataFrame,
+    durations: Sequence[float] | None = None,
+    ax: Axes | None = None,
+) -> Axes:
+    """Centre, min and max (and the fits) against amplitude, a colour per duration (Fig. 6).
+
+    Parameters
+    ----------
+    response : Response or pandas.DataFrame
+        The response table (``toolkit ingest`` output).
+    durations : sequence of float, optional
+        Durations to draw [s]; all rectangular durations by default.
+    ax : matplotlib.axes.Axes, optional
+        Where to draw; a new Agg figure otherwise (never through pyplot).
+
+    Returns
+    -------
+    matplotlib.axes.Axes
+    """
+    table = _response_table(response)
+    if ax is None:
+        ax = new_figure(7.0, 4.5).add_subplot(1, 1, 1)
+    t = table[table["kind"] == "rectangular"]
+    available = sorted(t["duration"].unique())
+    chosen = available if durations is None else [float(d) for d in durations]
+    cycle = [c["color"] for c in _color_cycle()]
+    for i, d in enumerate(chosen):
+        part = t[np.isclose(t["duration"], d)].sort_values("amplitude")
+        if part.empty:
+            continue
+        colour = cycle[i % len(cycle)]
+        a = part["amplitude"].to_numpy()
+        ax.plot(a, part["centre"], "o", color=colour, ms=3, label=f"τ = {d * 1e3:g} ms")
+        ax.plot(a, part["min"], "v", color=colour, ms=2.5, alpha=0.6)
+        ax.plot(a, part["max"], "^", color=colour, ms=2.5, alpha=0.6)
+        if part["fit_centre"].notna().any():
+            for side in _plot_sides(part):
+                ax.plot(side["amplitude"], side["fit_centre"], "-", color=colour, lw=1.5)
+                ax.plot(side["amplitude"], side["fit_lower"], "--", color=colour, lw=0.9)
+                ax.plot(side["amplitude"], side["fit_upper"], "--", color=colour, lw=0.9)
+    ax.set_xlabel("pulse amplitude A [N·m]")
+    ax.set_ylabel("displacement Δθ [counts]")
+    ax.axhline(0.0, color="0.8", lw=0.5, zorder=0)
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize="small")
+    return ax
+
+
+def _color_cycle() -> list[dict[str, str]]:
+    import matplotlib
+
+    return list(matplotlib.rcParams["axes.prop_cycle"])
+
+
+def _plot_sides(part: pd.DataFrame) -> list[pd.DataFrame]:
+    """The knots of each direction, the zero-amplitude anchor in both."""
+    neg, zero, pos = part["direction"] < 0, part["direction"] == 0, part["direction"] > 0
+    if not (neg.any() and pos.any()):
+        return [part]
+    return [part[neg | zero], part[pos | zero]]
 
 
 def save_png(figure: Figure | Axes, path: str | os.PathLike[str], *, dpi: int = 110) -> None:

@@ -1,4 +1,15 @@
-"""The verification report: an HTML page with PNG figures and a JSON summary of every figure.
+"""The verification report: its figures, an HTML page with them as PNG, and a JSON summary.
+
+The figures of a :class:`toolkit.verify.Verification` (each into a given Axes or a new Agg figure;
+:func:`plot` picks one by name, as :meth:`toolkit.verify.Verification.plot` does):
+
+- :func:`episodes_figure`: control action and displacement against time for the traced
+  episodes, the pulse controller beside the PID baseline, like the paper's Fig. 8 and Fig. 9;
+- :func:`pulses_histogram`: pulses to reach the deadzone, with ``max_pulses`` (Corollary 2.1);
+- :func:`final_error_histogram`: final errors of the pulse controller and the PID;
+- :func:`contraction_plot`: |e(n+1)| against |e(n)| for every cycle, with the line α|e(n)| of
+  Theorem 2.1;
+- ``margin``: the design's margin curve (:func:`toolkit.plots.margin_curve`).
 
 ``write_report(verification, DIR)`` writes, atomically (the folder appears complete or not at
 all):
@@ -19,17 +30,43 @@ from __future__ import annotations
 
 import html
 import os
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Protocol
+
+import numpy as np
 
 from toolkit import plots
+from toolkit.controller import ControllerTable
+from toolkit.errors import UsageError
 from toolkit.io import atomic_directory
 
 if TYPE_CHECKING:
+    from matplotlib.axes import Axes
     from matplotlib.figure import Figure
 
-    from toolkit.verify import Verification
+__all__ = [
+    "DPI",
+    "FIGURES",
+    "KINDS",
+    "PID_COLOUR",
+    "PULSE_COLOUR",
+    "contraction_plot",
+    "episodes_figure",
+    "final_error_histogram",
+    "html_page",
+    "plot",
+    "pulses_histogram",
+    "save_png",
+    "write_report",
+]
+
+PULSE_COLOUR = "C0"
+"""Colour of the pulse controller in every figure."""
+PID_COLOUR = "C3"
+"""Colour of the PID baseline in every figure."""
+KINDS = ("episodes", "pulses", "final_error", "contraction", "margin")
+"""The figures :func:`plot` draws, by name."""
 
 DPI = 110
 """Resolution of the PNG figures [dots per inch]."""
@@ -58,6 +95,253 @@ FIGURES = (
 """The report's PNG files and their captions."""
 
 
+class Verification(Protocol):
+    """What the report reads of a :class:`toolkit.verify.Verification` (whose ``plot`` and
+    ``write_report`` draw through this module, so it is not imported here)."""
+
+    table: ControllerTable
+    traces: Sequence[Any]
+    runs: Mapping[str, Any]
+    pid: Any
+    rig: Any
+
+    @property
+    def primary(self) -> str: ...
+
+    @property
+    def passed(self) -> bool: ...
+
+    @property
+    def agreed(self) -> bool: ...
+
+    def to_dict(self) -> dict[str, Any]: ...
+
+    def to_json(self) -> str: ...
+
+
+def episodes_figure(verification: Verification, fig: Figure | None = None) -> Figure:
+    """Control action and displacement against time for the traced episodes (Fig. 8 and 9).
+
+    One column per traced episode: the torque [N·m] on top, the displacement from the start
+    [counts] below, the pulse controller and the PID baseline on the same start and target, the
+    target and the deadzone around it shaded.
+
+    Parameters
+    ----------
+    verification : Verification
+        The run (its ``traces``).
+    fig : matplotlib Figure, optional
+        Where to draw; a new figure when None.
+
+    Returns
+    -------
+    matplotlib Figure
+    """
+    traces = verification.traces
+    cols = max(len(traces), 1)
+    if fig is None:
+        fig = plots.new_figure(4.2 * cols, 5.0)
+    axes = fig.subplots(2, cols, squeeze=False, sharex="col")
+    dz = verification.table.deadzone
+    for c, tr in enumerate(traces):
+        top, bottom = axes[0, c], axes[1, c]
+        ts = tr.sample_period
+        pulse_end = tr.pulse_position.size * ts
+        # Show the pulse controller's episode and the PID until it stalls (or to its end).
+        end = pulse_end
+        if tr.pid_torque is not None and tr.pid_position is not None:
+            pid_end = tr.pid_position.size * ts
+            rest = tr.pid_rest_time
+            shown = pid_end if rest is None or not np.isfinite(rest) else min(1.25 * rest, pid_end)
+            end = max(end, shown)
+        end = max(end, 10 * ts)
+        d = tr.target - tr.start
+        if tr.pid_torque is not None and tr.pid_position is not None:
+            _hold(top, tr.pid_torque, ts, end, PID_COLOUR, 0.9, "PID")
+            _hold(bottom, tr.pid_position - tr.start, ts, end, PID_COLOUR, 0.9, "PID")
+        _hold(top, tr.pulse_torque, ts, end, PULSE_COLOUR, 1.1, "pulses")
+        _hold(bottom, tr.pulse_position - tr.start, ts, end, PULSE_COLOUR, 1.3, "pulses")
+        bottom.axhspan(d - dz - 0.5, d + dz + 0.5, color="0.9", zorder=0, label="deadzone")
+        bottom.axhline(d, color="0.4", lw=0.8, ls="--", label=f"target {d:+d}")
+        top.set_title(f"episode {tr.episode}: desired displacement {d:+d} counts", fontsize=9)
+        top.set_ylabel("torque [N·m]")
+        bottom.set_ylabel("displacement [counts]")
+        bottom.set_xlabel("time [s]")
+        bottom.set_xlim(0, end)
+        top.legend(loc="upper right", fontsize=7)
+        bottom.legend(loc="best", fontsize=7)
+    if not traces:
+        axes[0, 0].text(0.5, 0.5, "no traced episodes", ha="center", transform=axes[0, 0].transAxes)
+    return fig
+
+
+def _hold(
+    ax: Axes, values: np.ndarray, ts: float, end: float, colour: str, lw: float, label: str
+) -> None:
+    """A sampled signal as a zero-order-hold staircase, its last value held until ``end``."""
+    y = np.asarray(values, dtype=np.float64)
+    if y.size == 0:
+        return
+    t = np.arange(y.size) * ts
+    keep = t <= end
+    t, y = np.append(t[keep], end), np.append(y[keep], y[keep][-1])
+    ax.step(t, y, where="post", color=colour, lw=lw, label=label)
+
+
+def pulses_histogram(verification: Verification, ax: Axes | None = None) -> Axes:
+    """Pulses each episode needed to reach the deadzone, with ``max_pulses`` marked.
+
+    Parameters
+    ----------
+    verification : Verification
+        The run (its first runtime; the runtimes agree when the run passed).
+    ax : matplotlib Axes, optional
+        Where to draw.
+
+    Returns
+    -------
+    matplotlib Axes
+    """
+    ax = plots.axes(ax)
+    run = verification.runs[verification.primary]
+    table = verification.table
+    reach = []
+    missed = 0
+    for seq in run.errors:
+        inside = np.flatnonzero(np.abs(np.asarray(seq)) <= table.deadzone)
+        if inside.size:
+            reach.append(int(inside[0]))
+        else:
+            missed += 1
+    values = np.asarray(reach, dtype=np.int64)
+    top = int(max(values.max() if values.size else 0, table.max_pulses)) + 1
+    counts = np.bincount(values, minlength=top + 1) if values.size else np.zeros(top + 1)
+    ax.bar(np.arange(counts.size), counts, color=PULSE_COLOUR, width=0.8, label="episodes")
+    ax.axvline(
+        table.max_pulses + 0.5,
+        color="C3",
+        ls="--",
+        lw=1.0,
+        label=f"max_pulses = {table.max_pulses} (Corollary 2.1)",
+    )
+    if missed:
+        ax.text(
+            0.98,
+            0.7,
+            f"{missed} episodes never reached the deadzone",
+            ha="right",
+            transform=ax.transAxes,
+            fontsize=8,
+        )
+    ax.set_xlabel("pulses to reach the deadzone")
+    ax.set_ylabel("episodes")
+    ax.set_title(f"{run.name}: {len(run.errors)} episodes", fontsize=9)
+    ax.set_xticks(np.arange(counts.size))
+    ax.legend(loc="upper center", fontsize=8)
+    return ax
+
+
+def final_error_histogram(verification: Verification, ax: Axes | None = None) -> Axes:
+    """Final errors of the pulse controller and of the PID baseline, one bar per count.
+
+    Parameters
+    ----------
+    verification : Verification
+        The run.
+    ax : matplotlib Axes, optional
+        Where to draw.
+
+    Returns
+    -------
+    matplotlib Axes
+    """
+    ax = plots.axes(ax)
+    run = verification.runs[verification.primary]
+    dz = verification.table.deadzone
+    series = [(f"pulse controller ({run.name})", run.final_errors, PULSE_COLOUR)]
+    if verification.pid is not None:
+        series.append(("PID baseline", verification.pid.final_errors, PID_COLOUR))
+    lo = min(int(s.min()) for _, s, _ in series)
+    hi = max(int(s.max()) for _, s, _ in series)
+    edges = np.arange(lo, hi + 2) - 0.5
+    ax.axvspan(-dz - 0.5, dz + 0.5, color="0.9", zorder=0, label=f"deadzone ±{dz}")
+    for label, values, colour in series:
+        ax.hist(values, bins=edges, histtype="stepfilled", alpha=0.55, color=colour, label=label)
+    ax.set_xlabel("final error [counts]")
+    ax.set_ylabel("episodes")
+    ax.legend(loc="upper left", fontsize=8)
+    return ax
+
+
+def contraction_plot(verification: Verification, ax: Axes | None = None) -> Axes:
+    """|e(n+1)| against |e(n)| for every pulse, with α|e(n)| (Theorem 2.1, eq. 8).
+
+    Parameters
+    ----------
+    verification : Verification
+        The run (its first runtime).
+    ax : matplotlib Axes, optional
+        Where to draw.
+
+    Returns
+    -------
+    matplotlib Axes
+    """
+    ax = plots.axes(ax)
+    run = verification.runs[verification.primary]
+    table = verification.table
+    before, after = [], []
+    for seq, p in zip(run.errors, run.pulses, strict=True):
+        a = np.abs(np.asarray(seq[: int(p) + 1]))
+        before.append(a[:-1])
+        after.append(a[1:])
+    x = np.concatenate(before) if before else np.zeros(0)
+    y = np.concatenate(after) if after else np.zeros(0)
+    top = max(float(x.max()) if x.size else 1.0, table.deadzone + 1.0)
+    ok = y < table.alpha * x
+    ax.plot(x[ok], y[ok], ".", ms=3, color=PULSE_COLOUR, alpha=0.5, label="contracting")
+    ax.plot(x[~ok], y[~ok], ".", ms=4, color="C3", alpha=0.8, label="not contracting")
+    line = np.array([0.0, top])
+    ax.plot(
+        line,
+        table.alpha * line,
+        color="0.3",
+        ls="--",
+        lw=1.0,
+        label=f"α|e(n)|, α = {table.alpha:g}",
+    )
+    ax.axhspan(0, table.deadzone + 0.5, color="0.9", zorder=0, label="deadzone")
+    ax.set_xlabel("|e(n)| [counts]")
+    ax.set_ylabel("|e(n+1)| [counts]")
+    ax.set_xlim(0, top * 1.02)
+    ax.set_ylim(0, max(float(y.max()) if y.size else 1.0, table.alpha * top) * 1.05)
+    ax.legend(loc="upper left", fontsize=8)
+    return ax
+
+
+def plot(verification: Verification, kind: str, ax: Axes | None = None) -> Any:
+    """One figure of a verification by name (see :data:`KINDS`).
+
+    Raises
+    ------
+    UsageError
+        For an unknown kind.
+    """
+    if kind == "episodes":
+        if ax is not None:
+            raise UsageError("the episodes figure draws a grid of its own: call it without ax")
+        return episodes_figure(verification)
+    if kind == "pulses":
+        return pulses_histogram(verification, ax)
+    if kind == "final_error":
+        return final_error_histogram(verification, ax)
+    if kind == "contraction":
+        return contraction_plot(verification, ax)
+    if kind == "margin":
+        return plots.margin_curve(verification.table, ax)
+    raise UsageError(f"unknown figure {kind!r} (known: {', '.join(KINDS)})")
+
+
 def save_png(fig: Figure, path: str | os.PathLike[str]) -> None:
     """Write a figure as a PNG at the report's resolution (:func:`toolkit.plots.save_png`)."""
     plots.save_png(fig, path, dpi=DPI)
@@ -65,9 +349,9 @@ def save_png(fig: Figure, path: str | os.PathLike[str]) -> None:
 
 def _figure(verification: Verification, name: str) -> Figure:
     if name == "episodes.png":
-        return plots.episodes_figure(verification)
+        return episodes_figure(verification)
     kind = name.removesuffix(".png")
-    ax = plots.plot(verification, kind)
+    ax = plot(verification, kind)
     return ax.figure
 
 

@@ -1,8 +1,9 @@
-"""Arrow schemas of the toolkit's tables, and their validation.
+"""Arrow schemas of the toolkit's tables (experiments, response, plan), and their validation.
 
 The documented schemas live in ``schemas/*.schema.json`` (columns, types, units, nullability,
 meaning); the Arrow schemas below are the same contracts in code, and ``tests/test_schemas.py``
-checks that the two agree.
+checks that the two agree. The plan's contract (``toolkit plan``, ``toolkit simulate --plan``, a
+rig's runner) is here too; :mod:`toolkit.plans` reads and writes it.
 """
 
 from __future__ import annotations
@@ -17,16 +18,49 @@ import pyarrow.compute as pc
 
 from toolkit.errors import DataError
 
+__all__ = [
+    "EXPERIMENTS",
+    "EXPERIMENTS_COLUMNS",
+    "EXPERIMENTS_VERSION",
+    "PLAN",
+    "PLAN_COLUMNS",
+    "PLAN_VERSION",
+    "RESPONSE",
+    "RESPONSE_COLUMNS",
+    "RESPONSE_VERSION",
+    "SCHEMA_DIR",
+    "Column",
+    "arrow_schema",
+    "conform",
+    "load_schema_file",
+    "type_name",
+]
+
 #: The documented schemas, shipped inside the package (``schemas/`` in the repository links here).
 SCHEMA_DIR = Path(__file__).resolve().parent / "schema_files"
 
 EXPERIMENTS_VERSION = 1
 RESPONSE_VERSION = 1
+PLAN_VERSION = 1
 
 
 @dataclass(frozen=True)
 class Column:
-    """One column of a table contract."""
+    """One column of a table contract.
+
+    Parameters
+    ----------
+    name : str
+        The column's name.
+    type : pyarrow.DataType
+        Its canonical Arrow type.
+    unit : str or None
+        Its unit (``N·m``, ``s``, ``counts``), None for labels and counts of things.
+    required : bool
+        The column must be present.
+    nullable : bool
+        Its values may be null.
+    """
 
     name: str
     type: pa.DataType
@@ -70,8 +104,27 @@ RESPONSE_COLUMNS: tuple[Column, ...] = (
 )
 
 
+PLAN_COLUMNS: tuple[Column, ...] = (
+    Column("amplitude", pa.float64(), "N·m", False, True),
+    Column("duration", pa.float64(), "s", False, True),
+    Column("torque", pa.list_(pa.float64()), "N·m", False, True),
+    Column("sample_period", pa.float64(), "s", False, True),
+    Column("repeats", pa.int64(), None, False, True),
+)
+
+
 def arrow_schema(columns: tuple[Column, ...]) -> pa.Schema:
-    """The Arrow schema of a table contract, with each field's unit in its metadata."""
+    """The Arrow schema of a table contract, with each field's unit in its metadata.
+
+    Parameters
+    ----------
+    columns : tuple of Column
+        The contract.
+
+    Returns
+    -------
+    pyarrow.Schema
+    """
     return pa.schema(
         [
             pa.field(c.name, c.type, nullable=c.nullable, metadata={"unit": c.unit or ""})
@@ -82,10 +135,22 @@ def arrow_schema(columns: tuple[Column, ...]) -> pa.Schema:
 
 EXPERIMENTS = arrow_schema(EXPERIMENTS_COLUMNS)
 RESPONSE = arrow_schema(RESPONSE_COLUMNS)
+PLAN = arrow_schema(PLAN_COLUMNS)
 
 
 def load_schema_file(name: str) -> dict:
-    """Read the documented schema ``schemas/<name>.schema.json``."""
+    """Read the documented schema ``schemas/<name>.schema.json``.
+
+    Parameters
+    ----------
+    name : str
+        ``experiments``, ``response`` or ``controller``.
+
+    Returns
+    -------
+    dict
+        The parsed JSON Schema.
+    """
     return json.loads((SCHEMA_DIR / f"{name}.schema.json").read_text(encoding="utf-8"))
 
 
@@ -100,7 +165,17 @@ def _type_name(t: pa.DataType) -> str:
 
 
 def type_name(t: pa.DataType) -> str:
-    """The schema files' name of an Arrow type (``float64``, ``list<int64>``, ...)."""
+    """The schema files' name of an Arrow type (``float64``, ``list<int64>``, ...).
+
+    Parameters
+    ----------
+    t : pyarrow.DataType
+        The type.
+
+    Returns
+    -------
+    str
+    """
     return _type_name(t)
 
 
@@ -214,6 +289,11 @@ def conform(table: pa.Table, columns: tuple[Column, ...], file: str) -> pa.Table
         The contract (``EXPERIMENTS_COLUMNS`` or ``RESPONSE_COLUMNS``).
     file : str
         Where the table came from, for error messages.
+
+    Returns
+    -------
+    pyarrow.Table
+        The table with the contract's columns in order, in their canonical types.
 
     Raises
     ------

@@ -19,11 +19,11 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from toolkit import plots
-from toolkit.certify import certify
+from toolkit.certify import certify, plan_validation
 from toolkit.design import design
+from toolkit.design.blends import plan_blends
 from toolkit.ingest import ingest
 from toolkit.io import write_parquet
-from toolkit.plan import plan_blends, plan_validation
 from toolkit.sim import load_rig, read_plan, simulate_campaign
 from toolkit.verify import verify
 

@@ -5,6 +5,8 @@ Each target is a module of this package (``c``, ``python``, ``ros1``, ``ros2``) 
 real files under ``templates/<target>/``. Every runtime matches the reference pulse
 (:func:`toolkit.controller.pulse`) on every integer error; every export is deterministic (a
 re-export is byte-identical) and carries the table's provenance (its sha256, the toolkit versions).
+Each target module also loads its export back as a runtime (``CRuntime``, ``PythonRuntime``,
+``Ros1Runtime``); :func:`export_kind` tells which target a folder holds.
 """
 
 from __future__ import annotations
@@ -20,14 +22,14 @@ import pandas as pd
 
 from toolkit._stage import callable_as
 from toolkit.controller import ControllerTable, as_controller
-from toolkit.errors import UsageError
+from toolkit.errors import MissingFileError, UsageError
 from toolkit.export import c, python, ros1, ros2
 from toolkit.export.common import Bundle, check_output, write_bundle
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
 
-__all__ = ["TARGETS", "ExportResult", "Target", "export"]
+__all__ = ["TARGETS", "ExportResult", "Target", "build_bundle", "export", "export_kind"]
 
 
 @dataclass(frozen=True)
@@ -215,6 +217,41 @@ def export(
         summary=f"{bundle.summary}\n-> {out_path}",
         table=as_controller(controller),
     )
+
+
+def export_kind(folder: str | os.PathLike[str]) -> str:
+    """Which runtime an export folder holds: ``c``, ``python`` or ``ros1``.
+
+    Parameters
+    ----------
+    folder : path-like
+        The folder ``toolkit export`` wrote.
+
+    Returns
+    -------
+    str
+
+    Raises
+    ------
+    MissingFileError
+        The folder does not exist.
+    UsageError
+        It is no export ``verify`` can run.
+    """
+    path = Path(folder)
+    if not path.is_dir():
+        raise MissingFileError(path, "export folder")
+    if (path / "pulse_controller.h").is_file() and (path / "pulse_table.c").is_file():
+        return "c"
+    manifest = path / "package.xml"
+    if manifest.is_file():
+        text = manifest.read_text(encoding="utf-8")
+        if "catkin" in text:
+            return "ros1"
+        raise UsageError(f"{path}: a ROS 2 package; verify runs the c, python and ros1 exports")
+    if any("TABLE_SHA256 =" in p.read_text(encoding="utf-8") for p in path.glob("*.py")):
+        return "python"
+    raise UsageError(f"{path}: not an export of toolkit export (c, python or ros1)")
 
 
 callable_as(__name__, export)  # toolkit.export(...) is toolkit.export.export(...)

@@ -20,31 +20,63 @@ own vectors. Its arithmetic, implemented by ``pc_pulse_dac`` and referenced here
 
 Each DAC sample is then within one code (one LSB, ``full_scale / code_max`` [N·m]) of the float
 pulse: half a code from rounding the nodes, half a code from rounding the blend.
+
+:class:`CRuntime` compiles an export back into a shared library (``gcc``, :data:`CFLAGS`) and
+calls it through ``ctypes``, for ``toolkit verify``.
 """
 
 from __future__ import annotations
 
+import ctypes
 import math
+import os
+import re
+import shutil
+import subprocess
+import tempfile
 from dataclasses import dataclass
 from fractions import Fraction
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from toolkit.controller import INT32_MAX, INT32_MIN, ControllerTable, pulse, saturate_int32
-from toolkit.errors import UsageError
+from toolkit.errors import DataError, UsageError
 from toolkit.export.common import (
     Bundle,
     Provenance,
+    Runtime,
     bits_hex,
     c_float,
     check_c_identifier,
     f32_bits,
     provenance,
+    read_provenance,
     render,
     template_text,
     wrap,
 )
+
+__all__ = [
+    "CFLAGS",
+    "COMPILER",
+    "DEFAULT_NAME",
+    "OPTIONS",
+    "VECTOR_MARGIN",
+    "CRuntime",
+    "DacTable",
+    "build",
+    "dac_table",
+    "dac_vectors",
+    "find_compiler",
+    "float_vectors",
+    "pulse_dac",
+    "pulse_table_sources",
+    "readme",
+    "vector_errors",
+    "vector_span",
+]
 
 DEFAULT_NAME = "PC_TABLE"
 OPTIONS: dict[str, str] = {
@@ -57,6 +89,13 @@ VECTOR_MARGIN = 50
 """Test vectors cover every error within the range (or the outermost node) plus this [counts]."""
 
 MAX_PERIOD_NS = 2**32 - 1
+"""Largest period the DAC table holds, in nanoseconds in a uint32 [ns]."""
+
+COMPILER = "gcc"
+"""The compiler :class:`CRuntime` builds an export with."""
+CFLAGS = ("-std=c99", "-O2", "-fPIC", "-shared", "-Wall", "-Wextra", "-pedantic")
+"""How :class:`CRuntime` compiles the C export (``-std=c99`` also turns floating-point
+contraction off)."""
 
 
 # ---------------------------------------------------------------------------------------------
@@ -528,3 +567,100 @@ def readme(table: ControllerTable, symbol: str, dac: DacTable | None, prov: Prov
             "dac_section": dac_section,
         },
     )
+
+
+# ---------------------------------------------------------------------------------------------
+# Running the export back
+# ---------------------------------------------------------------------------------------------
+def find_compiler() -> str:
+    """The path of ``gcc``, or UsageError saying how to install it."""
+    path = shutil.which(COMPILER)
+    if path is None:
+        raise UsageError(
+            f"the c runtime is compiled with {COMPILER}, which is not installed: install it with "
+            f"`apt-get install {COMPILER}` (or leave c out of --runtime)"
+        )
+    return path
+
+
+_TABLE_SYMBOL = re.compile(r"^const\s+pc_table\s+([A-Za-z_][A-Za-z0-9_]*)\s*=", re.MULTILINE)
+
+
+class CRuntime(Runtime):
+    """The C export, compiled into a shared library and called through ``ctypes``.
+
+    Parameters
+    ----------
+    folder : path
+        The export folder (``pulse_controller.h``, ``pulse_controller.c``, ``pulse_table.c``).
+    workdir : path
+        Where the shared library is built.
+    """
+
+    name = "c"
+
+    def __init__(self, folder: str | os.PathLike[str], workdir: str | os.PathLike[str]) -> None:
+        super().__init__()
+        self.folder = Path(folder)
+        sources = [self.folder / "pulse_controller.c", self.folder / "pulse_table.c"]
+        for src in [self.folder / "pulse_controller.h", *sources]:
+            if not src.is_file():
+                raise DataError(f"the C export lacks {src.name}", file=str(self.folder))
+        table_text = sources[1].read_text(encoding="utf-8")
+        symbols = _TABLE_SYMBOL.findall(table_text)
+        if len(symbols) != 1:
+            raise DataError(
+                f"expected one `const pc_table NAME = ...` definition, found {len(symbols)}",
+                file=str(sources[1]),
+            )
+        self.symbol = symbols[0]
+        self.table_sha256, self.input_sha256 = read_provenance(table_text)
+        compiler = find_compiler()
+        build = Path(tempfile.mkdtemp(prefix="c-runtime-", dir=workdir))
+        library = build / "libpulse_controller.so"
+        command = [compiler, *CFLAGS, "-I", str(self.folder), "-o", str(library)]
+        command += [str(s) for s in sources]
+        done = subprocess.run(command, capture_output=True, text=True, check=False)
+        if done.returncode != 0:
+            first = "; ".join(done.stderr.strip().splitlines()[:3])
+            raise DataError(
+                f"{COMPILER} could not compile the C export: {first}", file=str(self.folder)
+            )
+        self._lib = ctypes.CDLL(str(library))
+        self._lib.pc_pulse.argtypes = [
+            ctypes.c_void_p,
+            ctypes.c_int32,
+            ctypes.POINTER(ctypes.c_float),
+            ctypes.c_int32,
+        ]
+        self._lib.pc_pulse.restype = ctypes.c_int32
+        for fn in ("pc_sample_period", "pc_pulse_period"):
+            getattr(self._lib, fn).argtypes = [ctypes.c_void_p]
+            getattr(self._lib, fn).restype = ctypes.c_float
+        self._lib.pc_capacity.argtypes = [ctypes.c_void_p]
+        self._lib.pc_capacity.restype = ctypes.c_int32
+        self._table = ctypes.c_void_p(
+            ctypes.addressof(ctypes.c_char.in_dll(self._lib, self.symbol))
+        )
+        self.capacity = int(self._lib.pc_capacity(self._table))
+        if self.capacity < 0:
+            raise DataError(f"pc_capacity returned {self.capacity}", file=str(sources[1]))
+        self._buffer = (ctypes.c_float * max(self.capacity, 1))()
+        self._view = np.frombuffer(self._buffer, dtype=np.float32)
+        self.description = f"{sources[0].name} + {sources[1].name} ({self.symbol}), {COMPILER} -O2"
+
+    def constants(self) -> dict[str, float]:
+        """The table's sample period and pulse period as the library reports them [s]."""
+        return {
+            "sample_period": float(self._lib.pc_sample_period(self._table)),
+            "pulse_period": float(self._lib.pc_pulse_period(self._table)),
+        }
+
+    def pulse(self, error_counts: int) -> np.ndarray:
+        e = min(max(int(error_counts), INT32_MIN), INT32_MAX)
+        n = self._lib.pc_pulse(self._table, e, self._buffer, self.capacity)
+        if n < 0:
+            raise DataError(
+                f"pc_pulse returned the error code {n} for error {e}", file=str(self.folder)
+            )
+        return self._view[:n].astype(np.float64)

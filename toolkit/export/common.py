@@ -1,14 +1,17 @@
-"""What every export target shares: templates, provenance, names, exact number formats, the output.
+"""What every export target shares: templates, provenance, names, exact number formats, the output,
+and the base of the runtime loaders that run an export back.
 
 Templates are real files under ``toolkit/export/templates/<target>/``, filled with the standard
 library's :class:`string.Template` using the delimiter ``@@`` (``@@{name}``), which none of the
 target languages (C, CMake, Make, Python, XML, YAML) uses for itself. Files without the ``.in``
-suffix are copied verbatim.
+suffix are copied verbatim. The provenance lines every export carries are written by
+:meth:`Provenance.lines` and read back by :func:`read_provenance`, one format in one place.
 """
 
 from __future__ import annotations
 
 import hashlib
+import importlib.util
 import json
 import keyword
 import math
@@ -19,13 +22,14 @@ import struct
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
+from types import ModuleType
 from typing import Any
 
 import numpy as np
 
 import toolkit
-from toolkit.controller import ControllerTable
-from toolkit.errors import UsageError
+from toolkit.controller import ControllerTable, table_sha256
+from toolkit.errors import DataError, UsageError
 from toolkit.io import atomic_directory
 
 TEMPLATES = Path(__file__).resolve().parent / "templates"
@@ -61,16 +65,11 @@ def render(relpath: str, values: Mapping[str, Any]) -> str:
 # ---------------------------------------------------------------------------------------------
 # Provenance
 # ---------------------------------------------------------------------------------------------
-def canonical_json(table: ControllerTable) -> bytes:
-    """The table as ``toolkit`` writes ``controller.json`` (sorted keys, indent 2, newline)."""
-    text = json.dumps(table.to_dict(), indent=2, sort_keys=True, ensure_ascii=False) + "\n"
-    return text.encode("utf-8")
-
-
-def table_sha256(table: ControllerTable) -> str:
-    """SHA-256 of the table's canonical JSON: the sha256 of a ``controller.json`` the toolkit
-    wrote, whether the table is exported from that file or from memory."""
-    return hashlib.sha256(canonical_json(table)).hexdigest()
+TABLE_SHA_LINE = "Controller table sha256: "
+"""The provenance line that names the table an export was made from (then 64 hex digits)."""
+INPUT_SHA_LINE = "Designed from response data sha256: "
+"""The provenance line that names the response data the table was designed from."""
+_HEX64 = "([0-9a-f]{64})"
 
 
 @dataclass(frozen=True)
@@ -119,8 +118,8 @@ class Provenance:
         """Plain ASCII lines for a header comment."""
         cert = "out-of-sample certificate (toolkit certify)" if self.certified else "design only"
         return [
-            f"Controller table sha256: {self.table_sha256}",
-            f"Designed from response data sha256: {self.input_sha256}",
+            f"{TABLE_SHA_LINE}{self.table_sha256}",
+            f"{INPUT_SHA_LINE}{self.input_sha256}",
             f"pulse-toolkit: designed with {self.designed_with}, exported with "
             f"{self.exported_with}",
             f"{self.nodes} nodes; alpha {self.alpha!r}; range {self.range} counts; deadzone "
@@ -143,8 +142,36 @@ class Provenance:
         )
 
 
+def read_provenance(text: str) -> tuple[str | None, str | None]:
+    """The table and input SHA-256 from an export's provenance lines (:meth:`Provenance.lines`).
+
+    Parameters
+    ----------
+    text : str
+        A file of the export (a header comment, a docstring, a parameter file).
+
+    Returns
+    -------
+    table_sha256, input_sha256 : str or None
+        The hashes, None where the text has no such line.
+    """
+    table = re.search(re.escape(TABLE_SHA_LINE) + _HEX64, text)
+    data = re.search(re.escape(INPUT_SHA_LINE) + _HEX64, text)
+    return (table.group(1) if table else None, data.group(1) if data else None)
+
+
 def provenance(table: ControllerTable) -> Provenance:
-    """The provenance of a table."""
+    """The provenance of a table.
+
+    Parameters
+    ----------
+    table : ControllerTable
+        The controller table.
+
+    Returns
+    -------
+    Provenance
+    """
     prov = table.provenance
     return Provenance(
         table_sha256=table_sha256(table),
@@ -460,3 +487,61 @@ def xml_text(text: str) -> str:
 def yaml_string(text: str) -> str:
     """A YAML double-quoted scalar (a JSON string is one)."""
     return json.dumps(text, ensure_ascii=True)
+
+
+# ---------------------------------------------------------------------------------------------
+# Running an export back
+# ---------------------------------------------------------------------------------------------
+class Runtime:
+    """A runtime under test: the pulse for an error, from the code that will run on the robot.
+
+    Attributes
+    ----------
+    name : str
+        ``reference``, ``python``, ``c`` or ``ros1``.
+    folder : Path or None
+        The export folder it runs from (None for the reference).
+    temporary : bool
+        True when ``verify`` exported the folder itself (a scratch folder, not reported).
+    table_sha256 : str or None
+        SHA-256 of the controller table the export says it was made from.
+    input_sha256 : str or None
+        SHA-256 of the response data that table was designed from, as the export records it.
+    """
+
+    name = "runtime"
+
+    def __init__(self) -> None:
+        self.folder: Path | None = None
+        self.temporary = False
+        self.table_sha256: str | None = None
+        self.input_sha256: str | None = None
+        self.description = self.name
+
+    def pulse(self, error_counts: int) -> np.ndarray:
+        """Torque samples of the pulse for an error, one per sample period [N·m] (float64
+        images of the runtime's values); empty inside the deadzone."""
+        raise NotImplementedError
+
+    def __call__(self, errors: np.ndarray) -> list[np.ndarray]:
+        """The closed-loop controller callback: one pulse per error [counts]."""
+        return [self.pulse(int(e)) for e in errors]
+
+    def close(self) -> None:
+        """Release what the runtime holds (a loaded library, a module)."""
+
+
+def import_file(path: Path, label: str) -> ModuleType:
+    """Import a Python file as a fresh module (not through ``sys.path``, not the toolkit)."""
+    digest = hashlib.sha256(str(path.resolve()).encode("utf-8")).hexdigest()[:12]
+    spec = importlib.util.spec_from_file_location(f"_toolkit_verify_{label}_{digest}", path)
+    if spec is None or spec.loader is None:
+        raise DataError("cannot be imported as a Python module", file=str(path))
+    module = importlib.util.module_from_spec(spec)
+    try:
+        spec.loader.exec_module(module)
+    except Exception as err:  # the export's own code failed: report it as bad data
+        raise DataError(
+            f"importing it failed: {type(err).__name__}: {err}", file=str(path)
+        ) from None
+    return module

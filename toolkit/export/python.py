@@ -5,22 +5,34 @@ The module (``pulse_controller.py``, or ``NAME.py``) defines ``SAMPLE_PERIOD``, 
 the class ``PulseController`` that runs any table (the ROS nodes build one from their
 parameters). Its values equal the reference :func:`toolkit.controller.pulse` bit for bit: it
 rounds to binary32 with ``struct`` after every operation, which is exact for these operations.
+
+:class:`PythonRuntime` imports an export back from its file, for ``toolkit verify``.
 """
 
 from __future__ import annotations
 
+import os
+from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from toolkit.controller import ControllerTable
+from toolkit.errors import DataError
 from toolkit.export.common import (
     Bundle,
     Provenance,
+    Runtime,
     check_python_module_name,
+    import_file,
     provenance,
     py_float,
+    read_provenance,
     render,
     wrap,
 )
+
+__all__ = ["DEFAULT_NAME", "OPTIONS", "PythonRuntime", "build", "module_source", "readme"]
 
 DEFAULT_NAME = "pulse_controller"
 OPTIONS: dict[str, str] = {}
@@ -111,3 +123,61 @@ def build(table: ControllerTable, *, name: str | None = None, **options: Any) ->
         f"counts, pulses of up to {table.capacity} samples; table sha256 {prov.table_sha256}"
     )
     return bundle
+
+
+# ---------------------------------------------------------------------------------------------
+# Running the export back
+# ---------------------------------------------------------------------------------------------
+def _python_module_file(folder: Path) -> Path:
+    """The runtime module of a Python export: ``pulse_controller.py``, or the one module there
+    that defines ``TABLE_SHA256``."""
+    default = folder / "pulse_controller.py"
+    if default.is_file():
+        return default
+    found = sorted(
+        p for p in folder.glob("*.py") if "TABLE_SHA256 =" in p.read_text(encoding="utf-8")
+    )
+    if len(found) != 1:
+        raise DataError(
+            f"expected one runtime module (pulse_controller.py) in the Python export, found "
+            f"{len(found)}",
+            file=str(folder),
+        )
+    return found[0]
+
+
+class PythonRuntime(Runtime):
+    """The standalone module of ``toolkit export --target python``, imported from its file.
+
+    Parameters
+    ----------
+    folder : path
+        The export folder.
+    """
+
+    name = "python"
+
+    def __init__(self, folder: str | os.PathLike[str]) -> None:
+        super().__init__()
+        self.folder = Path(folder)
+        self.file = _python_module_file(self.folder)
+        self.module = import_file(self.file, "python")
+        for constant in ("SAMPLE_PERIOD", "PULSE_PERIOD", "DEADZONE", "pulse"):
+            if not hasattr(self.module, constant):
+                raise DataError(f"the runtime module defines no {constant}", file=str(self.file))
+        sha = getattr(self.module, "TABLE_SHA256", None)
+        self.table_sha256 = str(sha) if sha else None
+        self.input_sha256 = read_provenance(self.module.__doc__ or "")[1]
+        self.description = f"{self.file.name} (imported from its file)"
+        self._pulse = self.module.pulse
+
+    def constants(self) -> dict[str, float]:
+        """The module's sample period, pulse period [s] and deadzone [counts]."""
+        return {
+            "sample_period": float(self.module.SAMPLE_PERIOD),
+            "pulse_period": float(self.module.PULSE_PERIOD),
+            "deadzone": int(self.module.DEADZONE),
+        }
+
+    def pulse(self, error_counts: int) -> np.ndarray:
+        return np.asarray(self._pulse(error_counts), dtype=np.float64)

@@ -13,20 +13,32 @@ The node reads the table from the parameter server, takes ``sensor_msgs/JointSta
 [rad] -> counts with ``counts_per_rev``) and a ``std_msgs/Int64`` target [counts], and publishes
 ``std_msgs/Float64`` effort [N·m] sample by sample, one pulse per pulse period, until the error
 is within the deadzone. It needs neither numpy nor the toolkit.
+
+:class:`Ros1Runtime` runs an export back, its parameter file through its own node core without
+rospy, for ``toolkit verify``.
 """
 
 from __future__ import annotations
 
-from typing import Any
+import math
+import os
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
 
 from toolkit.controller import ControllerTable
+from toolkit.errors import DataError, UsageError
 from toolkit.export.common import (
     ROS_OPTIONS,
     Bundle,
     Provenance,
     RosOptions,
+    Runtime,
+    import_file,
     provenance,
     py_float,
+    read_provenance,
     render,
     ros_options,
     template_text,
@@ -35,6 +47,11 @@ from toolkit.export.common import (
     yaml_string,
 )
 from toolkit.export.python import module_source
+
+if TYPE_CHECKING:
+    from toolkit.sim.rig import Rig
+
+__all__ = ["DEFAULT_NAME", "OPTIONS", "Ros1Runtime", "build", "package_values", "params_yaml"]
 
 DEFAULT_NAME = "pulse_controller"
 OPTIONS: dict[str, str] = dict(ROS_OPTIONS)
@@ -145,3 +162,133 @@ def build(table: ControllerTable, *, name: str | None = None, **options: Any) ->
         f"{opts.joint_name or '(first)'}; table sha256 {prov.table_sha256}"
     )
     return bundle
+
+
+# ---------------------------------------------------------------------------------------------
+# Running the export back
+# ---------------------------------------------------------------------------------------------
+class Ros1Runtime(Runtime):
+    """The ROS 1 package: its parameter file run by its own node core, without rospy.
+
+    The table comes from ``config/NAME.yaml`` (parsed as rosparam would), the controller and the
+    loop from the package's ``src/NAME/pulse_controller.py`` and ``src/NAME/pulse_loop.py``.
+    Each pulse is decided as the node decides it: a joint state [rad] and a target [counts] go
+    into ``PulseLoop``, which starts the pulse at the pulse period and emits its samples and a
+    closing zero (the zero is the command the rig holds after every pulse anyway).
+
+    Parameters
+    ----------
+    folder : path
+        The package folder.
+    rig : Rig
+        The rig the package will drive; its encoder must match ``counts_per_rev``.
+    """
+
+    name = "ros1"
+
+    def __init__(self, folder: str | os.PathLike[str], rig: Rig) -> None:
+        super().__init__()
+        self.folder = Path(folder)
+        configs = sorted((self.folder / "config").glob("*.yaml"))
+        if len(configs) != 1:
+            raise DataError(
+                f"expected one parameter file config/NAME.yaml, found {len(configs)}",
+                file=str(self.folder),
+            )
+        self.config = configs[0]
+        params = self._read_yaml(self.config)
+        package = self.config.stem
+        src = self.folder / "src" / package
+        for name in ("pulse_controller.py", "pulse_loop.py"):
+            if not (src / name).is_file():
+                raise DataError(
+                    f"the ROS 1 package lacks src/{package}/{name}", file=str(self.folder)
+                )
+        runtime = import_file(src / "pulse_controller.py", "ros1_controller")
+        loop = import_file(src / "pulse_loop.py", "ros1_loop")
+        for key in (
+            "displacements",
+            "torques",
+            "deadzone",
+            "sample_period",
+            "pulse_period",
+            "counts_per_rev",
+        ):
+            if key not in params:
+                raise DataError("parameter missing", file=str(self.config), column=key)
+        cpr = params["counts_per_rev"]
+        if cpr != rig.counts_per_rev:
+            raise DataError(
+                f"counts_per_rev {cpr} differs from the {rig.counts_per_rev} counts/rev of rig "
+                f"{rig.name}: the node would misread the joint states",
+                file=str(self.config),
+                column="counts_per_rev",
+            )
+        try:
+            self.controller = runtime.PulseController(
+                params["displacements"],
+                params["torques"],
+                params["deadzone"],
+                params["sample_period"],
+                params["pulse_period"],
+            )
+        except (TypeError, ValueError) as err:
+            raise DataError(f"the node rejects the table: {err}", file=str(self.config)) from None
+        self._loop = loop.PulseLoop
+        self.counts_per_rev = int(cpr)
+        self.joint_name = str(params.get("joint_name") or "")
+        self._rad = 2.0 * math.pi / rig.counts_per_rev
+        self.params = params
+        sha = params.get("table_sha256")
+        self.table_sha256 = str(sha) if sha else None
+        self.input_sha256 = read_provenance(self.config.read_text(encoding="utf-8"))[1]
+        self.description = f"config/{self.config.name} run by src/{package}/pulse_loop.py"
+
+    @staticmethod
+    def _read_yaml(path: Path) -> dict[str, Any]:
+        try:
+            import yaml
+        except ImportError:
+            raise UsageError(
+                "the ros1 runtime reads its YAML parameters with PyYAML: pip install PyYAML"
+            ) from None
+        try:
+            data = yaml.safe_load(path.read_text(encoding="utf-8"))
+        except yaml.YAMLError as err:
+            raise DataError(f"not valid YAML: {err}", file=str(path)) from None
+        if not isinstance(data, dict):
+            raise DataError("not a rosparam mapping", file=str(path))
+        return data
+
+    def constants(self) -> dict[str, float]:
+        """Sample period, pulse period [s] and deadzone [counts] of the parameter file."""
+        return {
+            "sample_period": float(self.params["sample_period"]),
+            "pulse_period": float(self.params["pulse_period"]),
+            "deadzone": int(self.params["deadzone"]),
+        }
+
+    def pulse(self, error_counts: int) -> np.ndarray:
+        loop = self._loop(self.controller, self.counts_per_rev, self.joint_name)
+        # The joint state a driver publishes for the reading -error, the target 0: the node's
+        # error target - position is then the episode's error.
+        loop.on_target(0)
+        loop.on_joint_state([self.joint_name or "joint"], [-int(error_counts) * self._rad], 0.0)
+        started = loop.on_pulse_period(0.0)
+        if started is None:
+            raise DataError(
+                "the node's loop decided no pulse on a fresh joint state", file=str(self.folder)
+            )
+        emitted = []
+        t = 0.0
+        while (sample := loop.next_sample(t)) is not None:
+            emitted.append(sample)
+            t += self.controller.sample_period
+        expect = [*started, 0.0] if started else []
+        if emitted != expect:
+            raise DataError(
+                f"the node's loop emitted {len(emitted)} samples for a pulse of {len(started)} "
+                "(expected the pulse and one closing zero)",
+                file=str(self.folder),
+            )
+        return np.asarray(started, dtype=np.float64)

@@ -404,7 +404,7 @@ class Plant:
         """Integrate one sample period with the command ``r`` held [N·m].
 
         The per-sample step of the plant, public for controllers that close a loop at the sample
-        period (the PID baseline of ``toolkit.pid``); :meth:`run_pulses` is built on it.
+        period (the PID baseline of ``toolkit.sim.pid``); :meth:`run_pulses` is built on it.
 
         Parameters
         ----------

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from toolkit.errors import DataError, UsageError
+from toolkit.errors import DataError, MissingFileError, UsageError
 
 RIG_DIR = Path(__file__).resolve().parent / "rigs"
 
@@ -251,7 +251,9 @@ def load_rig(name_or_path: str | Path) -> Rig:
     Raises
     ------
     UsageError
-        For a name that is neither a bundled preset nor an existing file.
+        For a name that is neither a bundled preset nor a path.
+    MissingFileError
+        For a preset file that does not exist.
     DataError
         For a malformed preset, naming the file and the parameter: a missing parameter, a wrong
         unit, a value out of its domain (a negative inertia, say), an unknown parameter.
@@ -267,7 +269,7 @@ def load_rig(name_or_path: str | Path) -> Rig:
             )
         path = candidate
     if not path.exists():
-        raise UsageError(f"rig preset file '{text}' does not exist")
+        raise MissingFileError(path)
     try:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as err:

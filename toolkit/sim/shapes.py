@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from toolkit import plans
 from toolkit.errors import DataError, UsageError
 from toolkit.sim.rig import Rig
 
@@ -170,7 +171,7 @@ def _positive(value: float, what: str) -> None:
 
 
 def read_plan(path: str | Path) -> list[PulseShape]:
-    """The pulse shapes of a Parquet plan (read and checked by :func:`toolkit.plan.read_plan`).
+    """The pulse shapes of a Parquet plan (read and checked by :func:`toolkit.plans.read_plan`).
 
     A row with torque samples is a general shape, unless it also gives the same pulse as
     amplitude and duration: it is then simulated and logged as rectangular. A null or absent
@@ -181,9 +182,7 @@ def read_plan(path: str | Path) -> list[PulseShape]:
     DataError
         Naming the file, the column and the row of anything malformed, or an empty plan.
     """
-    from toolkit.plan import read_plan as read
-
-    frame = read(path).frame
+    frame = plans.read_plan(path).frame
     if len(frame) == 0:
         raise DataError("the plan has no rows", file=str(path))
     shapes = []

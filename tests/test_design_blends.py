@@ -1,76 +1,25 @@
-"""Tests of toolkit.plan: validation plans and the blended pulses worth measuring."""
+"""Tests of toolkit.design.blends: the blended pulses worth measuring."""
 
 from __future__ import annotations
 
 import json
-import math
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
-import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
 from tests.toy import (
-    PERIOD,
     bounds_from_table,
     exact_response,
     general_rows,
     synthetic_response,
 )
 from toolkit.design import design
-from toolkit.errors import DataError, UsageError
-from toolkit.plan import PLAN, plan_blends, plan_validation, read_plan
-
-
-@pytest.fixture(scope="module")
-def toy_table():
-    return design(synthetic_response(seed=3), alpha=0.5, range=128, statistics="raw").table
-
-
-def _strip(p: np.ndarray) -> np.ndarray:
-    nz = np.flatnonzero(p != 0)
-    return p[: nz[-1] + 1] if nz.size else p[:0]
-
-
-def test_validation_plan_lists_every_emitted_pulse(toy_table, tmp_path: Path) -> None:
-    plan = plan_validation(toy_table, repeats=20)
-    meta = plan.metadata
-    assert meta["kind"] == "validation" and meta["repeats"] == 20
-    served = [d for ds in meta["desired"] for d in ds]
-    want = [d for d in range(-128, 129) if abs(d) > toy_table.deadzone]
-    assert sorted(served) == want  # every d once, both directions, outside the deadzone
-    assert len(plan) == len(meta["desired"]) < len(want)  # the end pulses are shared
-    keys = set()
-    for torque, ds in zip(plan.frame["torque"], meta["desired"], strict=True):
-        keys.add(np.asarray(torque).tobytes())
-        for d in ds:
-            emitted = _strip(toy_table.pulse(d)).astype(np.float64)
-            np.testing.assert_array_equal(torque, emitted)
-    assert len(keys) == len(plan)
-    assert (plan.frame["repeats"] == 20).all()
-    assert (plan.frame["sample_period"] == toy_table.sample_period).all()
-    assert plan.frame["amplitude"].isna().all() and plan.frame["duration"].isna().all()
-    path = tmp_path / "validation_plan.parquet"
-    plan.write(path)
-    again = read_plan(path)
-    assert again.metadata == meta
-    for a, b in zip(again.frame["torque"], plan.frame["torque"], strict=True):
-        np.testing.assert_array_equal(a, b)
-    copy = tmp_path / "again.parquet"
-    plan_validation(toy_table, repeats=20).write(copy)
-    assert copy.read_bytes() == path.read_bytes()
-    assert pq.read_schema(path).remove_metadata().equals(PLAN.remove_metadata())
-    assert "validation plan" in plan.summary()
-
-
-def test_validation_plan_accepts_a_path(toy_table, tmp_path: Path) -> None:
-    path = tmp_path / "controller.json"
-    toy_table.write(path)
-    assert len(plan_validation(path, repeats=3)) == len(plan_validation(toy_table, repeats=3))
-    with pytest.raises(UsageError, match="repeats"):
-        plan_validation(toy_table, repeats=0)
+from toolkit.design.blends import plan_blends
+from toolkit.errors import UsageError
+from toolkit.plans import read_plan
 
 
 def plannable_response() -> pd.DataFrame:
@@ -165,41 +114,3 @@ def test_blend_plan_bad_options() -> None:
         plan_blends(plannable_response(), alpha=0.5, range=20, deadzone=20)
     with pytest.raises(UsageError, match="beyond"):
         plan_blends(plannable_response(), alpha=0.5, range=50)
-
-
-def _write(tmp_path: Path, columns: dict) -> Path:
-    path = tmp_path / "plan.parquet"
-    pq.write_table(pa.table(columns), path)
-    return path
-
-
-def test_hand_written_plans_and_bad_plans(tmp_path: Path) -> None:
-    ok = _write(
-        tmp_path,
-        {
-            "amplitude": [8.0, None],
-            "duration": [0.003, None],
-            "torque": [None, [1.0, 2.0]],
-            "sample_period": [None, PERIOD],
-            "repeats": [10, 5],
-        },
-    )
-    plan = read_plan(ok)
-    assert plan.metadata == {} and len(plan) == 2
-    no_repeats = read_plan(_write(tmp_path, {"amplitude": [8.0], "duration": [0.003]}))
-    assert no_repeats.frame["repeats"].isna().all()  # the campaign's default applies
-    assert math.isnan(plan.frame.at[1, "amplitude"]) and list(plan.frame.at[1, "torque"]) == [1, 2]
-    cases = [
-        ({"amplitude": [None], "duration": [None], "repeats": [3]}, "torque"),
-        ({"torque": [[1.0]], "repeats": [3]}, "sample_period"),
-        ({"amplitude": [8.0], "duration": [0.003], "repeats": [0]}, "repeats"),
-        ({"amplitude": ["x"], "duration": [0.003], "repeats": [1]}, "amplitude"),
-    ]
-    for columns, column in cases:
-        with pytest.raises(DataError) as err:
-            read_plan(_write(tmp_path, columns))
-        assert err.value.column == column
-    text = tmp_path / "text.parquet"
-    text.write_text("no")
-    with pytest.raises(DataError, match="not a Parquet file"):
-        read_plan(text)

@@ -1,4 +1,4 @@
-"""Tests of toolkit.pid: the conventional PID baseline on the bundled rig stalls tens of counts
+"""Tests of toolkit.sim.pid: the conventional PID baseline on the bundled rig stalls tens of counts
 short of its target (the paper's ±30 counts, section 4.1)."""
 
 from __future__ import annotations
@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from toolkit.errors import UsageError
-from toolkit.pid import PidResult, initial_state, run_pid, tune
 from toolkit.sim import Plant, load_rig, run_episodes
+from toolkit.sim.pid import PidResult, initial_state, run_pid, tune
 
 
 def _episodes(n: int, seed: int = 1, span: int = 100) -> tuple[np.ndarray, np.ndarray]:

@@ -1,0 +1,649 @@
+"""The design: the node set that satisfies condition (10), its certificate and Corollary 2.1.
+
+The paper (section 3) picks the interpolation nodes of the fuzzy-logic controller by hand and checks
+the stability margin by eye (Fig. 7b). Here the node set is computed, and proved:
+
+* **Condition (10).** For a desired displacement d the controller emits the weighted sum of the two
+  bracketing nodes' pulses (eq. 13). With displacement bounds [lower, upper] of that emitted pulse
+  and the midrange centre, the left-hand side of (10) is
+  ``(scatter + |centre − d|)/|d| = max(upper − d, d − lower)/|d|`` (:mod:`toolkit.condition`);
+  (10) holds where it is below α. The bounds of every pulse the runtime can emit come from the
+  response table (:mod:`toolkit.design.model`).
+* **The node graph** (:mod:`toolkit.design.graph`): valid segments between candidate nodes, per
+  direction; blends across durations only on measured evidence, and :mod:`toolkit.design.blends`
+  plans the ones worth measuring (``toolkit plan``).
+* **The node set** (:mod:`toolkit.design.paths`): a shortest path from the zero node to the sink,
+  an exact dynamic programme; among minimal sets the largest worst-case margin (lexicographic:
+  node count, then the bottleneck max of the left-hand side, then its sum), or under a node budget
+  the largest margin. Where none exists, :mod:`toolkit.design.diagnosis` says why.
+* **Deadzone.** No pulse for ``|e| <= deadzone``; (10) is checked for ``|d| > deadzone``.
+  ``deadzone="auto"`` is the smallest deadzone at which a design exists at α (a minimax path).
+* **Corollary 2.1.** ``max_pulses = Integer[(ln Δo − ln Θ*)/ln α] + 1`` (floor), with
+  Δo = max(deadzone, 1): errors are integers, so |e| < 1 means e = 0.
+
+The certificate of every design is checked again through the reference runtime before anything is
+written (:func:`recheck`).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+import toolkit
+from toolkit._checks import (
+    check_alpha,
+    check_choice,
+    check_count,
+    check_deadzone,
+    check_positive,
+)
+from toolkit._stage import callable_as
+from toolkit.condition import lhs_bounds, max_pulses
+from toolkit.controller import SCHEMA_VERSION, ControllerTable, TableDocument, float32_list
+from toolkit.design.diagnosis import Diagnosis, diagnose
+from toolkit.design.graph import BLEND, RECT, TERMINAL, NodeGraph, _rect_pairs, build_graph
+from toolkit.design.model import BLEND_TOLERANCE, ResponseModel, response_model
+from toolkit.design.paths import Chain, _budget_split, shortest_path, smallest_deadzone
+from toolkit.errors import InfeasibleDesign, UsageError
+
+__all__ = [
+    "PULSE_PERIOD_STEP",
+    "TIE_BREAKS",
+    "Design",
+    "design",
+    "recheck",
+]
+
+TIE_BREAKS = ("margin", "none")
+"""Among minimal node sets: the largest worst-case margin, or the first found."""
+PULSE_PERIOD_STEP = 0.01
+"""Rounding step of the pulse period derived from the settling times [s]."""
+
+_f32 = np.float32
+
+
+def _pulse_period(model: ResponseModel, given: float | None, rows: Sequence[int]) -> tuple:
+    if given is not None:
+        return given, {"source": "given", "longest_settling_time": None, "step": None}
+    t = model.settling_time(rows)
+    if t is None:
+        raise UsageError(
+            f"{model.data.file}: no settling_time in the response table; give pulse_period "
+            "(the time between pulses [s])"
+        )
+    step = PULSE_PERIOD_STEP
+    period = round(math.ceil(t / step - 1e-9) * step, 12)
+    if period <= 0:
+        period = step
+    return period, {"source": "settling_time", "longest_settling_time": t, "step": step}
+
+
+def _certificate_from_graph(
+    model: ResponseModel, graph: NodeGraph, path: Chain, deadzone: int
+) -> dict[int, tuple[float, float, float, float | None, float, int | None]]:
+    """For every |d| in 1..range: (lhs, lower, upper, amplitude, duration, shape index)."""
+    out: dict[int, tuple] = {}
+    sign = graph.sign
+    period = model.period
+    for e in path.edges:
+        s, t, k = int(graph.src[e]), int(graph.dst[e]), int(graph.kind[e])
+        if k == TERMINAL:
+            for v in range(abs(int(graph.displacement[s])) + 1, graph.range + 1):
+                lo, hi = graph.lower[s], graph.upper[s]
+                out[v] = (
+                    float(lhs_bounds(lo, hi, sign * v)),
+                    lo,
+                    hi,
+                    float(graph.amplitude[s]),
+                    int(graph.samples[s]) * period,
+                    _node_shape(model, graph, s),
+                )
+            continue
+        if k == RECT:
+            vals, lhs, _, lo, hi, q, shape = _rect_pairs(
+                model,
+                sign,
+                graph.displacement,
+                graph.samples,
+                graph.amplitude,
+                np.array([s]),
+                np.array([t]),
+                graph.range,
+            )
+            for j, v in enumerate(vals):
+                out[int(v)] = (
+                    float(lhs[j]),
+                    float(lo[j]),
+                    float(hi[j]),
+                    float(q[j]),
+                    int(graph.samples[t]) * period,
+                    int(shape[j]) if shape[j] >= 0 else None,
+                )
+        elif k == BLEND:
+            first = abs(int(graph.displacement[s])) + 1
+            last = min(abs(int(graph.displacement[t])) - 1, graph.range)
+            dur = max(int(graph.samples[s]), int(graph.samples[t])) * period
+            for v in range(first, last + 1):
+                r = graph.blend_rows.get((s, t, v))
+                if r is None:  # only inside the deadzone: nothing is emitted there
+                    if v > deadzone:  # pragma: no cover - the edge would be invalid
+                        raise RuntimeError(f"blend without evidence at |d| = {v}")
+                    continue
+                lo, hi = float(model.gen_lower[r]), float(model.gen_upper[r])
+                out[v] = (
+                    float(lhs_bounds(lo, hi, sign * v)),
+                    lo,
+                    hi,
+                    None,
+                    dur,
+                    int(model.gen_row[r]),
+                )
+        else:  # pragma: no cover - predicted edges never reach a design
+            raise RuntimeError("a predicted blend cannot be certified")
+        v = abs(int(graph.displacement[t]))
+        if v <= graph.range:
+            out[v] = (
+                float(graph.node_lhs[t]),
+                float(graph.lower[t]),
+                float(graph.upper[t]),
+                float(graph.amplitude[t]),
+                int(graph.samples[t]) * period,
+                _node_shape(model, graph, t),
+            )
+    return out
+
+
+def _node_shape(model: ResponseModel, graph: NodeGraph, node: int) -> int | None:
+    """Response row of a node's pulse, or None (zero pulse, interpolated amplitude)."""
+    c = int(graph.candidate[node])
+    if c < 0 or model.cand_shape[c] < 0:
+        return None
+    return int(model.cand_shape[c])
+
+
+def recheck(table: ControllerTable, model: ResponseModel) -> pd.DataFrame:
+    """Condition (10) for every integer d in range, from the emitted pulses of a table.
+
+    Independent of the graph: each pulse comes from the reference runtime
+    (:func:`toolkit.controller.pulse`) and is looked up in the response table as a sample vector
+    (:meth:`ResponseModel.pulse_bounds`).
+
+    Returns
+    -------
+    pandas.DataFrame
+        displacement, lhs (NaN inside the deadzone, inf when the pulse is unknown), lower, upper,
+        amplitude, duration, evidence.
+    """
+    rows = []
+    for d in range(-table.range, table.range + 1):
+        if abs(d) <= table.deadzone:
+            rows.append((d, np.nan, np.nan, np.nan, np.nan, np.nan, None))
+            continue
+        pb = model.pulse_bounds(table.pulse(d))
+        if pb is None:
+            rows.append((d, np.inf, np.nan, np.nan, np.nan, np.nan, None))
+            continue
+        lhs = float(lhs_bounds(pb.lower, pb.upper, d))
+        amp = np.nan if pb.amplitude is None else pb.amplitude
+        rows.append((d, lhs, pb.lower, pb.upper, amp, pb.duration, pb.evidence))
+    return pd.DataFrame(
+        rows,
+        columns=["displacement", "lhs", "lower", "upper", "amplitude", "duration", "evidence"],
+    )
+
+
+def _none_if_nan(x: float) -> float | None:
+    return None if x is None or not math.isfinite(x) else float(x)
+
+
+class Design(TableDocument):
+    """A certified controller design: the nodes, the certificate, the table.
+
+    Attributes
+    ----------
+    table : ControllerTable
+        The controller table (``controller.json``).
+    nodes : pandas.DataFrame
+        node, displacement [counts], amplitude [N·m], duration [s], samples, lower, upper,
+        shape_id: like the paper's Table 2.
+    certificate : pandas.DataFrame
+        displacement d [counts], lhs (left-hand side of (10), NaN inside the deadzone), lower,
+        upper [counts], emitted amplitude [N·m] (NaN for two-level blends), duration [s],
+        evidence (shape id measured exactly as emitted).
+    candidates : int
+        Candidate nodes considered.
+    segments : int
+        Segments evaluated (both directions, terminal edges included).
+    """
+
+    def __init__(
+        self,
+        table: ControllerTable,
+        nodes: pd.DataFrame,
+        certificate: pd.DataFrame,
+        *,
+        model: ResponseModel,
+        graphs: dict[int, NodeGraph],
+        paths: dict[int, Chain],
+    ) -> None:
+        self.table = table
+        self.nodes = nodes
+        self.certificate = certificate
+        self.model = model
+        self.graphs = graphs
+        self.paths = paths
+        self.candidates = model.n_candidates
+        self.segments = int(sum(g.src.size for g in graphs.values()))
+
+    alpha = property(lambda self: self.table.alpha, doc="Convergence rate α.")
+    range = property(lambda self: self.table.range, doc="Θ* [counts].")
+    deadzone = property(lambda self: self.table.deadzone, doc="Δo [counts].")
+    max_pulses = property(lambda self: self.table.max_pulses, doc="n_o of Corollary 2.1.")
+    statistics = property(lambda self: self.table.statistics, doc="Statistics used.")
+
+    @property
+    def worst(self) -> float:
+        """Largest left-hand side of (10) outside the deadzone."""
+        return float(np.nanmax(self.certificate["lhs"].to_numpy(dtype=np.float64)))
+
+    def to_frame(self) -> pd.DataFrame:
+        """The nodes like the paper's Table 2: node, displacement, amplitude, duration."""
+        return self.nodes[["node", "displacement", "amplitude", "duration"]].copy()
+
+    def table_text(self) -> str:
+        """The nodes as text, like the paper's Table 2 (durations in ms)."""
+        f = self.nodes
+        cells = [
+            ["Node"] + [str(n) for n in f["node"]],
+            ["Δθ [counts]"] + [str(int(d)) for d in f["displacement"]],
+            ["A [N·m]"] + [f"{a:g}" for a in f["amplitude"]],
+            ["τ [ms]"] + [f"{t * 1000:g}" for t in f["duration"]],
+        ]
+        widths = [max(len(r[i]) for r in cells) for i in range(len(cells[0]))]
+        lines = [
+            "  ".join(
+                c.rjust(w) if i else c.ljust(w)
+                for i, (c, w) in enumerate(zip(r, widths, strict=True))
+            )
+            for r in cells
+        ]
+        return "\n".join(lines)
+
+    def summary(self) -> str:
+        """One paragraph: nodes, deadzone, max_pulses, margins."""
+        return (
+            f"{len(self.nodes)} nodes at alpha {self.alpha:g}, range {self.range}: deadzone "
+            f"{self.deadzone} counts, max_pulses {self.max_pulses}, worst left-hand side of (10) "
+            f"{self.worst:.4f} ({self.statistics} statistics, {self.candidates} candidates, "
+            f"{self.segments} segments); pulse period {self.table.pulse_period:g} s"
+        )
+
+    def plot(self, ax: Any = None) -> Any:
+        """The margin curve like the paper's Fig. 7b: (10) against d, the α line, the nodes.
+
+        Parameters
+        ----------
+        ax : matplotlib Axes, optional
+            Where to draw; a new Agg figure when None.
+
+        Returns
+        -------
+        matplotlib Axes
+        """
+        from toolkit.plots import margin_curve
+
+        return margin_curve(self.table, ax)
+
+    def save_plot(self, path: str | os.PathLike[str]) -> None:
+        """Write the margin curve as PNG, atomically and without a timestamp."""
+        from toolkit.plots import save_png
+
+        save_png(self.plot(), path, dpi=120)
+
+    def __repr__(self) -> str:
+        return f"Design({self.summary()})"
+
+
+def design(
+    response: Any,
+    *,
+    alpha: float,
+    range: int,
+    deadzone: int | str = "auto",
+    statistics: str = "inflated",
+    durations: Sequence[float] | None = None,
+    max_amplitude: float | None = None,
+    amplitude_step: float | None = None,
+    tie_break: str = "margin",
+    pulse_period: float | None = None,
+    sample_period: float | None = None,
+    between: str = "linear",
+    blend_tolerance: float = BLEND_TOLERANCE,
+    max_nodes: int | None = None,
+) -> Design:
+    """The minimal node set satisfying condition (10), with its certificate.
+
+    Parameters
+    ----------
+    response : path, DataFrame or pyarrow Table
+        The response table (``toolkit ingest`` output).
+    alpha : float
+        Convergence rate, 0 < alpha < 1.
+    range : int
+        Θ*, the largest error the guarantee covers [counts].
+    deadzone : int or "auto"
+        Δo [counts], or the smallest at which a design exists.
+    statistics : {"inflated", "raw", "fitted"}
+        Displacement bounds used in (10).
+    durations : sequence of float, optional
+        Node pulse durations allowed [s].
+    max_amplitude : float, optional
+        Largest node amplitude |A| [N·m].
+    amplitude_step : float, optional
+        With fitted statistics, candidate amplitudes on this step [N·m].
+    tie_break : {"margin", "none"}
+        Among minimal node sets: the largest worst-case margin, or the first.
+    pulse_period : float, optional
+        Time between pulses [s]; by default the longest settling time rounded up to 0.01 s.
+    sample_period : float, optional
+        Control sample period [s]; by default from the response table.
+    between : {"linear", "hull"}
+        Bounds of rectangular pulses between measured amplitudes.
+    blend_tolerance : float
+        Per-sample tolerance matching blends to measured general pulses [N·m].
+    max_nodes : int, optional
+        A node budget (the zero node included): instead of the fewest nodes, the largest
+        worst-case margin of (10) with at most this many nodes, then the fewest nodes. With
+        ``deadzone="auto"``, the smallest deadzone at which the budget suffices.
+
+    Returns
+    -------
+    Design
+
+    Raises
+    ------
+    UsageError, DataError
+        Bad options or data (exit code 2).
+    InfeasibleDesign
+        No node set at alpha and the deadzone; ``err.diagnosis`` says why (exit code 1).
+    """
+    a = check_alpha(alpha)
+    rng = check_count(range, "range", minimum=1)
+    dz_req = check_deadzone(deadzone, rng)
+    tie = check_choice(tie_break, "tie_break", TIE_BREAKS)
+    pp = check_positive(pulse_period, "pulse_period", "s")
+    budget = None if max_nodes is None else check_count(max_nodes, "max_nodes", minimum=3)
+    model = response_model(
+        response,
+        range=rng,
+        statistics=statistics,
+        between=between,
+        sample_period=sample_period,
+        durations=durations,
+        max_amplitude=max_amplitude,
+        amplitude_step=amplitude_step,
+        blend_tolerance=blend_tolerance,
+    )
+    graphs = {s: build_graph(model, s, alpha=a, range=rng) for s in (1, -1)}
+    if dz_req is None:
+        mins = [smallest_deadzone(graphs[s]) for s in (1, -1)]
+        if any(m is None for m in mins):
+            failing = [s for s, m in zip((1, -1), mins, strict=True) if m is None]
+            diag = diagnose(model, graphs, rng - 1, a, failing)
+            err = InfeasibleDesign(diag.text())
+            err.diagnosis = diag  # type: ignore[attr-defined]
+            raise err
+        dz = max(m for m in mins if m is not None)
+        if budget is not None and _budget_split(graphs, dz, budget) is None:
+            lo, hi = dz + 1, rng - 1  # feasibility grows with the deadzone: bisect
+            if lo > hi or _budget_split(graphs, hi, budget) is None:
+                raise _over_budget(graphs, dz, budget, tie)
+            while lo < hi:
+                mid = (lo + hi) // 2
+                if _budget_split(graphs, mid, budget) is None:
+                    lo = mid + 1
+                else:
+                    hi = mid
+            dz = lo
+    else:
+        dz = dz_req
+    if budget is not None:
+        target = _budget_split(graphs, dz, budget)
+        if target is None:
+            if all(shortest_path(graphs[s], dz) is not None for s in (1, -1)):
+                raise _over_budget(graphs, dz, budget, tie)
+            paths = {s: shortest_path(graphs[s], dz) for s in (1, -1)}
+        else:
+            paths = {s: shortest_path(graphs[s], dz, threshold=target) for s in (1, -1)}
+    else:
+        paths = {s: shortest_path(graphs[s], dz, tie_break=tie) for s in (1, -1)}
+    failing = [s for s in (1, -1) if paths[s] is None]
+    if failing:
+        diag = diagnose(model, graphs, dz, a, failing)
+        err = InfeasibleDesign(diag.text())
+        err.diagnosis = diag  # type: ignore[attr-defined]
+        raise err
+    return _assemble(
+        model,
+        graphs,
+        paths,  # type: ignore[arg-type]
+        alpha=a,
+        range=rng,
+        deadzone=dz,
+        pulse_period=pp,
+        options={
+            "alpha": a,
+            "range": rng,
+            "deadzone": "auto" if dz_req is None else dz_req,
+            "statistics": model.statistics,
+            "between": model.between,
+            "durations": None if durations is None else [float(t) for t in durations],
+            "max_amplitude": model.max_amplitude,
+            "amplitude_step": model.amplitude_step,
+            "tie_break": tie,
+            "pulse_period": pp,
+            "sample_period": None if sample_period is None else float(sample_period),
+            "blend_tolerance": model.blend_tolerance,
+            "max_nodes": budget,
+        },
+    )
+
+
+def _metadata_digest(meta: dict[str, Any] | None) -> dict[str, Any] | None:
+    """The parts of the response metadata a controller's provenance keeps: the schema version,
+    the input files (names, rows, hashes), the centre rule, the bounds' coverage and confidence,
+    the matching tolerances and the number of experiments (not the long rule texts, fits,
+    checks or exclusion lists)."""
+    if meta is None:
+        return None
+    out: dict[str, Any] = {}
+    for key in ("schema_version", "files", "matching", "experiments"):
+        if key in meta:
+            out[key] = meta[key]
+    if isinstance(meta.get("centre"), dict) and "rule" in meta["centre"]:
+        out["centre"] = {"rule": meta["centre"]["rule"]}
+    if isinstance(meta.get("bounds"), dict):
+        b = meta["bounds"]
+        out["bounds"] = {
+            k: b[k] for k in ("coverage", "confidence", "window", "computed") if k in b
+        }
+    return out
+
+
+def _over_budget(
+    graphs: dict[int, NodeGraph], deadzone: int, budget: int, tie: str
+) -> InfeasibleDesign:
+    """The error for a node budget below the fewest nodes a design needs."""
+    chains = [shortest_path(graphs[s], deadzone, tie_break=tie) for s in (1, -1)]
+    fewest = 1 + sum(c.count for c in chains if c is not None)
+    alpha = graphs[1].alpha
+    text = (
+        f"no node set of at most {budget} nodes satisfies condition (10) at alpha {alpha:g} "
+        f"with deadzone {deadzone}: the fewest is {fewest}"
+    )
+    err = InfeasibleDesign(text)
+    err.diagnosis = Diagnosis(  # type: ignore[attr-defined]
+        alpha, deadzone, [], {}, None, [f"a node budget of {fewest} or more"]
+    )
+    return err
+
+
+def _assemble(
+    model: ResponseModel,
+    graphs: dict[int, NodeGraph],
+    paths: dict[int, Chain],
+    *,
+    alpha: float,
+    range: int,
+    deadzone: int,
+    pulse_period: float | None,
+    options: dict[str, Any],
+) -> Design:
+    period = model.period
+    chain: list[tuple[NodeGraph, int]] = [(graphs[-1], n) for n in reversed(paths[-1].nodes)]
+    chain.append((graphs[1], 0))
+    chain.extend((graphs[1], n) for n in paths[1].nodes)
+    nodes_doc, rows = [], []
+    for i, (g, n) in enumerate(chain):
+        samples = int(g.samples[n])
+        amp32 = _f32(g.amplitude[n])
+        row = _node_shape(model, g, n)
+        shape = model.shape_ids[row] if row is not None else None
+        torque = float32_list(np.full(samples, amp32, dtype=np.float32))
+        doc = {
+            "displacement": int(g.displacement[n]),
+            "amplitude": float(amp32),
+            "duration": round(samples * period, 12),
+            "torque": torque,
+            "shape_id": shape,
+            "lower": float(g.lower[n]),
+            "upper": float(g.upper[n]),
+        }
+        nodes_doc.append(doc)
+        rows.append(
+            {
+                "node": i + 1,
+                "displacement": doc["displacement"],
+                "amplitude": doc["amplitude"],
+                "duration": doc["duration"],
+                "samples": samples,
+                "lower": doc["lower"],
+                "upper": doc["upper"],
+                "shape_id": shape,
+            }
+        )
+    cert: dict[int, tuple] = {}
+    for s in (1, -1):
+        for v, item in _certificate_from_graph(model, graphs[s], paths[s], deadzone).items():
+            cert[s * v] = item
+    d_all = list(np.arange(-range, range + 1))
+    lhs, lo, hi, amps, durs, ev = [], [], [], [], [], []
+    for d in d_all:
+        d = int(d)
+        if abs(d) <= deadzone:
+            lhs.append(None), lo.append(None), hi.append(None)
+            amps.append(None), durs.append(None), ev.append(None)
+            continue
+        item = cert[d]
+        lhs.append(float(item[0]))
+        lo.append(float(item[1]))
+        hi.append(float(item[2]))
+        amps.append(_none_if_nan(item[3]))
+        durs.append(round(float(item[4]), 12))
+        ev.append(model.shape_ids[item[5]] if item[5] is not None else None)
+    finite = [(v, d) for v, d in zip(lhs, d_all, strict=True) if v is not None]
+    worst, worst_d = max(finite) if finite else (None, None)
+    general_rows = sorted(
+        {
+            int(model.gen_row[r])
+            for s in (1, -1)
+            for e in paths[s].edges
+            if graphs[s].kind[e] == BLEND
+            for (i, k, _v), r in graphs[s].blend_rows.items()
+            if (i, k) == (int(graphs[s].src[e]), int(graphs[s].dst[e]))
+        }
+    )
+    pp, rule = _pulse_period(model, pulse_period, general_rows)
+    certificate = {
+        "statistics": model.statistics,
+        "between": model.between,
+        "alpha": alpha,
+        "deadzone": deadzone,
+        "displacement": [int(d) for d in d_all],
+        "lhs": lhs,
+        "lower": lo,
+        "upper": hi,
+        "amplitude": amps,
+        "duration": durs,
+        "evidence": ev,
+        "worst": worst,
+        "worst_displacement": None if worst_d is None else int(worst_d),
+    }
+    doc = {
+        "schema_version": SCHEMA_VERSION,
+        "alpha": alpha,
+        "range": range,
+        "deadzone": deadzone,
+        "max_pulses": max_pulses(alpha, deadzone, range),
+        "sample_period": period,
+        "pulse_period": pp,
+        "pulse_period_rule": rule,
+        "statistics": model.statistics,
+        "nodes": nodes_doc,
+        "certificate": certificate,
+        "provenance": {
+            "input_sha256": model.data.sha256,
+            "input": model.data.source,
+            "toolkit_version": toolkit.__version__,
+            "options": options,
+            "response_metadata": _metadata_digest(model.data.metadata),
+        },
+    }
+    table = ControllerTable(doc)
+    frame = pd.DataFrame(
+        {
+            "displacement": certificate["displacement"],
+            "lhs": [np.nan if v is None else v for v in lhs],
+            "lower": [np.nan if v is None else v for v in lo],
+            "upper": [np.nan if v is None else v for v in hi],
+            "amplitude": [np.nan if v is None else v for v in amps],
+            "duration": [np.nan if v is None else v for v in durs],
+            "evidence": ev,
+        }
+    )
+    _verify(table, model, frame)
+    return Design(
+        table,
+        pd.DataFrame(rows),
+        frame,
+        model=model,
+        graphs=graphs,
+        paths=paths,
+    )
+
+
+def _verify(table: ControllerTable, model: ResponseModel, frame: pd.DataFrame) -> None:
+    """Re-check the certificate against the data through the runtime, before anything is written."""
+    again = recheck(table, model)
+    a = frame["lhs"].to_numpy(dtype=np.float64)
+    b = again["lhs"].to_numpy(dtype=np.float64)
+    same = (np.isnan(a) & np.isnan(b)) | (np.abs(a - b) <= 1e-12 * np.maximum(1.0, np.abs(a)))
+    if not same.all():
+        d = int(frame["displacement"].to_numpy()[np.flatnonzero(~same)[0]])
+        raise RuntimeError(
+            f"certificate re-check failed at d = {d}: design {a[d + table.range]!r}, "
+            f"runtime {b[d + table.range]!r}"
+        )
+    fails = np.flatnonzero(~np.isnan(b) & (b >= table.alpha))
+    if fails.size:
+        d = int(again["displacement"].to_numpy()[fails[0]])
+        raise RuntimeError(f"certificate re-check: condition (10) fails at d = {d}")
+
+
+callable_as(__name__, design)  # toolkit.design(...) is toolkit.design.design(...)

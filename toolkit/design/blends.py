@@ -1,0 +1,310 @@
+"""The blends worth measuring: two-level pulses that would allow fewer nodes or a smaller deadzone.
+
+``toolkit plan response.parquet --alpha ... --out plan.parquet`` (:func:`plan_blends`): the
+two-level pulses of the cross-duration segments that would allow fewer nodes or a smaller
+deadzone, if their measured displacements bear out the prediction. Until measured, a blend is
+predicted from two rectangles it moves at least as far as: its first level alone, and the
+rectangle of the longer duration with the same impulse (:func:`predict_blends`); predictions only
+choose what to measure, the design accepts a blend on measured evidence alone.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+import toolkit
+from toolkit._checks import check_alpha, check_count, check_deadzone
+from toolkit.condition import lhs_bounds
+from toolkit.controller import strip_trailing_zeros
+from toolkit.design.graph import PREDICTED, NodeGraph, _interior, build_graph, emitted_levels
+from toolkit.design.model import BLEND_TOLERANCE, ResponseModel, response_model
+from toolkit.design.paths import _layered, _trace, smallest_deadzone
+from toolkit.plans import Plan, PulseSet, plan_frame
+from toolkit.schemas import PLAN_VERSION
+
+__all__ = ["PAIR_CHUNK", "plan_blends", "predict_blends"]
+
+PAIR_CHUNK = 1_000_000
+"""Blends evaluated per batch when predicting (bounds memory)."""
+
+
+def predict_blends(model: ResponseModel, sign: int, graph: NodeGraph) -> NodeGraph:
+    """The graph plus every cross-duration segment, its blends' bounds predicted.
+
+    A two-level blend (level L1 for m samples, then L2 up to M samples) moves at least like each
+    of two rectangles, if displacement grows with same-signed torque: its first level alone (m
+    samples at L1), and the rectangle of the longer duration M with the same impulse, amplitude
+    (m·L1 + (M − m)·L2)/M. The prediction takes the bounds of whichever of the two moves farther
+    (its bounds interpolated from the response table like any emitted rectangle). On the bundled
+    paper rig it predicted the centres of 252 measured blends with a median error of 0.7 counts
+    (mean 1.8), and where it erred it mostly under-predicted: a short peak above breakaway
+    followed by a low tail moves farther than either rectangle. Predictions only choose what to
+    measure; the design accepts a blend on measured evidence alone.
+    """
+    absd = np.abs(graph.displacement)
+    disp, samples, amp = graph.displacement, graph.samples, graph.amplitude
+    i, k = np.triu_indices(graph.size, 1)
+    keep = (i > 0) & (samples[i] != samples[k]) & (absd[i] < absd[k] - 1) & (absd[i] < graph.range)
+    # a node whose own pulse breaks (10) at its displacement ends no useful segment
+    keep &= (graph.node_lhs[k] < graph.alpha) | (absd[k] > graph.range)
+    i, k = i[keep], k[keep]
+    first = absd[i] + 1
+    last = np.minimum(absd[k] - 1, graph.range)
+    counts = last - first + 1
+    ends = np.cumsum(counts)
+    pair_abs, pair_lhs = [], []
+    start = 0
+    while start < i.size:
+        stop = int(np.searchsorted(ends, ends[start] - counts[start] + PAIR_CHUNK, side="right"))
+        stop = max(stop, start + 1)
+        c = slice(start, stop)
+        edge, vals, _ = _interior(first[c], last[c])
+        e = sign * vals
+        s_, t_ = i[c][edge], k[c][edge]
+        left, right = (s_, t_) if sign > 0 else (t_, s_)
+        right_long = samples[right] > samples[left]
+        short = np.minimum(samples[left], samples[right])
+        long_ = np.maximum(samples[left], samples[right])
+        level1 = emitted_levels(e, disp[left], disp[right], amp[left], amp[right])
+        zl = np.where(right_long, 0.0, amp[left]).astype(np.float32)
+        zr = np.where(right_long, amp[right], 0.0).astype(np.float32)
+        level2 = emitted_levels(e, disp[left], disp[right], zl, zr)
+        equal = (short * level1.astype(np.float64) + (long_ - short) * level2) / long_
+        lo = np.full(vals.size, np.nan)
+        hi = np.full(vals.size, np.nan)
+        lo1 = np.full(vals.size, np.nan)
+        hi1 = np.full(vals.size, np.nan)
+        for n in sorted(model.grids):  # a handful of durations: masks beat np.unique here
+            m = long_ == n
+            if m.any():
+                lo[m], hi[m], _ = model.rect_bounds(int(n), equal[m])
+            m = short == n
+            if m.any():
+                lo1[m], hi1[m], _ = model.rect_bounds(int(n), level1[m])
+        first_farther = np.nan_to_num(np.abs(lo1 + hi1), nan=-1.0) > np.nan_to_num(
+            np.abs(lo + hi), nan=-1.0
+        )
+        lo = np.where(first_farther, lo1, lo)
+        hi = np.where(first_farther, hi1, hi)
+        pair_abs.append(vals)
+        pair_lhs.append(lhs_bounds(lo, hi, e))
+        start = stop
+    return NodeGraph(
+        sign=graph.sign,
+        alpha=graph.alpha,
+        range=graph.range,
+        displacement=graph.displacement,
+        candidate=graph.candidate,
+        samples=graph.samples,
+        amplitude=graph.amplitude,
+        lower=graph.lower,
+        upper=graph.upper,
+        node_lhs=graph.node_lhs,
+        src=np.concatenate([graph.src, i]),
+        dst=np.concatenate([graph.dst, k]),
+        kind=np.concatenate([graph.kind, np.full(i.size, PREDICTED, dtype=np.int8)]),
+        pair_count=np.concatenate([graph.pair_count, counts]),
+        pair_abs=np.concatenate([graph.pair_abs, *pair_abs]),
+        pair_lhs=np.concatenate([graph.pair_lhs, *pair_lhs]),
+        blend_rows=graph.blend_rows,
+    )
+
+
+def _fewest_predicted(graph: NodeGraph, deadzone: int) -> tuple[int, list[int]] | None:
+    """Minimal node count at a deadzone, then the fewest blends to measure, then the margin."""
+    w = graph.weights(deadzone)
+    valid = np.flatnonzero(w < graph.alpha)
+    first, last = graph.served()
+    pulses = np.maximum(np.minimum(last, graph.range) - np.maximum(first, deadzone + 1) + 1, 0)
+    measure = np.where(graph.kind[valid] == PREDICTED, pulses[valid], 0).astype(np.float64)
+    eps = 1.0 / (graph.size + 2)
+    cost = measure + eps * w[valid]
+    layer, _, pred = _layered(graph.size + 1, graph.src[valid], graph.dst[valid], cost, "sum")
+    if layer[graph.sink] < 0:
+        return None
+    pred = np.where(pred >= 0, valid[np.maximum(pred, 0)], -1)
+    nodes, edges = _trace(graph, pred)
+    return len(nodes), list(edges)
+
+
+def _design_state(graphs: dict[int, NodeGraph], deadzone: int | None):
+    """(deadzone, node count per direction, chosen edges per direction), or None."""
+    if deadzone is None:
+        mins = [smallest_deadzone(graphs[s]) for s in (1, -1)]
+        if any(m is None for m in mins):
+            return None
+        deadzone = max(m for m in mins if m is not None)
+    chains = {s: _fewest_predicted(graphs[s], deadzone) for s in (1, -1)}
+    if any(c is None for c in chains.values()):
+        return None
+    return deadzone, {s: c[0] for s, c in chains.items()}, {s: c[1] for s, c in chains.items()}
+
+
+def plan_blends(
+    response: Any,
+    *,
+    alpha: float,
+    range: int,
+    deadzone: int | str = "auto",
+    statistics: str = "inflated",
+    durations: Sequence[float] | None = None,
+    max_amplitude: float | None = None,
+    amplitude_step: float | None = None,
+    between: str = "linear",
+    sample_period: float | None = None,
+    repeats: int = 10,
+    blend_tolerance: float = BLEND_TOLERANCE,
+) -> Plan:
+    """The blended two-level pulses whose measurement would allow fewer nodes or a smaller deadzone.
+
+    Parameters
+    ----------
+    response : path, DataFrame or pyarrow Table
+        The response table.
+    alpha : float
+        Convergence rate of condition (10), 0 < alpha < 1 [-].
+    range : int
+        Θ*, the largest error the guarantee covers [counts].
+    deadzone : int or "auto"
+        Δo [counts], or the smallest at which a design exists.
+    statistics, durations, max_amplitude, amplitude_step, between, sample_period, blend_tolerance
+        As in :func:`toolkit.design.design` (durations [s], amplitudes [N·m], sample period [s],
+        tolerance [N·m]).
+    repeats : int
+        Experiments per planned pulse.
+
+    Returns
+    -------
+    Plan
+        The pulses the controller would emit on the cross-duration segments of the best
+        predicted design (fewest nodes at the smallest deadzone, then the fewest pulses to
+        measure, then the margin), for every integer d they serve outside the deadzone and not
+        yet measured; empty when blends would not help. ``segments`` lists the segments;
+        ``metadata["gain"]`` says what they would allow.
+    """
+    a = check_alpha(alpha)
+    rng = check_count(range, "range", minimum=1)
+    dz_req = check_deadzone(deadzone, rng)
+    reps = check_count(repeats, "repeats", minimum=1)
+    model = response_model(
+        response,
+        range=rng,
+        statistics=statistics,
+        between=between,
+        sample_period=sample_period,
+        durations=durations,
+        max_amplitude=max_amplitude,
+        amplitude_step=amplitude_step,
+        blend_tolerance=blend_tolerance,
+    )
+    measured = {s: build_graph(model, s, alpha=a, range=rng) for s in (1, -1)}
+    optimistic = {s: predict_blends(model, s, g) for s, g in measured.items()}
+    base = _design_state(measured, dz_req)
+    best = _design_state(optimistic, dz_req)
+
+    def describe(state) -> str:
+        if state is None:
+            return "no design"
+        return f"{1 + sum(state[1].values())} nodes with deadzone {state[0]}"
+
+    helps = best is not None and (
+        base is None
+        or best[0] < base[0]
+        or (best[0] == base[0] and sum(best[1].values()) < sum(base[1].values()))
+    )
+    pulses = PulseSet()
+    seg_rows: list[dict[str, Any]] = []
+    if helps:
+        assert best is not None
+        dz = best[0]
+        for sign in (1, -1):
+            g = optimistic[sign]
+            for e in best[2][sign]:
+                if g.kind[e] != PREDICTED:
+                    continue
+                s, t = int(g.src[e]), int(g.dst[e])
+                left, right = (s, t) if sign > 0 else (t, s)
+                d_l, d_r = int(g.displacement[left]), int(g.displacement[right])
+                n_l, n_r = int(g.samples[left]), int(g.samples[right])
+                first = abs(int(g.displacement[s])) + 1
+                last = min(abs(int(g.displacement[t])) - 1, rng)
+                served = []
+                for v in np.arange(max(first, dz + 1), last + 1):
+                    if (s, t, int(v)) in g.blend_rows:
+                        continue  # measured already
+                    d = sign * int(v)
+                    served.append(d)
+                    p = _blend_samples(d, d_l, d_r, g.amplitude[left], g.amplitude[right], n_l, n_r)
+                    pulses.add(p, d)
+                seg_rows.append(
+                    {
+                        "direction": sign,
+                        "from_displacement": int(g.displacement[s]),
+                        "to_displacement": int(g.displacement[t]),
+                        "from_amplitude": float(g.amplitude[s]),
+                        "from_duration": int(g.samples[s]) * model.period,
+                        "to_amplitude": float(g.amplitude[t]),
+                        "to_duration": int(g.samples[t]) * model.period,
+                        "pulses": len(served),
+                    }
+                )
+        gain = f"measured blends could give {describe(best)} instead of {describe(base)}"
+    elif base is None:
+        gain = "no design exists, even with the blends predicted to work"
+    else:
+        gain = f"no cross-duration blend would improve on {describe(base)}"
+    segments = pd.DataFrame(
+        seg_rows,
+        columns=[
+            "direction",
+            "from_displacement",
+            "to_displacement",
+            "from_amplitude",
+            "from_duration",
+            "to_amplitude",
+            "to_duration",
+            "pulses",
+        ],
+    )
+    torques, desired = pulses.torques, pulses.desired
+    meta = {
+        "schema_version": PLAN_VERSION,
+        "kind": "blends",
+        "repeats": reps,
+        "alpha": a,
+        "range": rng,
+        "deadzone": None if best is None or not helps else best[0],
+        "desired": desired,
+        "gain": gain,
+        "segments": segments.to_dict(orient="records"),
+        "response_sha256": model.data.sha256,
+        "toolkit_version": toolkit.__version__,
+        "options": {
+            "deadzone": "auto" if dz_req is None else dz_req,
+            "statistics": model.statistics,
+            "between": model.between,
+            "durations": None if durations is None else [float(t) for t in durations],
+            "max_amplitude": model.max_amplitude,
+            "amplitude_step": model.amplitude_step,
+            "blend_tolerance": model.blend_tolerance,
+            "prediction": "the farther of the first level alone and the equal-impulse rectangle",
+        },
+    }
+    return Plan(plan_frame(torques, model.period, reps), meta, segments)
+
+
+def _blend_samples(
+    d: int, d_left: int, d_right: int, a_left: float, a_right: float, n_left: int, n_right: int
+) -> np.ndarray:
+    """The two-level pulse the runtime emits for d between two rectangular nodes (float32)."""
+    n = max(n_left, n_right)
+    left = np.zeros(n, dtype=np.float32)
+    right = np.zeros(n, dtype=np.float32)
+    left[:n_left] = a_left
+    right[:n_right] = a_right
+    out = emitted_levels(np.full(n, d), np.full(n, d_left), np.full(n, d_right), left, right)
+    return strip_trailing_zeros(out.astype(np.float32))

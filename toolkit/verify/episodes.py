@@ -1,0 +1,242 @@
+"""The episodes of a verification, and their figures held against the guarantee.
+
+Each episode: a random start over one revolution, a target within ±``targets`` counts of it
+(:func:`draw_episodes`), then one pulse per pulse period until the error is inside the deadzone.
+:func:`episode_figures` computes, from the error sequences alone, what Theorem 2.1 and
+Corollary 2.1 promise: success within ``max_pulses``, the contraction |e(n+1)| < α|e(n)|, the
+pulses, the time to position and the final errors. Two episodes are traced sample by sample, the
+ones closest to the displacements of the paper's Fig. 8 and Fig. 9 (:class:`Trace`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from toolkit.condition import max_pulses as corollary_pulses
+from toolkit.controller import ControllerTable
+from toolkit.sim import ClosedLoopResult, Rig
+
+__all__ = [
+    "FIGURE_DISPLACEMENTS",
+    "RigGroup",
+    "Trace",
+    "draw_episodes",
+    "episode_figures",
+    "histogram",
+    "percentile",
+    "pulse_traces",
+    "stats",
+    "trace_episodes",
+]
+
+FIGURE_DISPLACEMENTS = (8, -30)
+"""Desired displacements of the paper's Fig. 8 and Fig. 9 [counts]: the traced episodes are the
+ones whose initial error is closest to these."""
+
+
+def draw_episodes(
+    rig: Rig, episodes: int, targets: int, seed: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Random starts over one revolution and targets within ±``targets`` counts of them.
+
+    Parameters
+    ----------
+    rig : Rig
+        The rig (its encoder resolution).
+    episodes : int
+        Number of episodes.
+    targets : int
+        Largest |target − start| [counts].
+    seed : int
+        Seed of the draw.
+
+    Returns
+    -------
+    starts, targets : ndarray of int64
+        Encoder readings [counts].
+    """
+    rng = np.random.default_rng([int(seed), 0x7E51])
+    starts = rng.integers(0, rig.counts_per_rev, size=episodes, dtype=np.int64)
+    offsets = rng.integers(-targets, targets + 1, size=episodes, dtype=np.int64)
+    return starts, starts + offsets
+
+
+def percentile(values: np.ndarray, q: float) -> float | None:
+    """The q-th percentile as an observed value (inverted CDF), None for no values."""
+    if values.size == 0:
+        return None
+    return float(np.percentile(values, q, method="inverted_cdf"))
+
+
+def stats(values: np.ndarray) -> dict[str, float | None]:
+    """Mean, 95th percentile and maximum (None when empty)."""
+    if values.size == 0:
+        return {"mean": None, "p95": None, "max": None}
+    return {
+        "mean": float(np.mean(values)),
+        "p95": percentile(values, 95),
+        "max": float(np.max(values)),
+    }
+
+
+def histogram(values: np.ndarray) -> dict[str, int]:
+    """Counts per integer value, keys sorted numerically (JSON-friendly)."""
+    keys, counts = np.unique(np.asarray(values, dtype=np.int64), return_counts=True)
+    return {str(int(k)): int(c) for k, c in zip(keys, counts, strict=True)}
+
+
+def episode_figures(
+    errors: Sequence[Sequence[int]], table: ControllerTable, pulse_period: float
+) -> dict[str, Any]:
+    """The figures of a set of episodes, computed from their error sequences alone.
+
+    Parameters
+    ----------
+    errors : sequence of sequences of int
+        Per episode, the error before the first pulse and after every pulse [counts].
+    table : ControllerTable
+        Its deadzone, alpha, range and ``max_pulses`` are the guarantee held against.
+    pulse_period : float
+        Time between pulses [s].
+
+    Returns
+    -------
+    dict
+        ``episodes``; ``success`` and ``success_rate``: episodes inside the deadzone within
+        ``max_pulses`` pulses (Corollary 2.1); ``reached_rate``: inside the deadzone within the
+        episode's pulse cap; ``pulses``: mean, p95, max of the pulses to reach the deadzone
+        (episodes that reached it); ``over_max_pulses``; ``corollary_exceeded``: episodes with
+        |e1| within the range needing more pulses than Corollary 2.1 gives for their own
+        initial error; ``contraction``: of the cycles from outside the deadzone and within the
+        range, the fraction with |e(n+1)| < alpha |e(n)| (Theorem 2.1, eq. 8);
+        ``time_to_position`` [s]: pulses × pulse period; ``final_error`` [counts]: mean, p95,
+        max of |e| and the histogram; ``initial_inside``: episodes that started in the deadzone.
+    """
+    dz, alpha, rng, n_o = table.deadzone, table.alpha, table.range, table.max_pulses
+    n = len(errors)
+    reach = np.full(n, -1, dtype=np.int64)
+    final = np.zeros(n, dtype=np.int64)
+    exceeded = 0
+    cycles = contracting = 0
+    for i, seq in enumerate(errors):
+        a = np.abs(np.asarray(seq, dtype=np.int64))
+        final[i] = seq[-1]
+        inside = np.flatnonzero(a <= dz)
+        if inside.size:
+            reach[i] = int(inside[0])
+        before, after = a[:-1], a[1:]
+        counted = (before > dz) & (before <= rng)
+        cycles += int(counted.sum())
+        contracting += int((after[counted] < alpha * before[counted]).sum())
+        if dz < a[0] <= rng:
+            bound = corollary_pulses(alpha, dz, int(a[0]))
+            if reach[i] < 0 or reach[i] > bound:
+                exceeded += 1
+    reached = reach >= 0
+    success = reached & (reach <= n_o)
+    pulses = reach[reached].astype(np.float64)
+    abs_final = np.abs(final).astype(np.float64)
+    return {
+        "episodes": n,
+        "initial_inside": int(sum(1 for s in errors if abs(s[0]) <= dz)),
+        "success": int(success.sum()),
+        "success_rate": float(success.mean()) if n else None,
+        "reached_rate": float(reached.mean()) if n else None,
+        "max_pulses": n_o,
+        "pulses": stats(pulses),
+        "over_max_pulses": int((reached & (reach > n_o)).sum() + (~reached).sum()),
+        "corollary_exceeded": exceeded,
+        "contraction": {
+            "cycles": cycles,
+            "contracting": contracting,
+            "fraction": contracting / cycles if cycles else None,
+            "alpha": alpha,
+        },
+        "time_to_position": stats(pulses * pulse_period),
+        "final_error": {
+            **stats(abs_final),
+            "within_deadzone": float((abs_final <= dz).mean()) if n else None,
+            "histogram": histogram(final),
+        },
+    }
+
+
+@dataclass
+class Trace:
+    """Control action and displacement against time of one episode (like Fig. 8 and 9).
+
+    Attributes
+    ----------
+    episode : int
+        Index of the episode.
+    start, target : int
+        Start reading and desired position [counts].
+    sample_period : float
+        Time between samples [s].
+    pulse_torque, pulse_position : ndarray
+        Pulse controller: torque [N·m] per sample, reading [counts] per sample (element 0 at
+        the start).
+    pid_torque, pid_position : ndarray or None
+        The PID baseline on the same episode.
+    pid_rest_time : float or None
+        When the PID's joint stalled for good; NaN if it still moved at the end [s].
+    """
+
+    episode: int
+    start: int
+    target: int
+    sample_period: float
+    pulse_torque: np.ndarray
+    pulse_position: np.ndarray
+    pid_torque: np.ndarray | None = None
+    pid_position: np.ndarray | None = None
+    pid_rest_time: float | None = None
+
+
+def trace_episodes(starts: np.ndarray, goals: np.ndarray) -> list[int]:
+    """The episodes whose initial error is closest to the displacements of Fig. 8 and 9."""
+    offsets = goals - starts
+    picked: list[int] = []
+    for d in FIGURE_DISPLACEMENTS:
+        order = np.argsort(np.abs(offsets - d), kind="stable")
+        for i in order:
+            if int(i) not in picked:
+                picked.append(int(i))
+                break
+    return picked
+
+
+def pulse_traces(
+    result: ClosedLoopResult, group: RigGroup, wanted: list[int], sample_period: float
+) -> list[Trace]:
+    out = []
+    for local, episode in enumerate(group.episodes):
+        if int(episode) in wanted:
+            ep = result.episodes[local]
+            assert ep.torque is not None and ep.position is not None
+            out.append(
+                Trace(
+                    episode=int(episode),
+                    start=ep.start,
+                    target=ep.target,
+                    sample_period=sample_period,
+                    pulse_torque=ep.torque,
+                    pulse_position=ep.position,
+                )
+            )
+    out.sort(key=lambda t: wanted.index(t.episode))
+    return out
+
+
+@dataclass
+class RigGroup:
+    """One rig of the run and the episodes on it."""
+
+    rig: Rig
+    episodes: np.ndarray
+    seed: int
+    factors: dict[str, float] = field(default_factory=dict)
