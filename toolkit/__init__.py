@@ -11,13 +11,7 @@ read_experiments``, ...), callable as its stage function; stages load on first u
 from __future__ import annotations
 
 import importlib
-from importlib.metadata import PackageNotFoundError, version
 from typing import Any
-
-try:
-    __version__ = version("pulse-toolkit")
-except PackageNotFoundError:  # running from a source tree without installation
-    __version__ = "0.0.0+unknown"
 
 _STAGES = ("ingest", "design", "certify", "export", "verify")
 
@@ -26,6 +20,10 @@ __all__ = ["__version__", "simulate", *_STAGES]
 
 def __getattr__(name: str) -> Any:
     """Import a stage on first use (PEP 562): ``import toolkit`` stays light (no cvxpy)."""
+    if name == "__version__":
+        from toolkit._version import __version__
+
+        return __version__
     if name in _STAGES:
         return importlib.import_module(f"toolkit.{name}")
     if name == "simulate":

@@ -26,9 +26,9 @@ import numpy as np
 import pandas as pd
 import pyarrow as pa
 
-import toolkit
 from toolkit._checks import check_count
 from toolkit._stage import callable_as
+from toolkit._version import __version__
 from toolkit.condition import lhs_bounds, max_pulses
 from toolkit.controller import (
     ControllerTable,
@@ -84,7 +84,7 @@ def plan_validation(
         "deadzone": table.deadzone,
         "desired": desired,
         "controller_sha256": table_sha256(table),
-        "toolkit_version": toolkit.__version__,
+        "toolkit_version": __version__,
     }
     return Plan(plan_frame(torques, table.sample_period, reps), meta)
 

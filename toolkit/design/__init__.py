@@ -35,7 +35,6 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-import toolkit
 from toolkit._checks import (
     check_alpha,
     check_choice,
@@ -44,6 +43,7 @@ from toolkit._checks import (
     check_positive,
 )
 from toolkit._stage import callable_as
+from toolkit._version import __version__
 from toolkit.condition import lhs_bounds, max_pulses
 from toolkit.controller import SCHEMA_VERSION, ControllerTable, TableDocument, float32_list
 from toolkit.design.diagnosis import Diagnosis, diagnose
@@ -600,7 +600,7 @@ def _assemble(
         "provenance": {
             "input_sha256": model.data.sha256,
             "input": model.data.source,
-            "toolkit_version": toolkit.__version__,
+            "toolkit_version": __version__,
             "options": options,
             "response_metadata": _metadata_digest(model.data.metadata),
         },

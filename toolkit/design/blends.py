@@ -16,8 +16,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-import toolkit
 from toolkit._checks import check_alpha, check_count, check_deadzone
+from toolkit._version import __version__
 from toolkit.condition import lhs_bounds
 from toolkit.controller import strip_trailing_zeros
 from toolkit.design.graph import PREDICTED, NodeGraph, _interior, build_graph, emitted_levels
@@ -282,7 +282,7 @@ def plan_blends(
         "gain": gain,
         "segments": segments.to_dict(orient="records"),
         "response_sha256": model.data.sha256,
-        "toolkit_version": toolkit.__version__,
+        "toolkit_version": __version__,
         "options": {
             "deadzone": "auto" if dz_req is None else dz_req,
             "statistics": model.statistics,

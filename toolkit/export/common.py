@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-import toolkit
+from toolkit._version import __version__
 from toolkit.controller import ControllerTable, table_sha256
 from toolkit.errors import DataError, UsageError
 from toolkit.io import atomic_directory
@@ -177,7 +177,7 @@ def provenance(table: ControllerTable) -> Provenance:
         table_sha256=table_sha256(table),
         input_sha256=str(prov.get("input_sha256", "")),
         designed_with=str(prov.get("toolkit_version", "unknown")),
-        exported_with=toolkit.__version__,
+        exported_with=__version__,
         alpha=table.alpha,
         range=table.range,
         deadzone=table.deadzone,
@@ -471,7 +471,7 @@ def ros_options(
     lic = "BSD-3-Clause" if license is None else str(license)
     if not lic.strip() or not lic.isprintable():
         raise UsageError(f"license {license!r} must be a printable, non-empty name")
-    version = toolkit.__version__
+    version = __version__
     if not re.fullmatch(r"\d+\.\d+\.\d+", version):
         version = "0.0.0"
     return RosOptions(package, int(counts_per_rev), joint, who, email, lic, version)
