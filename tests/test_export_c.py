@@ -27,8 +27,8 @@ from toolkit.design import design
 from toolkit.errors import DataError, UsageError
 from toolkit.export import export
 from toolkit.export.c import (
+    _div_round,
     dac_table,
-    div_round,
     pulse_dac,
     pulse_table_sources,
     vector_errors,
@@ -492,8 +492,8 @@ def test_div_round_halves_away_from_zero() -> None:
         for b in range(1, 12):
             q = Fraction(a, b)
             want = int(abs(q) + Fraction(1, 2)) * (1 if a >= 0 else -1)
-            assert div_round(a, b) == want, (a, b)
-    assert div_round(5, 2) == 3 and div_round(-5, 2) == -3 and div_round(-4, 8) == -1
+            assert _div_round(a, b) == want, (a, b)
+    assert _div_round(5, 2) == 3 and _div_round(-5, 2) == -3 and _div_round(-4, 8) == -1
 
 
 @pytest.mark.parametrize("bits_", [8, 12, 16, 24])

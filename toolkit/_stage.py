@@ -14,6 +14,8 @@ import types
 from collections.abc import Callable
 from typing import Any
 
+__all__ = ["StageModule", "callable_as"]
+
 
 class StageModule(types.ModuleType):
     """A module whose call is its stage function."""

@@ -11,6 +11,8 @@ from collections.abc import Callable, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
 from typing import Any, Generic, TypeVar
 
+__all__ = ["Shared", "submit"]
+
 T = TypeVar("T")
 
 _WORKER: ThreadPoolExecutor | None = None

@@ -18,6 +18,8 @@ import typer
 
 from toolkit.errors import ToolkitError
 
+__all__ = ["app", "main"]
+
 app = typer.Typer(
     add_completion=False,
     no_args_is_help=True,
@@ -38,7 +40,7 @@ def _fail(message: str, code: int) -> None:
     raise typer.Exit(code)
 
 
-def handles_errors(command: F) -> F:
+def _handles_errors(command: F) -> F:
     """Turn the toolkit's exceptions into one line on stderr and their exit code."""
 
     @functools.wraps(command)
@@ -103,7 +105,7 @@ SamplePeriod = Annotated[
 
 
 @app.command()
-@handles_errors
+@_handles_errors
 def simulate(
     out: Annotated[Path, typer.Option("--out", "-o", help="The experiments table to write.")],
     rig: Annotated[str, typer.Option(help="Rig preset name (paper, benchtop) or TOML path.")] = (
@@ -139,7 +141,7 @@ def simulate(
 
 
 @app.command()
-@handles_errors
+@_handles_errors
 def ingest(
     experiments: Annotated[
         list[Path], typer.Argument(help="Parquet files or directory datasets of experiments.")
@@ -208,7 +210,7 @@ def ingest(
 
 
 @app.command()
-@handles_errors
+@_handles_errors
 def design(
     response: Annotated[Path, typer.Argument(help="The response table (toolkit ingest).")],
     out: Annotated[Path, typer.Option("--out", "-o", help="The controller table to write.")],
@@ -262,7 +264,7 @@ def design(
 
 
 @app.command()
-@handles_errors
+@_handles_errors
 def plan(
     source: Annotated[
         Path,
@@ -317,7 +319,7 @@ def plan(
 
 
 @app.command()
-@handles_errors
+@_handles_errors
 def certify(
     controller: Annotated[Path, typer.Argument(help="The designed controller table.")],
     validation: Annotated[
@@ -342,7 +344,7 @@ def certify(
 
 
 @app.command()
-@handles_errors
+@_handles_errors
 def export(
     controller: Annotated[Path, typer.Argument(help="The controller (or certified) table.")],
     target: Annotated[str, typer.Option(help="Runtime to generate: c, python, ros1 or ros2.")],
@@ -391,7 +393,7 @@ def export(
 
 
 @app.command()
-@handles_errors
+@_handles_errors
 def verify(
     controller: Annotated[Path, typer.Argument(help="The (certified) controller table.")],
     rig: Annotated[str, typer.Option(help="Rig preset name or TOML path.")] = "paper",

@@ -30,6 +30,19 @@ from toolkit.schemas import EXPERIMENTS_COLUMNS, arrow_schema, conform
 if TYPE_CHECKING:
     from toolkit.response import Response
 
+__all__ = [
+    "AMPLITUDE_DECIMALS",
+    "DURATION_DECIMALS",
+    "SETTLE_WINDOW",
+    "Experiments",
+    "Shapes",
+    "SourceFile",
+    "ingest",
+    "match_shapes",
+    "parse_mapping",
+    "read_experiments",
+]
+
 #: Rectangular pulses match when their amplitudes agree to this many decimals [N·m].
 AMPLITUDE_DECIMALS = 6
 #: ... and their durations to this many decimals [s] (0.1 µs).

@@ -11,6 +11,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
+__all__ = ["BLOCK", "combine_keys"]
+
 #: Rows per block: small enough for the temporaries to stay in cache.
 BLOCK = 1 << 16
 

@@ -108,7 +108,7 @@ def _round_half_away(value: Fraction) -> int:
     return n if value >= 0 else -n
 
 
-def div_round(a: int, b: int) -> int:
+def _div_round(a: int, b: int) -> int:
     """round(a / b) for integers with b > 0, halves away from zero (``pc_div_round``)."""
     if b <= 0:
         raise ValueError("the divisor must be positive")
@@ -247,7 +247,7 @@ def pulse_dac(dac: DacTable, error_counts: int) -> list[int]:
     lp = list(left) + [0] * (n - len(left))
     rp = list(right) + [0] * (n - len(right))
     num, den = e - d[j], d[j + 1] - d[j]
-    return [a + div_round(num * (b - a), den) for a, b in zip(lp, rp, strict=True)]
+    return [a + _div_round(num * (b - a), den) for a, b in zip(lp, rp, strict=True)]
 
 
 # ---------------------------------------------------------------------------------------------

@@ -32,6 +32,41 @@ from toolkit.controller import ControllerTable, table_sha256
 from toolkit.errors import DataError, UsageError
 from toolkit.io import atomic_directory
 
+__all__ = [
+    "C_KEYWORDS",
+    "INPUT_SHA_LINE",
+    "ROS_OPTIONS",
+    "RUNTIME_SYMBOLS",
+    "TABLE_SHA_LINE",
+    "TEMPLATES",
+    "Bundle",
+    "Provenance",
+    "RosOptions",
+    "Runtime",
+    "Template",
+    "bits_hex",
+    "c_float",
+    "check_c_identifier",
+    "check_output",
+    "check_python_module_name",
+    "check_ros_package_name",
+    "f32_bits",
+    "f32_from_bits",
+    "float32_tuple",
+    "import_file",
+    "provenance",
+    "py_float",
+    "read_provenance",
+    "render",
+    "ros_options",
+    "template_text",
+    "wrap",
+    "write_bundle",
+    "xml_text",
+    "yaml_float",
+    "yaml_string",
+]
+
 TEMPLATES = Path(__file__).resolve().parent / "templates"
 
 

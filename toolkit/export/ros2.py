@@ -37,6 +37,8 @@ from toolkit.export.common import (
 from toolkit.export.python import module_source
 from toolkit.export.ros1 import package_values
 
+__all__ = ["DEFAULT_NAME", "OPTIONS", "build", "params_yaml"]
+
 DEFAULT_NAME = "pulse_controller"
 OPTIONS: dict[str, str] = dict(ROS_OPTIONS)
 """Target options: option name -> description."""

@@ -18,6 +18,17 @@ from toolkit.sim.campaign import simulate_campaign
 from toolkit.sim.rig import Rig, load_rig
 from toolkit.sim.shapes import grid_shapes, rectangular
 
+__all__ = [
+    "TABLE_2",
+    "GridFigures",
+    "NodeFigure",
+    "figures_from_campaign",
+    "grid_figures",
+    "main",
+    "markdown",
+    "node_figures",
+]
+
 # Table 2 of the paper: (amplitude [N·m], duration [s], displacement [counts]) of each non-zero
 # node, in the paper's sign convention (positive torque gives negative counts).
 TABLE_2: tuple[tuple[float, float, int], ...] = (

@@ -19,6 +19,15 @@ from toolkit.sim.plant import Plant, PlantState
 from toolkit.sim.rig import Rig, load_rig
 from toolkit.sim.shapes import GRIDS, PulseShape, check_shapes, grid_shapes, read_plan
 
+__all__ = [
+    "CHUNK",
+    "campaign_shapes",
+    "experiment_ids",
+    "initial_states",
+    "simulate",
+    "simulate_campaign",
+]
+
 # Experiments integrated together; bounds memory, not results (each experiment is independent).
 CHUNK = 8192
 

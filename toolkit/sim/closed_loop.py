@@ -19,6 +19,8 @@ from toolkit.errors import UsageError
 from toolkit.sim.plant import Plant, PlantState
 from toolkit.sim.rig import Rig
 
+__all__ = ["ClosedLoopResult", "Controller", "Episode", "run_episodes"]
+
 Controller = Callable[[np.ndarray], Sequence[np.ndarray]]
 """A pulse controller: errors [counts] of the active episodes -> torque samples per episode [N·m],
 one 1-D array per error (sampled at the rig's sample period); an empty array means no pulse."""

@@ -36,6 +36,18 @@ from toolkit.errors import UsageError
 from toolkit.sim.plant import Plant, PlantState, encoder_reading
 from toolkit.sim.rig import Rig
 
+__all__ = [
+    "BANDWIDTH_FRACTION",
+    "DERIVATIVE_FILTER",
+    "REST_SAMPLES",
+    "REST_SPEED",
+    "PidGains",
+    "PidResult",
+    "initial_state",
+    "run_pid",
+    "tune",
+]
+
 BANDWIDTH_FRACTION = 1.0 / 20.0
 """Default closed-loop bandwidth as a fraction of the sampling rate [-]."""
 

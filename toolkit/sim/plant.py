@@ -38,6 +38,8 @@ from toolkit.errors import UsageError
 from toolkit.sim.rig import Rig
 from toolkit.sim.surface import Surface
 
+__all__ = ["Plant", "PlantState", "PulseRun", "encoder_reading"]
+
 
 @dataclass
 class PlantState:

@@ -18,6 +18,8 @@ import numpy as np
 
 from toolkit.errors import DataError, MissingFileError, UsageError
 
+__all__ = ["PERTURBED", "RIG_DIR", "Rig", "bundled_rigs", "load_rig", "rig_from_dict"]
+
 RIG_DIR = Path(__file__).resolve().parent / "rigs"
 
 

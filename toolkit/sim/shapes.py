@@ -20,6 +20,16 @@ from toolkit import plans
 from toolkit.errors import DataError, UsageError
 from toolkit.sim.rig import Rig
 
+__all__ = [
+    "GRIDS",
+    "TABLE_1",
+    "PulseShape",
+    "check_shapes",
+    "grid_shapes",
+    "read_plan",
+    "rectangular",
+]
+
 GRIDS = ("paper", "fine")
 
 # Table 1 of the paper: the families of the detailed exploratory experiments, as

@@ -15,6 +15,8 @@ from functools import lru_cache
 
 import numpy as np
 
+__all__ = ["Surface"]
+
 
 @lru_cache(maxsize=8)
 def _knots(seed: int, count: int) -> np.ndarray:
