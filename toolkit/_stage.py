@@ -27,7 +27,16 @@ class StageModule(types.ModuleType):
 
 
 def callable_as(module_name: str, stage: Callable[..., Any]) -> None:
-    """Make the module ``module_name`` callable as ``stage`` (with its signature, for help)."""
+    """Make the module ``module_name`` callable as ``stage`` (with its signature, for help).
+
+    Parameters
+    ----------
+    module_name : str
+        Name of an imported module in ``sys.modules``, usually the caller's ``__name__``; its
+        class becomes :class:`StageModule`.
+    stage : callable
+        The stage function a call of the module runs, with the same arguments.
+    """
     module = sys.modules[module_name]
     module.__class__ = StageModule
     module._stage = stage  # type: ignore[attr-defined]

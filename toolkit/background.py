@@ -19,7 +19,23 @@ _WORKER: ThreadPoolExecutor | None = None
 
 
 def submit(fn: Callable[..., T], *args: Any) -> Future[T]:
-    """Run ``fn(*args)`` on the background worker; ``.result()`` returns it or raises its error."""
+    """Run ``fn(*args)`` on the background worker; ``.result()`` returns it or raises its error.
+
+    The worker thread is started on the first call; calls run one at a time, in the order they
+    were submitted.
+
+    Parameters
+    ----------
+    fn : callable
+        The function to run.
+    *args
+        Its positional arguments.
+
+    Returns
+    -------
+    concurrent.futures.Future
+        The future of ``fn(*args)``.
+    """
     global _WORKER
     if _WORKER is None:
         _WORKER = ThreadPoolExecutor(max_workers=1, thread_name_prefix="toolkit-background")

@@ -23,6 +23,7 @@ __all__ = ["app", "main"]
 app = typer.Typer(
     add_completion=False,
     no_args_is_help=True,
+    rich_markup_mode=None,  # plain help: rich markup would eat the units ([counts], [s])
     help="Precise positioning with fuzzy-logic torque pulses: simulate, ingest, design, export, "
     "verify.",
 )
@@ -168,10 +169,10 @@ def ingest(
     bounds: Annotated[bool, typer.Option(help="Compute the inflated bounds.")] = True,
     fit: Annotated[bool, typer.Option(help="Fit monotone centre curves and envelopes.")] = True,
     amplitude_decimals: Annotated[
-        int, typer.Option(help="Pulse shapes match on amplitude rounded to this many decimals.")
+        int, typer.Option(help="Shapes match on amplitude [N·m] rounded to this many decimals.")
     ] = 6,
     duration_decimals: Annotated[
-        int, typer.Option(help="... and on duration [s] rounded to this many decimals.")
+        int, typer.Option(help="Shapes match on duration [s] rounded to this many decimals.")
     ] = 7,
     settle_window: Annotated[
         float, typer.Option(help="A logged trajectory is at rest over its last window [s].")
@@ -355,13 +356,14 @@ def export(
     ] = None,
     force: Annotated[bool, typer.Option(help="Replace a non-empty output folder.")] = False,
     dac_bits: Annotated[
-        int | None, typer.Option(help="C: integer DAC runtime of this many bits (no FPU).")
+        int | None, typer.Option(help="C: integer DAC runtime of this width, no FPU [bits].")
     ] = None,
     dac_full_scale: Annotated[
         float | None, typer.Option(help="C: torque at the DAC's full scale [N·m].")
     ] = None,
     counts_per_rev: Annotated[
-        int | None, typer.Option(help="ROS: encoder counts per revolution (rad -> counts).")
+        int | None,
+        typer.Option(help="ROS: encoder counts per revolution, rad -> counts [counts/rev]."),
     ] = None,
     joint_name: Annotated[str | None, typer.Option(help="ROS: the joint to control.")] = None,
     maintainer: Annotated[str | None, typer.Option(help="ROS: package maintainer.")] = None,
@@ -402,16 +404,22 @@ def verify(
     ] = "python",
     episodes: Annotated[int, typer.Option(help="Closed-loop episodes per runtime.")] = 1000,
     seed: Annotated[int, typer.Option(help="Seed of starts, targets and rig draws.")] = 1,
-    targets: Annotated[int, typer.Option(help="Targets within +-this many counts.")] = 100,
+    targets: Annotated[
+        int, typer.Option(help="Targets within ± this many counts of the start [counts].")
+    ] = 100,
     min_success: Annotated[
         float, typer.Option(help="Exit 1 when the success rate is below this.")
     ] = 0.99,
     perturb: Annotated[
-        float, typer.Option(help="Draw rigs with friction and inertia within +-this fraction.")
+        float, typer.Option(help="Draw rigs with friction and inertia within ± this fraction [-].")
     ] = 0.0,
     export: Annotated[
         list[Path] | None,
-        typer.Option("--export", help="Export folder(s) to verify (default: export afresh)."),
+        typer.Option(
+            "--export",
+            metavar="<dir>",
+            help="An export folder to verify, repeatable (default: export afresh).",
+        ),
     ] = None,
     pid: Annotated[bool, typer.Option(help="Run the conventional PID baseline beside it.")] = True,
     report: Annotated[

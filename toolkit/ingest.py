@@ -55,7 +55,18 @@ SETTLE_WINDOW = 0.02
 
 @dataclass(frozen=True)
 class SourceFile:
-    """One Parquet file that was read."""
+    """One Parquet file that was read.
+
+    Attributes
+    ----------
+    path : str
+        The file, as found from the paths given (a directory's files in sorted order).
+    rows : int
+        Experiments read from it [-].
+    sha256 : str
+        SHA-256 of the file's bytes, in hexadecimal; empty until :meth:`Experiments.finish` has
+        run when the file was read with ``defer=True``.
+    """
 
     path: str
     rows: int
@@ -73,7 +84,7 @@ class Experiments:
     files : list of SourceFile
         The files read, in order.
     starts : ndarray of int64
-        The first row of each file in :attr:`table` (see :meth:`where`).
+        The index in :attr:`table` of each file's first row [-] (see :meth:`where`).
     displacement : ndarray of int64
         Steady-state displacement, final − initial position [counts] (0 where not settled).
     settling_time : ndarray of float64 or None
@@ -81,6 +92,9 @@ class Experiments:
         no experiment logged one.
     settled : ndarray of bool
         False for experiments whose trajectory had not come to rest by the end of its record.
+    notes : list of str
+        Remarks on the reading for the response metadata (how many experiments were excluded
+        as not at rest).
     finish : callable
         Waits for the work :func:`read_experiments` left on the background worker with
         ``defer=True`` (the duplicate-id check, the file hashes in :attr:`files`) and raises the
@@ -97,7 +111,20 @@ class Experiments:
     finish: Callable[[], None] = field(default=lambda: None, repr=False)
 
     def where(self, row: int) -> tuple[str, int]:
-        """File and row within that file of a row of :attr:`table`."""
+        """File and row within that file of a row of :attr:`table`.
+
+        Parameters
+        ----------
+        row : int
+            Index of a row of :attr:`table`, counted from 0 over all files.
+
+        Returns
+        -------
+        file : str
+            The path of the file the row came from.
+        row : int
+            Its row in that file, counted from 0.
+        """
         index = int(np.searchsorted(self.starts, row, side="right")) - 1
         return self.files[index].path, int(row - self.starts[index])
 
@@ -212,7 +239,24 @@ def _renames(names: Sequence[str], mapping: Mapping[str, str], path: Path) -> di
 
 
 def parse_mapping(items: Sequence[str]) -> dict[str, str]:
-    """Parse ``canonical=source`` column mappings (``final_position=theta_end``)."""
+    """Parse ``canonical=source`` column mappings (``final_position=theta_end``).
+
+    Parameters
+    ----------
+    items : sequence of str
+        The ``--map`` arguments, each ``CANONICAL=SOURCE``: a column of the experiments schema
+        and the name the rig logs it under; spaces around either name are ignored.
+
+    Returns
+    -------
+    dict of str to str
+        Canonical column name -> the rig's column name (the last one given for a column).
+
+    Raises
+    ------
+    UsageError
+        For an item without ``=`` or a name, or a canonical name not in the experiments schema.
+    """
     known = {c.name for c in EXPERIMENTS_COLUMNS}
     mapping: dict[str, str] = {}
     for item in items:
@@ -721,6 +765,22 @@ def match_shapes(
     match when their samples agree at the amplitude tolerance after trailing zeros are removed, and
     their sample periods at the duration tolerance; a general pulse of one constant level is the
     rectangular pulse of that amplitude and duration, and an all-zero one is the zero pulse.
+
+    Parameters
+    ----------
+    exp : Experiments
+        Validated experiments (:func:`read_experiments`).
+    amplitude_decimals : int
+        Decimals to which amplitudes and torque samples [N·m] are compared.
+    duration_decimals : int
+        Decimals to which durations and sample periods [s] are compared.
+
+    Returns
+    -------
+    Shapes
+        One row per distinct shape and the shape code of every experiment. Rectangular shapes
+        come first, by duration then amplitude; general shapes follow in order of first
+        appearance.
     """
     t = exp.table
     a_scale, d_scale = 10.0**amplitude_decimals, 10.0**duration_decimals
@@ -829,7 +889,7 @@ def ingest(
     coverage, confidence : float, optional
         Of the inflated bounds (see :func:`toolkit.response.build_response` for the defaults).
     window : int, optional
-        Neighbouring amplitudes pooled on each side of a shape for its inflated bounds.
+        Neighbouring amplitudes pooled on each side of a shape for its inflated bounds [-].
     bounds : bool
         Compute the inflated bounds.
     fit : bool

@@ -38,7 +38,8 @@ def combine_keys(
     dtype : numpy integer type
         Of the key.
     scales : sequence of float or None, optional
-        Per column, the scale of a float column, or None for an integer one.
+        Per column, the scale of a float column, or None for an integer one: keys per unit of
+        the column's values, the inverse of its tolerance (``1e7`` for durations at 0.1 µs).
 
     Returns
     -------

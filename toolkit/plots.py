@@ -51,7 +51,14 @@ __all__ = [
 
 class HasTable(Protocol):
     """What the figures take of a :class:`toolkit.response.Response`: its ``table`` (the
-    response module is not imported here, since ``Response.plot`` draws through this one)."""
+    response module is not imported here, since ``Response.plot`` draws through this one).
+
+    Attributes
+    ----------
+    table : pandas.DataFrame
+        The response table: one row per pulse shape, with at least ``kind``, ``amplitude``
+        [N·m], ``duration`` [s], ``centre``, ``min`` and ``max`` [counts].
+    """
 
     table: pd.DataFrame
 
@@ -346,7 +353,18 @@ def nodes_frame(design: Any) -> pd.DataFrame:
 
 
 def node_durations(design: Any) -> list[float]:
-    """The pulse durations of a design's nodes, the zero pulse left out, ascending [s]."""
+    """The pulse durations of a design's nodes, the zero pulse left out, ascending [s].
+
+    Parameters
+    ----------
+    design : Design, ControllerTable, Certified or pandas.DataFrame
+        The nodes (see :func:`nodes_frame`).
+
+    Returns
+    -------
+    list of float
+        The distinct positive durations [s].
+    """
     nodes = nodes_frame(design)
     tau = nodes["duration"].dropna().to_numpy(dtype=np.float64)
     return [float(t) for t in np.unique(tau[tau > 0])]

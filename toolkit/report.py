@@ -322,6 +322,23 @@ def contraction_plot(verification: Verification, ax: Axes | None = None) -> Axes
 def plot(verification: Verification, kind: str, ax: Axes | None = None) -> Any:
     """One figure of a verification by name (see :data:`KINDS`).
 
+    Parameters
+    ----------
+    verification : Verification
+        The run.
+    kind : {"episodes", "pulses", "final_error", "contraction", "margin"}
+        The figure: :func:`episodes_figure`, :func:`pulses_histogram`,
+        :func:`final_error_histogram`, :func:`contraction_plot`, or the design's margin curve
+        (:func:`toolkit.plots.margin_curve`).
+    ax : matplotlib Axes, optional
+        Where to draw; a new figure when None. Not for ``episodes``, which draws a grid of its
+        own.
+
+    Returns
+    -------
+    matplotlib Figure or Axes
+        The Figure for ``episodes``, the Axes otherwise.
+
     Raises
     ------
     UsageError
@@ -343,7 +360,15 @@ def plot(verification: Verification, kind: str, ax: Axes | None = None) -> Any:
 
 
 def save_png(fig: Figure, path: str | os.PathLike[str]) -> None:
-    """Write a figure as a PNG at the report's resolution (:func:`toolkit.plots.save_png`)."""
+    """Write a figure as a PNG at the report's resolution (:func:`toolkit.plots.save_png`).
+
+    Parameters
+    ----------
+    fig : matplotlib Figure
+        The figure (an Axes of it is accepted too).
+    path : path-like
+        The PNG file to write, atomically, at :data:`DPI`.
+    """
     plots.save_png(fig, path, dpi=DPI)
 
 
@@ -378,7 +403,20 @@ def _percent(value: float | None) -> str:
 
 
 def html_page(verification: Verification) -> str:
-    """The report's ``index.html``."""
+    """The report's ``index.html``.
+
+    Parameters
+    ----------
+    verification : Verification
+        The run: its summary (:meth:`toolkit.verify.Verification.to_dict`), verdict, rig and
+        first runtime.
+
+    Returns
+    -------
+    str
+        The page, UTF-8 text ending in a newline; it links the PNG figures of :data:`FIGURES`
+        and ``summary.json`` beside it.
+    """
     v = verification
     data = v.to_dict()
     table = data["table"]

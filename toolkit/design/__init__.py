@@ -174,11 +174,20 @@ def recheck(table: ControllerTable, model: ResponseModel) -> pd.DataFrame:
     (:func:`toolkit.controller.pulse`) and is looked up in the response table as a sample vector
     (:meth:`ResponseModel.pulse_bounds`).
 
+    Parameters
+    ----------
+    table : ControllerTable
+        The controller table: its nodes, deadzone and range.
+    model : ResponseModel
+        The response model the pulses are looked up in (the design's statistics and
+        ``between`` rule).
+
     Returns
     -------
     pandas.DataFrame
-        displacement, lhs (NaN inside the deadzone, inf when the pulse is unknown), lower, upper,
-        amplitude, duration, evidence.
+        displacement d [counts], lhs (left-hand side of (10); NaN inside the deadzone, inf when
+        the pulse is unknown), lower, upper [counts], amplitude [N·m] (NaN for two-level
+        pulses), duration [s], evidence (shape id measured exactly as emitted, or None).
     """
     rows = []
     for d in range(-table.range, table.range + 1):
@@ -220,6 +229,12 @@ class Design(TableDocument):
         Candidate nodes considered.
     segments : int
         Segments evaluated (both directions, terminal edges included).
+    model : ResponseModel
+        The response model the design was computed from.
+    graphs : dict of int to NodeGraph
+        The node graph of each direction, keyed by sign (+1, -1).
+    paths : dict of int to Chain
+        The chosen node chain of each direction, keyed by sign.
     """
 
     def __init__(
@@ -301,7 +316,13 @@ class Design(TableDocument):
         return margin_curve(self.table, ax)
 
     def save_plot(self, path: str | os.PathLike[str]) -> None:
-        """Write the margin curve as PNG, atomically and without a timestamp."""
+        """Write the margin curve as PNG, atomically and without a timestamp.
+
+        Parameters
+        ----------
+        path : path-like
+            The PNG file to write (120 dots per inch).
+        """
         from toolkit.plots import save_png
 
         save_png(self.plot(), path, dpi=120)

@@ -44,6 +44,23 @@ def predict_blends(model: ResponseModel, sign: int, graph: NodeGraph) -> NodeGra
     (mean 1.8), and where it erred it mostly under-predicted: a short peak above breakaway
     followed by a low tail moves farther than either rectangle. Predictions only choose what to
     measure; the design accepts a blend on measured evidence alone.
+
+    Parameters
+    ----------
+    model : ResponseModel
+        The response model the rectangles' bounds are interpolated from.
+    sign : {1, -1}
+        Direction of the displacements (the graph's).
+    graph : NodeGraph
+        The measured node graph of that direction (:func:`toolkit.design.graph.build_graph`).
+
+    Returns
+    -------
+    NodeGraph
+        The same nodes and edges, plus a PREDICTED edge for every cross-duration segment
+        between non-zero nodes with an integer d strictly between them, whose end node's own
+        pulse satisfies (10) (or lies beyond the range); its left-hand sides of (10) from the
+        predicted bounds.
     """
     absd = np.abs(graph.displacement)
     disp, samples, amp = graph.displacement, graph.samples, graph.amplitude

@@ -41,7 +41,25 @@ class Gap:
 
 @dataclass
 class Diagnosis:
-    """Why no design exists, and what would help."""
+    """Why no design exists, and what would help.
+
+    Attributes
+    ----------
+    alpha : float
+        The convergence rate requested [-].
+    deadzone : int
+        The deadzone Δo examined [counts].
+    gaps : list of Gap
+        Intervals of desired displacements no valid segment serves, in the failing directions.
+    alpha_min : dict of int to float
+        Per failing direction (+1, -1), the infimum of the alphas at which a node chain exists
+        at this deadzone [-]; inf when none does.
+    deadzone_min : int or None
+        The smallest deadzone at which both directions have a design at alpha [counts]; None
+        when no deadzone below the range gives one.
+    hints : list of str
+        What would help, in words.
+    """
 
     alpha: float
     deadzone: int
@@ -105,6 +123,27 @@ def diagnose(
     alpha: float,
     failing: Sequence[int],
 ) -> Diagnosis:
+    """Why no node set satisfies condition (10) at alpha and a deadzone, and what would help.
+
+    Parameters
+    ----------
+    model : ResponseModel
+        The response model of the design (its statistics, repeats and candidates).
+    graphs : dict of int to NodeGraph
+        The node graph of each direction, keyed by sign (+1, -1).
+    deadzone : int
+        The deadzone Δo examined [counts].
+    alpha : float
+        The convergence rate requested, 0 < alpha < 1 [-].
+    failing : sequence of int
+        The directions (+1, -1) without a node chain.
+
+    Returns
+    -------
+    Diagnosis
+        The gaps and smallest alphas of the failing directions, the smallest deadzone at alpha,
+        and the hints (with inflated statistics: whether the raw extremes would give a design).
+    """
     gaps: list[Gap] = []
     alpha_min: dict[int, float] = {}
     dz_min: list[int | None] = []

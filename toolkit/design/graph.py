@@ -56,6 +56,20 @@ def emitted_levels(
 
     ``w = (float)(e − d_left)/(float)(d_right − d_left)``; ``q_left + w·(q_right − q_left)``,
     each operation rounded to float32, exactly as :func:`toolkit.controller.pulse`.
+
+    Parameters
+    ----------
+    e : ndarray of int
+        Error, the desired displacement d [counts].
+    d_left, d_right : ndarray of int
+        Displacements of the bracketing nodes, left the smaller [counts].
+    q_left, q_right : ndarray
+        Torque levels of the left and right nodes at one sample [N·m].
+
+    Returns
+    -------
+    ndarray of float32
+        The emitted torque level [N·m].
     """
     num = (np.asarray(e) - np.asarray(d_left)).astype(np.float32)
     den = (np.asarray(d_right) - np.asarray(d_left)).astype(np.float32)
@@ -77,14 +91,36 @@ class NodeGraph:
     ----------
     sign : int
         +1 for positive displacements, -1 for negative.
+    alpha : float
+        Convergence rate of condition (10) the edges are valid at, 0 < alpha < 1 [-].
+    range : int
+        Θ*, the largest |d| checked [counts].
     displacement : ndarray of int64
         Signed node displacements [counts].
     candidate : ndarray of int64
         Index into the model's candidates (-1 for the zero node).
+    samples : ndarray of int64
+        Pulse duration of each node in control samples [-] (0 for the zero node).
+    amplitude : ndarray of float32
+        Pulse amplitude of each node [N·m] (0 for the zero node).
+    lower, upper : ndarray
+        Displacement bounds of each node's own pulse [counts] (0 for the zero node).
     node_lhs : ndarray
         Left-hand side of (10) of each node's own pulse at its displacement.
     src, dst, kind : ndarray
         Edges (dst == size for terminal edges) and their kind (RECT, BLEND, TERMINAL, PREDICTED).
+    pair_count : ndarray of int64
+        Entries of each edge in ``pair_abs`` and ``pair_lhs``: the integer d strictly between
+        its nodes, up to the range (for a terminal edge, beyond its node); 0 when there are
+        none, as between nodes one count apart.
+    pair_abs : ndarray of int64
+        |d| of every entry, grouped by edge in edge order [counts].
+    pair_lhs : ndarray
+        Left-hand side of (10) of the pulse emitted at each entry's d (+inf where the response
+        table does not know that pulse).
+    blend_rows : dict of (int, int, int) to int
+        (src, dst, |d|) -> index of the measured general pulse (``model.gen_row`` and the other
+        ``gen_*`` arrays) that equals the blend emitted at d on a cross-duration segment.
     """
 
     sign: int
@@ -112,10 +148,12 @@ class NodeGraph:
 
     @property
     def sink(self) -> int:
+        """Index of the sink node, ``size``: the end of every chain."""
         return self.size
 
     @property
     def pair_start(self) -> np.ndarray:
+        """Offset of each edge's first entry in ``pair_abs`` and ``pair_lhs``."""
         return np.cumsum(self.pair_count) - self.pair_count
 
     def _reduce(self, values: np.ndarray, empty: float) -> np.ndarray:
@@ -131,7 +169,21 @@ class NodeGraph:
         return np.concatenate([node_w, [0.0]])[self.dst]
 
     def weights(self, deadzone: int) -> np.ndarray:
-        """Largest left-hand side of (10) over each edge's d with |d| > deadzone (0 if none)."""
+        """Largest left-hand side of (10) over each edge's d with |d| > deadzone (0 if none).
+
+        The destination node's own pulse at its displacement counts too, when that is outside
+        the deadzone and within the range.
+
+        Parameters
+        ----------
+        deadzone : int
+            Δo: no check for |d| <= deadzone [counts].
+
+        Returns
+        -------
+        ndarray
+            One weight per edge; the edge is valid at alpha where it is below alpha.
+        """
         vals = np.where(self.pair_abs > deadzone, self.pair_lhs, 0.0)
         return np.maximum(self._reduce(vals, 0.0), self._node_term(deadzone))
 
@@ -150,13 +202,6 @@ class NodeGraph:
         first = d[self.src] + 1
         last = np.minimum(d[self.dst], self.range)
         return first, last
-
-    def edge_index(self) -> dict[tuple[int, int, int], int]:
-        """Map (src, dst, kind) -> edge."""
-        return {
-            (int(s), int(t), int(k)): i
-            for i, (s, t, k) in enumerate(zip(self.src, self.dst, self.kind, strict=True))
-        }
 
 
 def build_graph(

@@ -409,13 +409,46 @@ class ResponseModel:
         return int(self.cand_displacement.size)
 
     def settling_time(self, general_rows: Sequence[int] = ()) -> float | None:
-        """Longest settling time of the rectangular shapes in use and given general rows [s]."""
+        """Longest settling time of the rectangular shapes in use and given general rows [s].
+
+        Parameters
+        ----------
+        general_rows : sequence of int
+            Rows of the response table of measured general pulses (blends) the design emits,
+            beside the rectangular shapes of the allowed durations and amplitudes.
+
+        Returns
+        -------
+        float or None
+            The longest finite settling time [s]; None when no shape has one.
+        """
         values = np.concatenate([self._settling_rect, self._settling[list(general_rows)]])
         values = values[np.isfinite(values)]
         return float(values.max()) if values.size else None
 
-    def rect_bounds(self, samples: int, amplitude: np.ndarray):
-        """Bounds of rectangular pulses of ``samples`` samples at float32 amplitudes [N·m]."""
+    def rect_bounds(
+        self, samples: int, amplitude: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Bounds of rectangular pulses of ``samples`` samples at float32 amplitudes [N·m].
+
+        A measured amplitude is used as measured; between measured amplitudes the bounds follow
+        the ``between`` rule.
+
+        Parameters
+        ----------
+        samples : int
+            Pulse duration in control samples [-].
+        amplitude : ndarray of float32
+            Pulse amplitudes [N·m].
+
+        Returns
+        -------
+        lower, upper : ndarray
+            Displacement bounds [counts]; NaN outside the measured amplitudes, or for a duration
+            that was not measured.
+        shape : ndarray of int
+            Response row (index into ``shape_ids``) of a measured amplitude, -1 otherwise.
+        """
         grid = self.grids.get(int(samples))
         if grid is None:
             nan = np.full(np.shape(amplitude), np.nan)
@@ -429,6 +462,17 @@ class ResponseModel:
         amplitudes by the ``between`` rule); a two-level pulse needs a measured general row
         within ``blend_tolerance`` on every sample; anything else is unknown. Trailing zeros
         are ignored; an empty pulse (the zero pulse) moves nothing.
+
+        Parameters
+        ----------
+        torque : ndarray of float32
+            The emitted pulse, one torque sample per sample period [N·m].
+
+        Returns
+        -------
+        PulseBounds or None
+            Its displacement bounds [counts], amplitude, duration and evidence; None when the
+            response table does not know the pulse.
         """
         t = strip_trailing_zeros(np.asarray(torque, dtype=np.float64))
         if t.size == 0:

@@ -170,6 +170,23 @@ def bottleneck_by_count(
 
     A dynamic programme over (edges used, node): chains of exactly k edges end at the sink with
     k − 1 nodes; the running minimum over k gives "at most". Infinite where no chain exists.
+
+    Parameters
+    ----------
+    graph : NodeGraph
+        The direction's segments.
+    deadzone : int
+        No check for |d| <= deadzone [counts].
+    max_count : int
+        Largest node budget c of one direction, the zero node excluded [-].
+    alpha : float, optional
+        Convergence rate; only segments valid at it are used (the graph's by default) [-].
+
+    Returns
+    -------
+    ndarray
+        Of length ``max_count + 1``: at index c the smallest bottleneck (largest left-hand
+        side of (10) along the chain) over chains with at most c nodes; inf where there is none.
     """
     alpha = graph.alpha if alpha is None else alpha
     w = graph.weights(deadzone)
@@ -215,7 +232,19 @@ def _minimax(graph: NodeGraph, cost: np.ndarray) -> float:
 
 
 def smallest_deadzone(graph: NodeGraph) -> int | None:
-    """Smallest deadzone at which a chain exists at the graph's alpha (None: none below range)."""
+    """Smallest deadzone at which a chain exists at the graph's alpha (None: none below range).
+
+    Parameters
+    ----------
+    graph : NodeGraph
+        The direction's segments.
+
+    Returns
+    -------
+    int or None
+        The deadzone Δo [counts], below the graph's range; None when no deadzone below the
+        range gives a chain.
+    """
     v = _minimax(graph, graph.required_deadzone().astype(np.float64))
     if not math.isfinite(v):
         return None
@@ -224,7 +253,21 @@ def smallest_deadzone(graph: NodeGraph) -> int | None:
 
 
 def smallest_alpha(graph: NodeGraph, deadzone: int) -> float:
-    """Infimum of the alphas at which a chain exists at a deadzone: any larger alpha serves."""
+    """Infimum of the alphas at which a chain exists at a deadzone: any larger alpha serves.
+
+    Parameters
+    ----------
+    graph : NodeGraph
+        The direction's segments.
+    deadzone : int
+        No check for |d| <= deadzone [counts].
+
+    Returns
+    -------
+    float
+        The smallest, over chains to the sink, of the largest left-hand side of (10) along the
+        chain [-]; inf when no chain exists at any alpha.
+    """
     return _minimax(graph, graph.weights(deadzone))
 
 
@@ -248,6 +291,17 @@ def flow_path(
 
     Parameters
     ----------
+    graph : NodeGraph
+        The direction's segments.
+    deadzone : int
+        No check for |d| <= deadzone [counts].
+    alpha : float, optional
+        Convergence rate; only segments valid at it are used (the graph's by default) [-].
+    solver : str
+        The cvxpy solver; ``"CLARABEL"`` for the LP, a MILP solver such as ``"HIGHS"`` with
+        ``integer=True``.
+    integer : bool
+        Boolean flow variables (a MILP) instead of the LP relaxation.
     threshold : float, optional
         Use only segments whose largest left-hand side is at most this (the bottleneck search).
 

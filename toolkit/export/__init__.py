@@ -97,13 +97,15 @@ class ExportResult:
     Parameters
     ----------
     target : str
-        The target.
+        The target's name: ``c``, ``python``, ``ros1`` or ``ros2`` (a key of :data:`TARGETS`).
     out : Path
         The output folder.
     files : tuple of Path
         Every file written, in sorted order.
     summary : str
         One paragraph for the command's output.
+    table : ControllerTable, optional
+        The table that was exported, for :meth:`plot`; None when the result carries none.
     """
 
     target: str
@@ -130,6 +132,20 @@ class ExportResult:
         """The pulses the exported runtime emits, torque against error and sample (eq. 13).
 
         See :func:`toolkit.plots.pulse_map`; the runtime's test vectors hold the same values.
+
+        Parameters
+        ----------
+        ax : matplotlib Axes, optional
+            Where to draw.
+
+        Returns
+        -------
+        matplotlib Axes
+
+        Raises
+        ------
+        UsageError
+            The result carries no controller table.
         """
         from toolkit.plots import pulse_map
 
@@ -145,7 +161,31 @@ def build_bundle(
     name: str | None = None,
     **options: Any,
 ) -> Bundle:
-    """The files of an export, in memory (see :func:`export`); nothing is written."""
+    """The files of an export, in memory (see :func:`export`); nothing is written.
+
+    Parameters
+    ----------
+    controller : ControllerTable, mapping or path
+        The table (``controller.json`` or ``certified.json``), validated against its schema.
+    target : {"c", "python", "ros1", "ros2"}
+        The runtime to generate.
+    name : str, optional
+        The table's symbol (C), module name (Python) or package name (ROS); see :func:`export`.
+    **options
+        Target options (see :func:`export`); None values are ignored.
+
+    Returns
+    -------
+    Bundle
+        The files and the summary of the export.
+
+    Raises
+    ------
+    DataError
+        The table fails its schema.
+    UsageError
+        Unknown target or option, a bad name or option value.
+    """
     if target not in TARGETS:
         raise UsageError(f"unknown target {target!r} (known targets: {', '.join(TARGETS)})")
     spec = TARGETS[target]

@@ -254,13 +254,36 @@ def pulse_dac(dac: DacTable, error_counts: int) -> list[int]:
 # Test vectors
 # ---------------------------------------------------------------------------------------------
 def vector_span(table: ControllerTable) -> int:
-    """R: the vectors cover every error in [-R, R] and the int32 extremes [counts]."""
+    """R: the vectors cover every error in [-R, R] and the int32 extremes [counts].
+
+    Parameters
+    ----------
+    table : ControllerTable
+        The controller table.
+
+    Returns
+    -------
+    int
+        The larger of the range and the outermost node's displacement, plus
+        :data:`VECTOR_MARGIN` [counts].
+    """
     outer = int(np.max(np.abs(table.displacements)))
     return max(table.range, outer) + VECTOR_MARGIN
 
 
 def vector_errors(table: ControllerTable) -> list[int]:
-    """Every error the vectors list, in order: -R .. R, then INT32_MIN and INT32_MAX."""
+    """Every error the vectors list, in order: -R .. R, then INT32_MIN and INT32_MAX.
+
+    Parameters
+    ----------
+    table : ControllerTable
+        The controller table; R is its :func:`vector_span`.
+
+    Returns
+    -------
+    list of int
+        The errors [counts].
+    """
     r = vector_span(table)
     return [*range(-r, r + 1), INT32_MIN, INT32_MAX]
 
@@ -321,7 +344,22 @@ def _vectors(
 
 
 def float_vectors(table: ControllerTable, prov: Provenance) -> str:
-    """The float runtime's test vectors (``test_vectors/pulse.txt``)."""
+    """The float runtime's test vectors (``test_vectors/pulse.txt``).
+
+    Parameters
+    ----------
+    table : ControllerTable
+        The controller table; the expected pulses are the reference
+        :func:`toolkit.controller.pulse`.
+    prov : Provenance
+        The table's provenance, for the header.
+
+    Returns
+    -------
+    str
+        The file: its header, then one record per run of errors with the same samples, each
+        sample the binary32 bit pattern in hexadecimal.
+    """
     with np.errstate(all="ignore"):  # blends of huge torques overflow to inf, as in C
         values = [tuple(bits_hex(v) for v in pulse(table, e)) for e in vector_errors(table)]
     return _vectors(
@@ -337,7 +375,23 @@ def float_vectors(table: ControllerTable, prov: Provenance) -> str:
 
 
 def dac_vectors(table: ControllerTable, dac: DacTable, prov: Provenance) -> str:
-    """The DAC runtime's test vectors (``test_vectors/pulse_dac.txt``)."""
+    """The DAC runtime's test vectors (``test_vectors/pulse_dac.txt``).
+
+    Parameters
+    ----------
+    table : ControllerTable
+        The controller table (the errors the vectors cover).
+    dac : DacTable
+        The table in DAC codes; the expected pulses are :func:`pulse_dac`.
+    prov : Provenance
+        The table's provenance, for the header.
+
+    Returns
+    -------
+    str
+        The file: its header, then one record per run of errors with the same codes, each code
+        a signed decimal integer.
+    """
     values = [tuple(str(c) for c in pulse_dac(dac, e)) for e in vector_errors(table)]
     return _vectors(
         table,
@@ -380,7 +434,24 @@ def _macro(symbol: str, suffix: str) -> str:
 def pulse_table_sources(
     table: ControllerTable, symbol: str, dac: DacTable | None, prov: Provenance
 ) -> tuple[str, str]:
-    """``pulse_table.c`` and ``pulse_table.h`` for a table."""
+    """``pulse_table.c`` and ``pulse_table.h`` for a table.
+
+    Parameters
+    ----------
+    table : ControllerTable
+        The controller table.
+    symbol : str
+        Symbol of the generated table, a checked C identifier (:func:`check_c_identifier`).
+    dac : DacTable or None
+        The table in DAC codes, defined as ``SYMBOL_DAC``; None for the float table only.
+    prov : Provenance
+        The table's provenance, for the header comments.
+
+    Returns
+    -------
+    source, header : str
+        The text of ``pulse_table.c`` and of ``pulse_table.h``.
+    """
     prefix = symbol.lower() + "_"
     offsets = np.concatenate([[0], np.cumsum([len(q) for q in table.torques])]).astype(int)
     n_samples = max(int(offsets[-1]), 1)
@@ -534,7 +605,24 @@ def build(
 
 
 def readme(table: ControllerTable, symbol: str, dac: DacTable | None, prov: Provenance) -> str:
-    """The README of the C export."""
+    """The README of the C export.
+
+    Parameters
+    ----------
+    table : ControllerTable
+        The controller table.
+    symbol : str
+        Symbol of the generated table.
+    dac : DacTable or None
+        The table in DAC codes; None when the export has no DAC runtime.
+    prov : Provenance
+        The table's provenance.
+
+    Returns
+    -------
+    str
+        ``README.md`` in Markdown.
+    """
     if dac is None:
         dac_section = (
             "This export has no DAC table. Export with `dac_bits` and `dac_full_scale` for\n"
@@ -657,6 +745,24 @@ class CRuntime(Runtime):
         }
 
     def pulse(self, error_counts: int) -> np.ndarray:
+        """The pulse ``pc_pulse`` writes for an error.
+
+        Parameters
+        ----------
+        error_counts : int
+            Desired minus measured position [counts]; saturated to int32 before the call.
+
+        Returns
+        -------
+        ndarray
+            Torque samples [N·m], one per sample period (the library's float32 values as
+            float64); empty inside the deadzone.
+
+        Raises
+        ------
+        DataError
+            ``pc_pulse`` returned an error code.
+        """
         e = min(max(int(error_counts), INT32_MIN), INT32_MAX)
         n = self._lib.pc_pulse(self._table, e, self._buffer, self.capacity)
         if n < 0:

@@ -18,7 +18,6 @@ import math
 import os
 import re
 import string
-import struct
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -51,8 +50,6 @@ __all__ = [
     "check_python_module_name",
     "check_ros_package_name",
     "f32_bits",
-    "f32_from_bits",
-    "float32_tuple",
     "import_file",
     "provenance",
     "py_float",
@@ -77,7 +74,13 @@ class Template(string.Template):
 
 
 def template_text(relpath: str) -> str:
-    """The text of a template or verbatim file under ``templates/``."""
+    """The text of a template or verbatim file under ``templates/``.
+
+    Parameters
+    ----------
+    relpath : str
+        Path of the file under ``templates/`` (POSIX), e.g. ``c/pulse_controller.h``.
+    """
     return (TEMPLATES / relpath).read_text(encoding="utf-8")
 
 
@@ -163,7 +166,13 @@ class Provenance:
         ]
 
     def comment(self, prefix: str) -> str:
-        """The lines as a comment block, each line starting with ``prefix``."""
+        """The lines as a comment block, each line starting with ``prefix``.
+
+        Parameters
+        ----------
+        prefix : str
+            Written before every line (``"# "``, ``" * "``); trailing spaces are stripped.
+        """
         return "\n".join((prefix + line).rstrip() for line in self.lines())
 
     def sentence(self) -> str:
@@ -246,6 +255,18 @@ def check_c_identifier(name: str, *, what: str = "name") -> str:
 
     Refuses keywords, reserved identifiers (leading ``__`` or ``_`` and a capital), the
     runtime's own symbols and names longer than the 31 characters C99 keeps significant.
+
+    Parameters
+    ----------
+    name : str
+        The identifier to check.
+    what : str
+        What the name is, for the message (e.g. ``table symbol``).
+
+    Returns
+    -------
+    str
+        ``name``, unchanged.
     """
     if not isinstance(name, str) or not _C_IDENTIFIER.fullmatch(name):
         raise UsageError(f"{what} {name!r} is not a valid C identifier (letters, digits, _)")
@@ -262,7 +283,18 @@ def check_c_identifier(name: str, *, what: str = "name") -> str:
 
 def check_ros_package_name(name: str) -> str:
     """A ROS package name (REP 144), or UsageError: lowercase letters, digits and single
-    underscores between them, starting with a letter, at least two characters."""
+    underscores between them, starting with a letter, at least two characters.
+
+    Parameters
+    ----------
+    name : str
+        The package name to check.
+
+    Returns
+    -------
+    str
+        ``name``, unchanged.
+    """
     if not isinstance(name, str) or len(name) < 2 or not _ROS_PACKAGE.fullmatch(name):
         raise UsageError(
             f"{name!r} is not a valid ROS package name (REP 144: lowercase letters, digits and "
@@ -272,7 +304,18 @@ def check_ros_package_name(name: str) -> str:
 
 
 def check_python_module_name(name: str) -> str:
-    """A Python module name (identifier, not a keyword, ASCII), or UsageError."""
+    """A Python module name (identifier, not a keyword, ASCII), or UsageError.
+
+    Parameters
+    ----------
+    name : str
+        The module name to check.
+
+    Returns
+    -------
+    str
+        ``name``, unchanged.
+    """
     if (
         not isinstance(name, str)
         or not name.isidentifier()
@@ -287,12 +330,29 @@ def check_python_module_name(name: str) -> str:
 # Numbers written exactly
 # ---------------------------------------------------------------------------------------------
 def f32_bits(value: float) -> int:
-    """The IEEE-754 binary32 bit pattern of a float32 value."""
+    """The IEEE-754 binary32 bit pattern of a float32 value.
+
+    Parameters
+    ----------
+    value : float
+        The value; rounded to the nearest float32 first.
+
+    Returns
+    -------
+    int
+        The bit pattern, 0 .. 2^32 − 1.
+    """
     return int(np.array([value], dtype=np.float32).view(np.uint32)[0])
 
 
 def c_float(value: float) -> str:
-    """A C99 hexadecimal floating constant with suffix ``f``, exactly the float32 value."""
+    """A C99 hexadecimal floating constant with suffix ``f``, exactly the float32 value.
+
+    Parameters
+    ----------
+    value : float
+        The value; rounded to the nearest float32 first. UsageError when it is not finite.
+    """
     v = float(np.float32(value))
     if not math.isfinite(v):
         raise UsageError(f"cannot write the non-finite value {v} as a C constant")
@@ -308,7 +368,13 @@ def c_float(value: float) -> str:
 
 
 def py_float(value: float) -> str:
-    """Python's shortest repr of a float (round-trips to the same binary64 value)."""
+    """Python's shortest repr of a float (round-trips to the same binary64 value).
+
+    Parameters
+    ----------
+    value : float
+        The value; UsageError when it is not finite.
+    """
     v = float(value)
     if not math.isfinite(v):
         raise UsageError(f"cannot embed the non-finite value {v}")
@@ -319,6 +385,11 @@ def yaml_float(value: float) -> str:
     """A YAML float that YAML 1.1 parsers (PyYAML, rosparam) and ROS 2 read as the same double.
 
     PyYAML needs a dot in the mantissa (``1.0e-05``, not ``1e-05``, which it reads as a string).
+
+    Parameters
+    ----------
+    value : float
+        The value; UsageError when it is not finite.
     """
     text = py_float(value)
     if "e" in text:
@@ -333,7 +404,20 @@ def yaml_float(value: float) -> str:
 
 def wrap(items: Iterable[str], *, indent: str, width: int = 96, sep: str = ", ") -> str:
     """Items joined with ``sep`` into lines of at most ``width`` characters, each indented; every
-    line but the last ends with the separator (stripped of its trailing space)."""
+    line but the last ends with the separator (stripped of its trailing space).
+
+    Parameters
+    ----------
+    items : iterable of str
+        The items, in order; an item is never split.
+    indent : str
+        Written before every line.
+    width : int
+        Longest line, indent and separator included [characters]; an item longer than that
+        stays whole on its own line.
+    sep : str
+        Written between two items of a line.
+    """
     lines: list[str] = []
     line = ""
     for item in items:
@@ -367,7 +451,17 @@ class Bundle:
     summary: str = ""
 
     def add(self, relpath: str, content: str | bytes, *, executable: bool = False) -> None:
-        """Add a file (text is written as UTF-8 with ``\\n`` line ends)."""
+        """Add a file (text is written as UTF-8 with ``\\n`` line ends).
+
+        Parameters
+        ----------
+        relpath : str
+            Path of the file in the export (POSIX); RuntimeError when it was added before.
+        content : str or bytes
+            The file's content; a str is encoded as UTF-8 (its line ends are not converted).
+        executable : bool
+            Write the file with mode 0755 instead of 0644.
+        """
         if relpath in self.files:
             raise RuntimeError(f"{relpath} added twice")
         data = content.encode("utf-8") if isinstance(content, str) else bytes(content)
@@ -375,7 +469,20 @@ class Bundle:
 
 
 def check_output(out: Path, force: bool) -> None:
-    """Refuse, before anything is generated, an output that is a file or a non-empty folder."""
+    """Refuse, before anything is generated, an output that is a file or a non-empty folder.
+
+    Parameters
+    ----------
+    out : Path
+        The output folder.
+    force : bool
+        Accept a non-empty folder (it will be replaced).
+
+    Raises
+    ------
+    UsageError
+        ``out`` exists and is not a folder, or is a non-empty folder and ``force`` is false.
+    """
     if out.exists() and not out.is_dir():
         raise UsageError(f"{out}: exists and is not a directory")
     if out.is_dir() and any(out.iterdir()) and not force:
@@ -387,6 +494,25 @@ def write_bundle(bundle: Bundle, out: str | os.PathLike[str], *, force: bool) ->
 
     Modes are set explicitly (0755 folders and executables, 0644 files) and the files are
     written in sorted order, so the tree does not depend on the umask.
+
+    Parameters
+    ----------
+    bundle : Bundle
+        The files to write.
+    out : path-like
+        The output folder; it must not exist or be empty, unless ``force``.
+    force : bool
+        Replace a non-empty output folder.
+
+    Returns
+    -------
+    list of Path
+        ``out / relpath`` of every file, in sorted order.
+
+    Raises
+    ------
+    UsageError
+        The output is a file, or a non-empty folder without ``force``.
     """
     out = Path(out)
     check_output(out, force)
@@ -410,19 +536,15 @@ def write_bundle(bundle: Bundle, out: str | os.PathLike[str], *, force: bool) ->
     return written
 
 
-def float32_tuple(values: np.ndarray) -> tuple[float, ...]:
-    """Float32 samples as Python floats (exact binary64 images)."""
-    return tuple(float(v) for v in np.asarray(values, dtype=np.float32))
-
-
 def bits_hex(value: float) -> str:
-    """The binary32 bit pattern as 8 hexadecimal digits."""
+    """The binary32 bit pattern as 8 hexadecimal digits.
+
+    Parameters
+    ----------
+    value : float
+        The value; rounded to the nearest float32 first (see :func:`f32_bits`).
+    """
     return f"{f32_bits(value):08x}"
-
-
-def f32_from_bits(bits: int) -> float:
-    """The float32 value of a bit pattern, as a Python float."""
-    return struct.unpack("<f", struct.pack("<I", bits))[0]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -479,7 +601,34 @@ def ros_options(
     maintainer_email: str | None = None,
     license: str | None = None,
 ) -> RosOptions:
-    """Check the options of a ROS export; UsageError with a clear message otherwise."""
+    """Check the options of a ROS export; UsageError with a clear message otherwise.
+
+    Parameters
+    ----------
+    table : ControllerTable
+        The controller table; its provenance may carry ``counts_per_rev``.
+    name : str or None
+        Package name (REP 144); None for ``default_name``.
+    default_name : str
+        The target's default package name.
+    counts_per_rev : int, optional
+        Encoder counts per revolution of the joint, JointState [rad] -> counts [counts/rev];
+        a positive integer. Default: the value the table's provenance options carry, if any.
+    joint_name : str, optional
+        Joint to control in sensor_msgs/JointState, printable, without outer spaces. Default:
+        empty, the first joint of each message.
+    maintainer : str, optional
+        package.xml maintainer name (default ``Pulse controller maintainer``).
+    maintainer_email : str, optional
+        package.xml maintainer e-mail (default ``maintainer@example.com``).
+    license : str, optional
+        package.xml license (default ``BSD-3-Clause``).
+
+    Returns
+    -------
+    RosOptions
+        The checked options; the version is the toolkit's when it is X.Y.Z, else ``0.0.0``.
+    """
     package = check_ros_package_name(default_name if name is None else name)
     if counts_per_rev is None:
         counts_per_rev = table.provenance.get("options", {}).get("counts_per_rev")
@@ -513,14 +662,26 @@ def ros_options(
 
 
 def xml_text(text: str) -> str:
-    """Text escaped for XML character data and attribute values."""
+    """Text escaped for XML character data and attribute values.
+
+    Parameters
+    ----------
+    text : str
+        The text; ``&``, ``<``, ``>`` and ``"`` are escaped.
+    """
     return (
         text.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;").replace('"', "&quot;")
     )
 
 
 def yaml_string(text: str) -> str:
-    """A YAML double-quoted scalar (a JSON string is one)."""
+    """A YAML double-quoted scalar (a JSON string is one).
+
+    Parameters
+    ----------
+    text : str
+        The text; non-ASCII characters are written as ``\\u`` escapes.
+    """
     return json.dumps(text, ensure_ascii=True)
 
 
@@ -554,8 +715,19 @@ class Runtime:
         self.description = self.name
 
     def pulse(self, error_counts: int) -> np.ndarray:
-        """Torque samples of the pulse for an error, one per sample period [N·m] (float64
-        images of the runtime's values); empty inside the deadzone."""
+        """The pulse the runtime emits for an error.
+
+        Parameters
+        ----------
+        error_counts : int
+            Desired minus measured position [counts]; the runtimes saturate it to int32.
+
+        Returns
+        -------
+        ndarray
+            Torque samples [N·m], one per sample period (float64 images of the runtime's
+            values); empty inside the deadzone.
+        """
         raise NotImplementedError
 
     def __call__(self, errors: np.ndarray) -> list[np.ndarray]:
@@ -567,7 +739,25 @@ class Runtime:
 
 
 def import_file(path: Path, label: str) -> ModuleType:
-    """Import a Python file as a fresh module (not through ``sys.path``, not the toolkit)."""
+    """Import a Python file as a fresh module (not through ``sys.path``, not the toolkit).
+
+    Parameters
+    ----------
+    path : Path
+        The Python file.
+    label : str
+        Part of the module's name (``_toolkit_verify_LABEL_...``, with a hash of the path).
+
+    Returns
+    -------
+    module
+        The module, not entered in ``sys.modules``.
+
+    Raises
+    ------
+    DataError
+        The file cannot be imported, or running it raises.
+    """
     digest = hashlib.sha256(str(path.resolve()).encode("utf-8")).hexdigest()[:12]
     spec = importlib.util.spec_from_file_location(f"_toolkit_verify_{label}_{digest}", path)
     if spec is None or spec.loader is None:

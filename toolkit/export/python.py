@@ -88,7 +88,22 @@ def module_source(table: ControllerTable, *, module: str = DEFAULT_NAME) -> str:
 
 
 def readme(table: ControllerTable, module: str, prov: Provenance) -> str:
-    """The README of the Python export."""
+    """The README of the Python export.
+
+    Parameters
+    ----------
+    table : ControllerTable
+        The controller table.
+    module : str
+        The module's name (its file is ``MODULE.py``).
+    prov : Provenance
+        The table's provenance.
+
+    Returns
+    -------
+    str
+        ``README.md`` in Markdown.
+    """
     return render(
         "python/README.md.in",
         {
@@ -112,6 +127,8 @@ def build(table: ControllerTable, *, name: str | None = None, **options: Any) ->
         The controller table.
     name : str, optional
         Module name (default ``pulse_controller``): a Python identifier.
+    **options
+        None: the target has no options (:data:`OPTIONS`); any given here is ignored.
     """
     module = check_python_module_name(DEFAULT_NAME if name is None else name)
     prov = provenance(table)
@@ -180,4 +197,17 @@ class PythonRuntime(Runtime):
         }
 
     def pulse(self, error_counts: int) -> np.ndarray:
+        """The pulse the module's ``pulse`` returns for an error.
+
+        Parameters
+        ----------
+        error_counts : int
+            Desired minus measured position [counts]; the module saturates it to int32.
+
+        Returns
+        -------
+        ndarray
+            Torque samples [N·m], one per sample period (the module's binary32 values as
+            float64); empty inside the deadzone.
+        """
         return np.asarray(self._pulse(error_counts), dtype=np.float64)

@@ -59,7 +59,27 @@ OPTIONS: dict[str, str] = dict(ROS_OPTIONS)
 
 
 def params_yaml(table: ControllerTable, opts: RosOptions, prov: Provenance, template: str) -> str:
-    """The table as a rosparam file (``config/NAME.yaml``)."""
+    """The table as a rosparam file (``config/NAME.yaml``).
+
+    Parameters
+    ----------
+    table : ControllerTable
+        The controller table.
+    opts : RosOptions
+        The checked options of the export (package, ``counts_per_rev``, joint).
+    prov : Provenance
+        The table's provenance, for the header comment.
+    template : str
+        Path of the parameter-file template under ``templates/``
+        (``ros1/config/params.yaml.in``).
+
+    Returns
+    -------
+    str
+        The YAML text: ``counts_per_rev`` and ``joint_name``, the periods, the deadzone, the
+        node displacements and one row of torque samples per node (nested arrays), plus the
+        range, alpha, max_pulses and table sha256 for information.
+    """
     torques = []
     for k, q in enumerate(table.torques):
         items = [yaml_float(v) for v in q]
@@ -87,7 +107,23 @@ def params_yaml(table: ControllerTable, opts: RosOptions, prov: Provenance, temp
 
 
 def package_values(table: ControllerTable, opts: RosOptions, prov: Provenance) -> dict[str, Any]:
-    """Placeholder values shared by the package's templates."""
+    """Placeholder values shared by the package's templates.
+
+    Parameters
+    ----------
+    table : ControllerTable
+        The controller table.
+    opts : RosOptions
+        The checked options of the export.
+    prov : Provenance
+        The table's provenance.
+
+    Returns
+    -------
+    dict
+        Placeholder name -> value, for :func:`~toolkit.export.common.render`; the package.xml
+        fields are escaped for XML.
+    """
     return {
         "package": opts.package,
         "toolkit_version": prov.exported_with,
@@ -269,6 +305,28 @@ class Ros1Runtime(Runtime):
         }
 
     def pulse(self, error_counts: int) -> np.ndarray:
+        """The pulse the node's loop starts for an error.
+
+        A fresh ``PulseLoop`` gets the target 0 [counts] and the joint state of the position
+        ``-error_counts`` [rad]; it must start one pulse at the pulse period and emit its
+        samples and one closing zero.
+
+        Parameters
+        ----------
+        error_counts : int
+            Desired minus measured position [counts]; the controller saturates it to int32.
+
+        Returns
+        -------
+        ndarray
+            Torque samples [N·m], one per sample period, without the closing zero; empty
+            inside the deadzone.
+
+        Raises
+        ------
+        DataError
+            The loop decided no pulse, or emitted other samples than the pulse and one zero.
+        """
         loop = self._loop(self.controller, self.counts_per_rev, self.joint_name)
         # The joint state a driver publishes for the reading -error, the target 0: the node's
         # error target - position is then the episode's error.

@@ -45,7 +45,25 @@ OPTIONS: dict[str, str] = dict(ROS_OPTIONS)
 
 
 def params_yaml(table: ControllerTable, opts: RosOptions, prov: Provenance) -> str:
-    """``config/params.yaml``: ``NAME: ros__parameters:`` with flat arrays and their shapes."""
+    """``config/params.yaml``: ``NAME: ros__parameters:`` with flat arrays and their shapes.
+
+    ROS 2 parameters cannot be nested arrays: the torque samples of all nodes are one flat
+    array, with the number of samples of each node beside it.
+
+    Parameters
+    ----------
+    table : ControllerTable
+        The controller table.
+    opts : RosOptions
+        The checked options of the export (package, ``counts_per_rev``, joint).
+    prov : Provenance
+        The table's provenance, for the header comment.
+
+    Returns
+    -------
+    str
+        The YAML text.
+    """
     flat = [yaml_float(v) for q in table.torques for v in q]
     return render(
         "ros2/config/params.yaml.in",

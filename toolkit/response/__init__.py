@@ -125,7 +125,9 @@ class Response:
         JSON-serialisable: schema version, centre rule, bounds rule and settings, xi, the
         initial-position check, the fit settings, warnings, and the keys of the ingest stage.
     position_check : pandas.DataFrame
-        The initial-position check per duration (see :func:`position_check`).
+        The initial-position check, one row per pulse duration [s] (see :func:`position_check`):
+        the rows used, the Spearman and Kruskal–Wallis statistics, the p_value, whether the
+        duration was tested and whether it warns.
     xi : float
         Estimate of the paper's ξ (see :func:`estimate_xi`); NaN when no shape qualifies.
     warnings : list of str
@@ -340,7 +342,7 @@ def build_response(
     coverage, confidence : float
         Of the inflated bounds (:func:`inflated_bounds`); 0.9 and 0.9 by default.
     window : int
-        Neighbouring amplitudes pooled on each side for the bounds (2 by default).
+        Neighbouring amplitudes pooled on each side for the bounds (2 by default) [-].
     bounds : bool
         Compute the inflated bounds (else ``lower``/``upper`` are null).
     fit : bool

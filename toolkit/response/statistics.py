@@ -545,7 +545,7 @@ def inflated_bounds(
     coverage, confidence : float
         In (0, 1).
     window : int
-        Neighbours on each side (0: the shape alone).
+        Neighbouring shapes pooled on each side (0: the shape alone) [-].
     tiebreak : ndarray, optional
         Secondary sort key per code for shapes of equal ``order_key`` (default: the code).
 

@@ -107,7 +107,22 @@ def _stats(table: pa.Table) -> dict[tuple[float, float], np.ndarray]:
 
 
 def node_figures(rig: Rig, *, reps: int = 10, seed: int = 1) -> list[NodeFigure]:
-    """The Table 2 node pulses on ``rig``, each repeated ``reps`` times from random positions."""
+    """The Table 2 node pulses on ``rig``, each repeated ``reps`` times from random positions.
+
+    Parameters
+    ----------
+    rig : Rig
+        The rig preset.
+    reps : int
+        Experiments per node pulse [-].
+    seed : int
+        Seed of the campaign's initial positions and drifts (:func:`simulate_campaign`).
+
+    Returns
+    -------
+    list of NodeFigure
+        One per pulse of :data:`TABLE_2`, in its order.
+    """
     shapes = [s for a, d, _ in TABLE_2 for s in rectangular([a], [d])]
     stats = _stats(simulate_campaign(rig, shapes, reps=reps, seed=seed))
     rows = []
@@ -128,13 +143,31 @@ def node_figures(rig: Rig, *, reps: int = 10, seed: int = 1) -> list[NodeFigure]
 
 
 def grid_figures(rig: Rig, *, reps: int = 10, seed: int = 1) -> GridFigures:
-    """Range, settling and scatter figures of the paper's grid on ``rig``."""
+    """Range, settling and scatter figures of the paper's grid on ``rig``.
+
+    Parameters
+    ----------
+    rig : Rig
+        The rig preset.
+    reps : int
+        Experiments per shape of the ``paper`` grid [-].
+    seed : int
+        Seed of the campaign's initial positions and drifts (:func:`simulate_campaign`).
+    """
     table = simulate_campaign(rig, grid_shapes("paper"), reps=reps, seed=seed, trajectories=True)
     return figures_from_campaign(rig, table)
 
 
 def figures_from_campaign(rig: Rig, table: pa.Table) -> GridFigures:
-    """Grid figures from a campaign table with trajectories (``simulate_campaign``)."""
+    """Grid figures from a campaign table with trajectories (``simulate_campaign``).
+
+    Parameters
+    ----------
+    rig : Rig
+        The rig the campaign ran on (its sample period converts the settling to seconds).
+    table : pyarrow.Table
+        The experiments, with ``position`` recorded (``trajectories=True``).
+    """
     stats = _stats(table)
     centres = {k: (v.max() + v.min()) / 2.0 for k, v in stats.items()}
     values = np.array(list(centres.values()))
@@ -162,7 +195,17 @@ def figures_from_campaign(rig: Rig, table: pa.Table) -> GridFigures:
 
 
 def markdown(rig: Rig, nodes: list[NodeFigure], grid: GridFigures) -> str:
-    """The side-by-side table of the preset's figures and the paper's, in Markdown."""
+    """The side-by-side table of the preset's figures and the paper's, in Markdown.
+
+    Parameters
+    ----------
+    rig : Rig
+        The rig preset (its name heads the table).
+    nodes : list of NodeFigure
+        The Table 2 node pulses on the preset (:func:`node_figures`).
+    grid : GridFigures
+        The figures of the identification grid on the preset (:func:`grid_figures`).
+    """
     lines = [
         f"Rig `{rig.name}`: Table 2 node pulses, 10 repeats each from random initial positions.",
         "",
@@ -190,7 +233,14 @@ def markdown(rig: Rig, nodes: list[NodeFigure], grid: GridFigures) -> str:
 
 
 def main(argv: list[str] | None = None) -> None:
-    """Print the calibration table of a preset (default ``paper``)."""
+    """Print the calibration table of a preset (default ``paper``).
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        The command-line arguments, ``[rig]``: a preset name or TOML file; by default
+        ``sys.argv[1:]``.
+    """
     args = sys.argv[1:] if argv is None else argv
     rig = load_rig(args[0] if args else "paper")
     print(markdown(rig, node_figures(rig), grid_figures(rig)))

@@ -33,13 +33,38 @@ CHUNK = 8192
 
 
 def experiment_ids(rig: Rig, seed: int, n: int) -> list[str]:
-    """Deterministic experiment identifiers ``<rig>-s<seed>-<index>``, index from 1."""
+    """Deterministic experiment identifiers ``<rig>-s<seed>-<index>``, index from 1.
+
+    Parameters
+    ----------
+    rig : Rig
+        The rig; its name begins every identifier.
+    seed : int
+        The campaign's seed.
+    n : int
+        Number of experiments [-].
+
+    Returns
+    -------
+    list of str
+        One identifier per experiment, the index zero-padded to at least six digits so that the
+        identifiers sort in row order.
+    """
     width = max(6, len(str(n)))
     return [f"{rig.name}-s{seed}-{i:0{width}d}" for i in range(1, n + 1)]
 
 
 def initial_states(rig: Rig, n: int, seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The seeded random start of ``n`` experiments of a campaign.
+
+    Parameters
+    ----------
+    rig : Rig
+        The rig: its encoder resolution and friction drift.
+    n : int
+        Number of experiments [-].
+    seed : int
+        The campaign's seed; the same seed gives the same starts.
 
     Returns
     -------
@@ -242,6 +267,20 @@ def campaign_shapes(
 
     A ``str`` that names a grid is the grid; any other ``str`` and every ``Path`` is a plan.
     ``durations`` [s] selects from a grid; given with a plan, it is refused.
+
+    Parameters
+    ----------
+    shapes : sequence of PulseShape, str or path
+        Pulse shapes (returned as a list), a grid name (:func:`grid_shapes`) or a Parquet plan
+        (:func:`read_plan`).
+    durations : sequence of float, optional
+        Of a grid only: the pulse durations to keep [s]; ignored when ``shapes`` are given.
+
+    Raises
+    ------
+    UsageError
+        For ``durations`` given with a plan or with the ``paper`` grid (its durations are
+        fixed).
     """
     if not isinstance(shapes, (str, Path)):
         return list(shapes)

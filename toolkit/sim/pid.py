@@ -95,12 +95,23 @@ class PidGains:
     rule: str
 
     def torque_per_count(self, rig: Rig) -> float:
-        """Proportional torque of one count of error on ``rig`` [N·m/count]."""
+        """Proportional torque of one count of error on ``rig`` [N·m/count].
+
+        Parameters
+        ----------
+        rig : Rig
+            The rig whose count angle converts the gain (perhaps not the rig it was tuned on).
+        """
         return self.kp * rig.count_angle
 
     def stall_band(self, rig: Rig) -> float:
         """Error below which proportional torque and integral limit cannot break static
         friction, (Fs − integral_limit) / (Kp · count angle), with the lower static level [counts].
+
+        Parameters
+        ----------
+        rig : Rig
+            The rig whose static friction levels and count angle set the band.
         """
         fs = min(rig.static_friction_positive, rig.static_friction_negative)
         return max(fs - self.integral_limit, 0.0) / self.torque_per_count(rig)
@@ -207,7 +218,22 @@ class PidResult:
 
 def initial_state(rig: Rig, starts: np.ndarray, seed: int) -> PlantState:
     """Joints at rest at ``starts``, with the sub-count positions and friction drifts that
-    :func:`toolkit.sim.run_episodes` draws for the same seed and number of episodes."""
+    :func:`toolkit.sim.run_episodes` draws for the same seed and number of episodes.
+
+    Parameters
+    ----------
+    rig : Rig
+        The rig: its encoder and friction drift.
+    starts : ndarray of int64
+        Encoder reading of each joint at rest [counts].
+    seed : int
+        Seed of where within its count each joint rests and of its friction drift.
+
+    Returns
+    -------
+    PlantState
+        One joint per start, at rest.
+    """
     n = starts.size
     rng = np.random.default_rng([int(seed), 0xC1])
     fraction = rng.uniform(0.0, 1.0, size=n)

@@ -103,7 +103,13 @@ class PlantState:
         return int(self.theta.shape[0])
 
     def subset(self, index: np.ndarray) -> PlantState:
-        """The joints at ``index`` (a copy)."""
+        """The joints at ``index`` (a copy).
+
+        Parameters
+        ----------
+        index : ndarray of int or bool
+            Which joints: integer positions or a mask over the batch.
+        """
         return PlantState(
             self.theta[index],
             self.velocity[index],
@@ -113,7 +119,15 @@ class PlantState:
         )
 
     def assign(self, index: np.ndarray, other: PlantState) -> None:
-        """Overwrite the joints at ``index`` with ``other``."""
+        """Overwrite the joints at ``index`` with ``other``.
+
+        Parameters
+        ----------
+        index : ndarray of int or bool
+            Which joints: integer positions or a mask over the batch.
+        other : PlantState
+            The new states, one per joint selected by ``index``, in its order.
+        """
         self.theta[index] = other.theta
         self.velocity[index] = other.velocity
         self.bristle[index] = other.bristle
@@ -122,7 +136,20 @@ class PlantState:
 
 
 def encoder_reading(rig: Rig, theta: np.ndarray) -> np.ndarray:
-    """The encoder's reading of joint angles ``theta`` [rad]: quantised counts [counts]."""
+    """The encoder's reading of joint angles ``theta`` [rad]: quantised counts [counts].
+
+    Parameters
+    ----------
+    rig : Rig
+        The rig: its encoder resolution and counting direction.
+    theta : ndarray
+        Joint angles in the motor frame [rad].
+
+    Returns
+    -------
+    ndarray of int64
+        ``floor(encoder_direction · theta / count_angle)`` [counts].
+    """
     return np.floor(rig.encoder_direction * np.asarray(theta) / rig.count_angle).astype(np.int64)
 
 
@@ -239,7 +266,13 @@ class Plant:
         return reach < self._elastic_limit * scale
 
     def saturate(self, torque: np.ndarray) -> np.ndarray:
-        """Commands clipped to the amplifier's saturation ±``max_torque`` [N·m]."""
+        """Commands clipped to the amplifier's saturation ±``max_torque`` [N·m].
+
+        Parameters
+        ----------
+        torque : ndarray
+            Commanded torque [N·m].
+        """
         m = self.rig.max_torque
         return np.clip(torque, -m, m)
 

@@ -133,6 +133,16 @@ class RigBridge:
 
         A non-zero sample extends the pulse being received; a zero sample after non-zero ones
         ends it, and the pulse is integrated until the joint is at rest.
+
+        Parameters
+        ----------
+        value : float
+            The effort command of one sample period, zero-order held [N·m]; 0.0 ends a pulse.
+
+        Returns
+        -------
+        PulseRecord or None
+            The pulse just integrated, or None while no pulse has ended.
         """
         value = float(value)
         self.command = value
@@ -167,7 +177,15 @@ class RigBridge:
 
 
 def main(argv: list[str] | None = None) -> None:
-    """Run the rig node (see the module docstring)."""
+    """Run the rig node (see the module docstring).
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        Command-line arguments (``--rig``, ``--start``, ``--seed``, ``--joint``, ``--rate``,
+        ``--log``, ``--name``); by default ``sys.argv[1:]``. Arguments it does not know are
+        ignored here (rospy reads its remappings from ``sys.argv`` itself).
+    """
     parser = argparse.ArgumentParser(
         prog="python -m toolkit.sim.ros1_rig", description=__doc__.splitlines()[0]
     )

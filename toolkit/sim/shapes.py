@@ -77,6 +77,18 @@ class PulseShape:
     def samples(self, sample_period: float) -> np.ndarray:
         """The commanded torque per control sample of ``sample_period`` [N·m].
 
+        Parameters
+        ----------
+        sample_period : float
+            The rig's control sample period [s]; a rectangular pulse's duration and a general
+            shape's sample period must be whole multiples of it.
+
+        Returns
+        -------
+        ndarray
+            One torque per control sample [N·m]; a general shape's samples are each held for
+            ``self.sample_period / sample_period`` control samples.
+
         Raises
         ------
         UsageError
@@ -109,7 +121,14 @@ def _whole_samples(span: float, sample_period: float, *, what: str) -> int:
 def rectangular(amplitudes: Sequence[float], durations: Sequence[float]) -> list[PulseShape]:
     """All rectangular shapes of the given amplitudes [N·m] and durations [s].
 
-    Ordered by amplitude, then duration, both ascending as given.
+    Ordered by amplitude, then duration, both in the order given.
+
+    Parameters
+    ----------
+    amplitudes : sequence of float
+        Pulse amplitudes A [N·m].
+    durations : sequence of float
+        Pulse durations tau [s].
     """
     return [
         PulseShape(amplitude=float(a), duration=float(d)) for a in amplitudes for d in durations
@@ -186,6 +205,16 @@ def read_plan(path: str | Path) -> list[PulseShape]:
     A row with torque samples is a general shape, unless it also gives the same pulse as
     amplitude and duration: it is then simulated and logged as rectangular. A null or absent
     ``repeats`` takes the campaign's ``reps``.
+
+    Parameters
+    ----------
+    path : str or path
+        The plan's Parquet file (``toolkit plan`` output).
+
+    Returns
+    -------
+    list of PulseShape
+        One per row, in row order; each shape's ``origin`` names the file and the row.
 
     Raises
     ------

@@ -177,6 +177,8 @@ class RuntimeRun:
         Controller calls (pulse periods in lockstep).
     seconds : float
         Wall time of the episodes [s] (not in the JSON summary: not reproducible).
+    differing_episodes : int
+        Episodes whose pulse sequence differs from the first runtime's (0 until compared).
     """
 
     name: str
@@ -203,7 +205,25 @@ class RuntimeRun:
 
 @dataclass
 class PidRun:
-    """The PID baseline over every episode (all rigs)."""
+    """The PID baseline over every episode (all rigs).
+
+    Attributes
+    ----------
+    final_errors : ndarray of int64
+        Error (target − reading) at the end of each episode [counts].
+    rest_time : ndarray
+        Time at which each joint was found stalled for good; NaN when it still moved at the end
+        of the episode [s].
+    duration : float
+        Length of each episode [s].
+    gains : dict
+        The gains tuned on the nominal rig (:meth:`toolkit.sim.pid.PidGains.to_dict`).
+    stall_band : float
+        Error below which the PID cannot break static friction on the nominal rig [counts].
+    figures : dict
+        ``episodes`` and ``final_error``: mean, p95, max of |e| [counts], the fraction within the
+        deadzone and the histogram of the signed final errors.
+    """
 
     final_errors: np.ndarray
     rest_time: np.ndarray
@@ -235,6 +255,9 @@ class Verification:
         Episodes for the Fig. 8/9-like figure.
     starts, targets : ndarray of int64
         The episodes [counts].
+    settings : dict
+        The options of the run: episodes, seed, targets [counts], min_success, perturb, rigs,
+        runtimes, max_episode_pulses, pid, pid_duration [s].
     """
 
     def __init__(
@@ -483,7 +506,20 @@ class Verification:
 
     def write_report(self, out: str | os.PathLike[str], *, force: bool = False) -> Path:
         """Write the HTML report, its PNG figures and ``summary.json`` into the folder ``out``
-        (atomically); returns the path of ``index.html``."""
+        (atomically); returns the path of ``index.html``.
+
+        Parameters
+        ----------
+        out : path-like
+            The folder; it must not exist or be empty, unless ``force``.
+        force : bool
+            Replace a non-empty folder.
+
+        Returns
+        -------
+        Path
+            ``out/index.html``.
+        """
         from toolkit.report import write_report
 
         return write_report(self, out, force=force)

@@ -66,14 +66,38 @@ def draw_episodes(
 
 
 def percentile(values: np.ndarray, q: float) -> float | None:
-    """The q-th percentile as an observed value (inverted CDF), None for no values."""
+    """The q-th percentile as an observed value (inverted CDF), None for no values.
+
+    Parameters
+    ----------
+    values : ndarray
+        The sample, in its own unit.
+    q : float
+        Percentile, 0 to 100.
+
+    Returns
+    -------
+    float or None
+        One of ``values``, in their unit.
+    """
     if values.size == 0:
         return None
     return float(np.percentile(values, q, method="inverted_cdf"))
 
 
 def stats(values: np.ndarray) -> dict[str, float | None]:
-    """Mean, 95th percentile and maximum (None when empty)."""
+    """Mean, 95th percentile and maximum (None when empty).
+
+    Parameters
+    ----------
+    values : ndarray
+        The sample, in its own unit.
+
+    Returns
+    -------
+    dict
+        ``mean``, ``p95`` (:func:`percentile`) and ``max``, in the unit of ``values``.
+    """
     if values.size == 0:
         return {"mean": None, "p95": None, "max": None}
     return {
@@ -84,7 +108,18 @@ def stats(values: np.ndarray) -> dict[str, float | None]:
 
 
 def histogram(values: np.ndarray) -> dict[str, int]:
-    """Counts per integer value, keys sorted numerically (JSON-friendly)."""
+    """Counts per integer value, keys sorted numerically (JSON-friendly).
+
+    Parameters
+    ----------
+    values : ndarray of int
+        The sample (e.g. final errors [counts]).
+
+    Returns
+    -------
+    dict of str to int
+        Each value present, as text, to how many times it occurs.
+    """
     keys, counts = np.unique(np.asarray(values, dtype=np.int64), return_counts=True)
     return {str(int(k)): int(c) for k, c in zip(keys, counts, strict=True)}
 
@@ -181,7 +216,8 @@ class Trace:
         Pulse controller: torque [N·m] per sample, reading [counts] per sample (element 0 at
         the start).
     pid_torque, pid_position : ndarray or None
-        The PID baseline on the same episode.
+        The PID baseline on the same episode: torque [N·m] per sample, reading [counts] per
+        sample (element 0 at the start); None without the baseline.
     pid_rest_time : float or None
         When the PID's joint stalled for good; NaN if it still moved at the end [s].
     """
@@ -198,7 +234,21 @@ class Trace:
 
 
 def trace_episodes(starts: np.ndarray, goals: np.ndarray) -> list[int]:
-    """The episodes whose initial error is closest to the displacements of Fig. 8 and 9."""
+    """The episodes whose initial error is closest to the displacements of Fig. 8 and 9.
+
+    Parameters
+    ----------
+    starts : ndarray of int64
+        Start reading of each episode [counts].
+    goals : ndarray of int64
+        Target of each episode [counts].
+
+    Returns
+    -------
+    list of int
+        One episode index per :data:`FIGURE_DISPLACEMENTS`, in that order, each distinct
+        (fewer when there are fewer episodes).
+    """
     offsets = goals - starts
     picked: list[int] = []
     for d in FIGURE_DISPLACEMENTS:
@@ -213,6 +263,24 @@ def trace_episodes(starts: np.ndarray, goals: np.ndarray) -> list[int]:
 def pulse_traces(
     result: ClosedLoopResult, group: RigGroup, wanted: list[int], sample_period: float
 ) -> list[Trace]:
+    """The pulse controller's traces of the wanted episodes that ran on one rig.
+
+    Parameters
+    ----------
+    result : ClosedLoopResult
+        The episodes of ``group``, run with ``traces=True`` (:func:`toolkit.sim.run_episodes`).
+    group : RigGroup
+        The rig and its episodes, in the order of ``result``.
+    wanted : list of int
+        Episodes to trace, indices over all rigs (:func:`trace_episodes`).
+    sample_period : float
+        Time between samples of the traces [s].
+
+    Returns
+    -------
+    list of Trace
+        The wanted episodes of this rig, in the order of ``wanted``, without the PID baseline.
+    """
     out = []
     for local, episode in enumerate(group.episodes):
         if int(episode) in wanted:
@@ -234,7 +302,22 @@ def pulse_traces(
 
 @dataclass
 class RigGroup:
-    """One rig of the run and the episodes on it."""
+    """One rig of the run and the episodes on it.
+
+    Attributes
+    ----------
+    rig : Rig
+        The rig: the nominal one, or a perturbed draw of it.
+    episodes : ndarray of int64
+        Indices of the episodes that run on it, over all rigs.
+    seed : int
+        Seed of its episodes' sub-count positions and friction drifts, for the pulse
+        controller (:func:`toolkit.sim.run_episodes`) and the PID baseline alike; for a
+        perturbed rig, also the seed of its perturbation.
+    factors : dict of str to float
+        Perturbed rig parameter -> its value over the nominal rig's [-]; empty for the nominal
+        rig.
+    """
 
     rig: Rig
     episodes: np.ndarray

@@ -82,11 +82,35 @@ class ReferenceRuntime(Runtime):
         self.description = "toolkit.controller.pulse"
 
     def pulse(self, error_counts: int) -> np.ndarray:
+        """Torque samples of the pulse for an error, one per sample period (eq. 13).
+
+        Parameters
+        ----------
+        error_counts : int
+            Error, desired − measured position [counts]; saturated to int32.
+
+        Returns
+        -------
+        ndarray of float64
+            The float32 samples of :func:`toolkit.controller.pulse` [N·m]; empty inside the
+            deadzone.
+        """
         return pulse(self.table, error_counts).astype(np.float64)
 
 
 def parse_runtimes(runtimes: str | Sequence[str]) -> tuple[str, ...]:
     """Runtime names from ``"python,c"`` or a sequence, in order, without repeats.
+
+    Parameters
+    ----------
+    runtimes : str or sequence of str
+        Names among :data:`RUNTIMES`, comma-separated in one string or as items; case and
+        surrounding spaces are ignored.
+
+    Returns
+    -------
+    tuple of str
+        The names, lower case.
 
     Raises
     ------
@@ -112,7 +136,27 @@ def assign_exports(
     exports: Sequence[str | os.PathLike[str]] | Mapping[str, str | os.PathLike[str]] | None,
     runtimes: tuple[str, ...],
 ) -> dict[str, Path]:
-    """Export folder per runtime, from a list of folders (kinds detected) or a mapping."""
+    """Export folder per runtime, from a list of folders (kinds detected) or a mapping.
+
+    Parameters
+    ----------
+    exports : path, sequence of paths, mapping of str to path, or None
+        Export folders, their kinds detected from their contents; or runtime name -> folder,
+        each checked to be an export of that kind.
+    runtimes : tuple of str
+        The runtimes requested (:func:`parse_runtimes`); every export must be one of them.
+
+    Returns
+    -------
+    dict of str to Path
+        Runtime name -> its export folder; empty when ``exports`` is None.
+
+    Raises
+    ------
+    UsageError
+        A folder of another kind than its runtime, two exports of one kind, or an export of a
+        runtime that is not requested.
+    """
     if exports is None:
         return {}
     if isinstance(exports, str | os.PathLike):
@@ -198,6 +242,14 @@ def open_runtime(
 def check_provenance(runtime: Runtime, table: ControllerTable) -> None:
     """The export must come from this very table, with its periods and deadzone.
 
+    Parameters
+    ----------
+    runtime : Runtime
+        An opened export runtime: its recorded table and input hashes, and its constants
+        where it exposes them.
+    table : ControllerTable
+        The controller table under test.
+
     Raises
     ------
     DataError
@@ -244,14 +296,40 @@ def check_provenance(runtime: Runtime, table: ControllerTable) -> None:
 
 def static_errors(table: ControllerTable) -> list[int]:
     """Errors of the static agreement check: every integer within the range or the outermost
-    node plus :data:`STATIC_MARGIN`, and the int32 extremes [counts]."""
+    node plus :data:`STATIC_MARGIN`, and the int32 extremes [counts].
+
+    Parameters
+    ----------
+    table : ControllerTable
+        The controller table: its range and node displacements.
+
+    Returns
+    -------
+    list of int
+        The errors, ascending, then INT32_MIN and INT32_MAX [counts].
+    """
     span = max(table.range, int(np.max(np.abs(table.displacements)))) + STATIC_MARGIN
     return [*range(-span, span + 1), INT32_MIN, INT32_MAX]
 
 
 def static_check(runtime: Runtime, table: ControllerTable) -> tuple[int, list[int]]:
     """Compare a runtime with the reference on :func:`static_errors`: (errors checked, errors
-    where the pulses differ)."""
+    where the pulses differ).
+
+    Parameters
+    ----------
+    runtime : Runtime
+        The runtime under test.
+    table : ControllerTable
+        The controller table; the reference is :func:`toolkit.controller.pulse` on it.
+
+    Returns
+    -------
+    checked : int
+        Number of errors compared [-].
+    differing : list of int
+        The errors where the pulses differ bit for bit (float64 bytes) [counts].
+    """
     errors = static_errors(table)
     bad = []
     for e in errors:
