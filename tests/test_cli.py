@@ -100,3 +100,91 @@ def test_plan_validate_then_certify_roundtrip(response_file: Path, tmp_path: Pat
     doc = json.loads(certified.read_text())
     assert doc["deadzone"] >= 4
     assert len(doc["out_of_sample"]["lhs"]) == 2 * 128 + 1
+
+
+# ---------------------------------------------------------------------------------------------
+# Help: every option's unit survives the rendering
+# ---------------------------------------------------------------------------------------------
+LIBRARY = {
+    "simulate": ("toolkit.sim.campaign", "simulate"),
+    "ingest": ("toolkit.ingest", "ingest"),
+    "design": ("toolkit.design", "design"),
+    "plan": ("toolkit.design.blends", "plan_blends"),
+    "certify": ("toolkit.certify", "certify"),
+    "export": ("toolkit.export", "export"),
+    "verify": ("toolkit.verify", "verify"),
+}
+"""The library function each command calls, whose docstring gives each parameter's unit."""
+
+
+def _commands() -> dict:
+    import typer.main
+
+    return typer.main.get_command(app).commands
+
+
+def _blocks(text: str) -> dict[str, str]:
+    """Option flag -> its help text as rendered (continuation lines joined)."""
+    blocks: dict[str, list[str]] = {}
+    current: list[str] | None = None
+    for line in text.splitlines():
+        stripped = line.strip()
+        if line.startswith("  -"):
+            current = [stripped]
+            for flag in stripped.split("  ")[0].replace("/", ",").split(","):
+                blocks[flag.strip().split(" ")[0]] = current
+        elif current is not None and line.startswith("    ") and stripped:
+            current.append(stripped)
+        else:
+            current = None
+    return {flag: " ".join(lines) for flag, lines in blocks.items()}
+
+
+def _rendered(name: str) -> dict[str, str]:
+    result = runner.invoke(app, [name, "--help"], env={"COLUMNS": "100"})
+    assert result.exit_code == 0, result.output
+    return _blocks(result.output)
+
+
+@pytest.mark.parametrize("name", sorted(LIBRARY))
+def test_help_shows_every_unit_and_no_metavar_on_flags(name: str) -> None:
+    import re
+
+    blocks = _rendered(name)
+    checked = 0
+    for param in _commands()[name].params:
+        if not getattr(param, "opts", None) or param.param_type_name != "option":
+            continue
+        flag = param.opts[0]
+        assert flag in blocks, f"{name} --help lost the option {flag}"
+        for unit in re.findall(r"\[[^\]]+\]", param.help or ""):
+            assert unit in blocks[flag], f"{name} {flag}: {unit} is not shown: {blocks[flag]!r}"
+            checked += 1
+        if param.is_flag:
+            assert "<" not in blocks[flag].split("  ")[0], f"{name} {flag} shows a metavar"
+    assert name == "simulate" or checked, f"{name}: no unit in any option's help"
+
+
+def test_help_gives_the_unit_the_library_documents() -> None:
+    import importlib
+
+    from tests.test_docstrings import UNIT, documented, is_physical
+
+    compared = 0
+    for name, (module, function) in LIBRARY.items():
+        doc = getattr(importlib.import_module(module), function).__doc__
+        entries = documented(doc, "Parameters")
+        blocks = _rendered(name)
+        for param in _commands()[name].params:
+            key = param.name.rstrip("_")
+            if param.param_type_name != "option" or key not in entries:
+                continue
+            units = [u for u in UNIT.findall(entries[key]) if u != "[-]"]  # dimensionless
+            if not (is_physical(key, entries[key]) and units):
+                continue
+            compared += 1
+            shown = blocks[param.opts[0]]
+            assert any(u in shown for u in units), (
+                f"{name} {param.opts[0]}: {units} not in {shown!r}"
+            )
+    assert compared >= 15, f"only {compared} options compared with the library"
