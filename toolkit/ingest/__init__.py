@@ -1,0 +1,160 @@
+"""The ingest stage: experiment logs in, the displacement statistics per pulse shape out.
+
+The first stage of the pipeline (DESIGN.md): experiment logs (Parquet files or directory
+datasets, one row per pulse applied from rest, ``schemas/experiments.schema.json``) are read and
+validated with their steady state (:mod:`toolkit.ingest.experiments`), matched to pulse shapes
+(:mod:`toolkit.ingest.matching`), and summarised per shape (:mod:`toolkit.response`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+import pandas as pd
+
+from toolkit._stage import callable_as
+from toolkit.errors import ToolkitError, UsageError
+from toolkit.ingest.experiments import (
+    AMPLITUDE_DECIMALS,
+    DURATION_DECIMALS,
+    SETTLE_WINDOW,
+    Experiments,
+    SourceFile,
+    parse_mapping,
+    read_experiments,
+)
+from toolkit.ingest.matching import Shapes, match_shapes
+
+if TYPE_CHECKING:
+    from toolkit.response import Response
+
+__all__ = [
+    "AMPLITUDE_DECIMALS",
+    "DURATION_DECIMALS",
+    "SETTLE_WINDOW",
+    "Experiments",
+    "Shapes",
+    "SourceFile",
+    "ingest",
+    "match_shapes",
+    "parse_mapping",
+    "read_experiments",
+]
+
+
+def ingest(
+    paths: str | Path | Sequence[str | Path],
+    *,
+    mapping: Mapping[str, str] | None = None,
+    centre: str = "midrange",
+    coverage: float | None = None,
+    confidence: float | None = None,
+    window: int | None = None,
+    bounds: bool = True,
+    fit: bool = True,
+    amplitude_decimals: int = AMPLITUDE_DECIMALS,
+    duration_decimals: int = DURATION_DECIMALS,
+    settle_window: float = SETTLE_WINDOW,
+    settle_band: int = 0,
+) -> Response:
+    """Experiments in, the displacement statistics per pulse shape out (paper, section 3).
+
+    Parameters
+    ----------
+    paths : path or sequence of paths
+        Parquet files or directory datasets of experiments.
+    mapping : mapping, optional
+        Canonical column name -> the rig's column name.
+    centre : {"midrange", "median", "mean"}
+        Centre of the displacement distribution; midrange minimises the scatter term of (10).
+    coverage, confidence : float, optional
+        Of the inflated bounds (see :func:`toolkit.response.build_response` for the defaults).
+    window : int, optional
+        Neighbouring amplitudes pooled on each side of a shape for its inflated bounds [-].
+    bounds : bool
+        Compute the inflated bounds.
+    fit : bool
+        Fit the monotone centre curve and the envelopes per duration and direction.
+    amplitude_decimals, duration_decimals : int
+        Matching tolerance of pulse shapes: amplitudes [N·m] and durations [s] are compared after
+        rounding to this many decimals.
+    settle_window : float
+        Window over which a logged trajectory must be at rest [s].
+    settle_band : int
+        Largest spread over that window still counted as rest [counts].
+
+    Returns
+    -------
+    Response
+        The response table with its metadata (files, tolerances, exclusions, checks).
+    """
+    from toolkit.response import build_response
+
+    if centre not in ("midrange", "median", "mean"):
+        raise UsageError(f"--centre must be midrange, median or mean, not {centre!r}")
+    exp = read_experiments(
+        paths,
+        mapping=mapping,
+        settle_window=settle_window,
+        settle_band=settle_band,
+        defer=True,
+    )
+    shapes = match_shapes(
+        exp, amplitude_decimals=amplitude_decimals, duration_decimals=duration_decimals
+    )
+    keep = exp.settled
+    if keep.all():
+        codes, shape_table = shapes.codes, shapes.table
+    else:  # shapes whose every experiment was excluded have no statistics
+        used, codes = np.unique(shapes.codes[keep], return_inverse=True)
+        shape_table = shapes.table.iloc[used].reset_index(drop=True)
+    columns = {
+        "shape": codes.astype(np.int64, copy=False),
+        "displacement": exp.displacement,
+        "initial_position": exp.table.column("initial_position").to_numpy(),
+    }
+    if exp.settling_time is not None:
+        columns["settling_time"] = exp.settling_time
+    if not keep.all():
+        columns = {
+            name: values[keep] if name != "shape" else values for name, values in columns.items()
+        }
+    samples = pd.DataFrame(columns, copy=False)
+    excluded = exp.excluded()
+    metadata = {
+        "experiments": int(exp.table.num_rows),
+        "excluded": {
+            "count": len(excluded),
+            "experiments": excluded.drop(columns="file")
+            .assign(file=[Path(p).name for p in excluded["file"]])
+            .to_dict(orient="records"),
+        },
+        "matching": {
+            "amplitude_decimals": amplitude_decimals,
+            "duration_decimals": duration_decimals,
+        },
+        "settling": {"window_s": settle_window, "band_counts": settle_band},
+        "mapping": dict(sorted((mapping or {}).items())),
+        "notes": list(exp.notes),
+    }
+    options = {"centre": centre, "fit": fit, "bounds": bounds, "metadata": metadata}
+    for name, value in (("coverage", coverage), ("confidence", confidence), ("window", window)):
+        if value is not None:
+            options[name] = value
+    shape_table.index.name = "shape"
+    del shapes, columns
+    try:
+        response = build_response(shape_table, samples, **options)
+    except ToolkitError:
+        exp.finish()  # a duplicate id is the first error, as if it had been found first
+        raise
+    exp.finish()  # the files' hashes are ready now (build_response sorts the metadata keys)
+    files = [{"name": Path(f.path).name, "rows": f.rows, "sha256": f.sha256} for f in exp.files]
+    response.metadata = {"files": files, **response.metadata}
+    return response
+
+
+callable_as(__name__, ingest)  # toolkit.ingest(...) is toolkit.ingest.ingest(...)
