@@ -188,3 +188,32 @@ def test_help_gives_the_unit_the_library_documents() -> None:
                 f"{name} {param.opts[0]}: {units} not in {shown!r}"
             )
     assert compared >= 15, f"only {compared} options compared with the library"
+
+
+# ---------------------------------------------------------------------------------------------
+# A missing input: one error class, exit 2, "error: FILE: no such file"
+# ---------------------------------------------------------------------------------------------
+@pytest.mark.parametrize(
+    ("command", "what"),
+    [
+        (["ingest", "{missing}.parquet", "--out", "{tmp}/r.parquet"], "file or directory"),
+        (["design", "{missing}.parquet", "--out", "{tmp}/c.json"], "file"),
+        (["plan", "{missing}.parquet", "--out", "{tmp}/p.parquet"], "file"),
+        (["plan", "{missing}.json", "--validate", "--out", "{tmp}/p.parquet"], "file"),
+        (["certify", "{missing}.json", "{missing}.parquet", "--out", "{tmp}/c.json"], "file"),
+        (["export", "{missing}.json", "--target", "c", "--out", "{tmp}/e"], "file"),
+        (["verify", "{missing}.json", "--runtime", "reference"], "file"),
+        (["simulate", "--plan", "{missing}.parquet", "--out", "{tmp}/x.parquet"], "file"),
+        (["simulate", "--rig", "{missing}.toml", "--out", "{tmp}/x.parquet"], "file"),
+    ],
+)
+def test_a_missing_input_is_one_error_line_and_exit_2(
+    command: list[str], what: str, tmp_path: Path
+) -> None:
+    missing = tmp_path / "absent"
+    args = [a.format(missing=missing, tmp=tmp_path) for a in command]
+    result = runner.invoke(app, args)
+    assert result.exit_code == 2, result.output
+    first = next(a for a in args if str(missing) in a)  # the first input named is reported
+    assert result.stderr.strip().splitlines() == [f"error: {first}: no such {what}"]
+    assert list(tmp_path.iterdir()) == []

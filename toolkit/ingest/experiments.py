@@ -23,7 +23,7 @@ import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
 from toolkit import background
-from toolkit.errors import DataError, UsageError
+from toolkit.errors import DataError, MissingFileError, UsageError
 from toolkit.schemas import EXPERIMENTS_COLUMNS, arrow_schema, conform
 
 __all__ = [
@@ -156,7 +156,7 @@ def _expand(paths: Sequence[str | Path]) -> list[Path]:
         elif path.exists():
             out.append(path)
         else:
-            raise DataError("no such file or directory", file=str(path))
+            raise MissingFileError(path, "file or directory")
     if not out:
         raise UsageError("no experiment files given")
     return out
@@ -300,6 +300,8 @@ def read_experiments(
 
     Raises
     ------
+    MissingFileError
+        A path that is neither a file nor a directory.
     DataError
         For the first contract violation, naming the file, the column and the row.
     """
