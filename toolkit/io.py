@@ -29,6 +29,7 @@ from toolkit.errors import DataError, MissingFileError
 __all__ = [
     "atomic_directory",
     "atomic_path",
+    "file_sha256",
     "ipc_sha256",
     "json_text",
     "jsonable",
@@ -191,6 +192,26 @@ def read_parquet_hashed(path: str | os.PathLike[str]) -> tuple[pa.Table, str]:
     except (pa.ArrowInvalid, OSError) as err:
         raise DataError(f"not a Parquet file ({err})", file=str(path)) from None
     return table, hashlib.sha256(raw).hexdigest()
+
+
+def file_sha256(path: str | os.PathLike[str]) -> str:
+    """SHA-256 of a file's bytes, read in blocks of 1 MiB (for files too large to hold twice).
+
+    Parameters
+    ----------
+    path : path-like
+        The file.
+
+    Returns
+    -------
+    str
+        The hash in hexadecimal.
+    """
+    digest = hashlib.sha256()
+    with Path(path).open("rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
 
 
 def ipc_sha256(table: pa.Table) -> str:

@@ -10,7 +10,6 @@ sign convention.
 
 from __future__ import annotations
 
-import hashlib
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import Future
 from dataclasses import dataclass, field
@@ -24,6 +23,7 @@ import pyarrow.parquet as pq
 
 from toolkit import background
 from toolkit.errors import DataError, MissingFileError, UsageError
+from toolkit.io import file_sha256
 from toolkit.schemas import EXPERIMENTS_COLUMNS, arrow_schema, conform
 
 __all__ = [
@@ -133,14 +133,6 @@ class Experiments:
                 "reason": "not at rest by the end of its position record",
             }
         )
-
-
-def _sha256(path: Path) -> str:
-    digest = hashlib.sha256()
-    with path.open("rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
 
 
 def _expand(paths: Sequence[str | Path]) -> list[Path]:
@@ -342,7 +334,7 @@ def read_experiments(
     )
     check_duplicates = _check_rows(experiments)
     # Hashed on the background worker, after the duplicate check, from the page cache.
-    hashes = [background.submit(_sha256, p) for p in paths]
+    hashes = [background.submit(file_sha256, p) for p in paths]
     _steady_state(experiments, settle_window, settle_band)
 
     def finish() -> None:
