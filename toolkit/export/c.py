@@ -68,12 +68,9 @@ __all__ = [
     "DacTable",
     "build",
     "dac_table",
-    "dac_vectors",
     "find_compiler",
-    "float_vectors",
     "pulse_dac",
     "pulse_table_sources",
-    "readme",
     "vector_errors",
     "vector_span",
 ]
@@ -343,7 +340,7 @@ def _vectors(
     return head + "\n".join(lines) + "\n"
 
 
-def float_vectors(table: ControllerTable, prov: Provenance) -> str:
+def _float_vectors(table: ControllerTable, prov: Provenance) -> str:
     """The float runtime's test vectors (``test_vectors/pulse.txt``).
 
     Parameters
@@ -374,7 +371,7 @@ def float_vectors(table: ControllerTable, prov: Provenance) -> str:
     )
 
 
-def dac_vectors(table: ControllerTable, dac: DacTable, prov: Provenance) -> str:
+def _dac_vectors(table: ControllerTable, dac: DacTable, prov: Provenance) -> str:
     """The DAC runtime's test vectors (``test_vectors/pulse_dac.txt``).
 
     Parameters
@@ -585,10 +582,10 @@ def build(
         render("c/CMakeLists.txt.in", {**values, "provenance": prov.comment("# ")}),
     )
     bundle.add("Makefile", render("c/Makefile.in", {**values, "provenance": prov.comment("# ")}))
-    bundle.add("test_vectors/pulse.txt", float_vectors(table, prov))
+    bundle.add("test_vectors/pulse.txt", _float_vectors(table, prov))
     if dac is not None:
-        bundle.add("test_vectors/pulse_dac.txt", dac_vectors(table, dac, prov))
-    bundle.add("README.md", readme(table, symbol, dac, prov))
+        bundle.add("test_vectors/pulse_dac.txt", _dac_vectors(table, dac, prov))
+    bundle.add("README.md", _readme(table, symbol, dac, prov))
     dac_note = (
         f"; DAC runtime pc_pulse_dac ({dac.dac_bits} bits, full scale {dac.full_scale:g} N·m, "
         f"1 code = {dac.lsb:.6g} N·m)"
@@ -604,7 +601,7 @@ def build(
     return bundle
 
 
-def readme(table: ControllerTable, symbol: str, dac: DacTable | None, prov: Provenance) -> str:
+def _readme(table: ControllerTable, symbol: str, dac: DacTable | None, prov: Provenance) -> str:
     """The README of the C export.
 
     Parameters

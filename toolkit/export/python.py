@@ -32,7 +32,7 @@ from toolkit.export.common import (
     wrap,
 )
 
-__all__ = ["DEFAULT_NAME", "OPTIONS", "PythonRuntime", "build", "module_source", "readme"]
+__all__ = ["DEFAULT_NAME", "OPTIONS", "PythonRuntime", "build", "module_source"]
 
 DEFAULT_NAME = "pulse_controller"
 OPTIONS: dict[str, str] = {}
@@ -87,7 +87,7 @@ def module_source(table: ControllerTable, *, module: str = DEFAULT_NAME) -> str:
     )
 
 
-def readme(table: ControllerTable, module: str, prov: Provenance) -> str:
+def _readme(table: ControllerTable, module: str, prov: Provenance) -> str:
     """The README of the Python export.
 
     Parameters
@@ -134,7 +134,7 @@ def build(table: ControllerTable, *, name: str | None = None, **options: Any) ->
     prov = provenance(table)
     bundle = Bundle()
     bundle.add(f"{module}.py", module_source(table, module=module))
-    bundle.add("README.md", readme(table, module, prov))
+    bundle.add("README.md", _readme(table, module, prov))
     bundle.summary = (
         f"python runtime {module}.py: {len(table.torques)} nodes, deadzone {table.deadzone} "
         f"counts, pulses of up to {table.capacity} samples; table sha256 {prov.table_sha256}"

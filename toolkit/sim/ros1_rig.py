@@ -39,13 +39,13 @@ import numpy as np
 from toolkit.sim.plant import Plant, PlantState
 from toolkit.sim.rig import Rig, load_rig
 
-__all__ = ["ROS_PYTHON_PATH", "PulseRecord", "RigBridge", "import_rospy", "main"]
+__all__ = ["ROS_PYTHON_PATH", "PulseRecord", "RigBridge", "main"]
 
 ROS_PYTHON_PATH = "/usr/lib/python3/dist-packages"
 """Where Debian's rospy lives (override with the environment variable ROS_PYTHON_PATH)."""
 
 
-def import_rospy() -> Any:
+def _import_rospy() -> Any:
     """Import rospy, appending the system's ROS Python folder to ``sys.path`` if need be."""
     try:
         import rospy
@@ -199,7 +199,7 @@ def main(argv: list[str] | None = None) -> None:
     args, _ros_args = parser.parse_known_args(argv)
 
     bridge = RigBridge(load_rig(args.rig), args.start, args.seed)
-    rospy = import_rospy()
+    rospy = _import_rospy()
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64
 
