@@ -41,7 +41,7 @@ from toolkit.design.model import BLEND_TOLERANCE
 from toolkit.errors import DataError, InfeasibleDesign, UsageError
 from toolkit.io import ipc_sha256, read_parquet_hashed
 from toolkit.plans import Plan, PulseSet, plan_frame
-from toolkit.response import as_response
+from toolkit.response import as_response, from_arrow
 from toolkit.schemas import EXPERIMENTS_COLUMNS, PLAN_VERSION, conform
 
 __all__ = ["CERTIFY_STATISTICS", "Certified", "certify", "plan_validation"]
@@ -208,7 +208,10 @@ def _load_validation(log: Any, period: float, statistics: str) -> tuple[_Shapes,
         raise UsageError(f"a validation log is a Parquet path or a table, not {type(log).__name__}")
     names = set(table.column_names)
     if "shape_id" in names and "centre" in names:
-        data = as_response(table if not sha else log)
+        if sha:  # a file: checked as read_response checks it, without reading it again
+            data = from_arrow(table, file=file, sha256=sha, source=Path(file).name)
+        else:
+            data = as_response(table)
         shapes = _response_shapes(data.table.reset_index(drop=True), period, statistics, file)
         return shapes, sha or data.sha256
     if "experiment_id" in names:

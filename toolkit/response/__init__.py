@@ -87,6 +87,7 @@ __all__ = [
     "estimate_xi",
     "fit_cache_info",
     "fit_curves",
+    "from_arrow",
     "inflated_bounds",
     "noise_scale",
     "position_check",
@@ -647,7 +648,7 @@ def read_response(path: str | os.PathLike[str]) -> Response:
     """
     path = Path(path)
     table, sha = read_parquet_hashed(path)
-    return _from_arrow(table, file=str(path), sha256=sha, source=path.name)
+    return from_arrow(table, file=str(path), sha256=sha, source=path.name)
 
 
 def as_response(response: Any) -> Response:
@@ -691,10 +692,10 @@ def as_response(response: Any) -> Response:
             f"a response table is a Parquet path, a DataFrame or a pyarrow Table, "
             f"not {type(response).__name__}"
         )
-    return _from_arrow(table, file=IN_MEMORY, sha256=None, source=None, metadata=metadata)
+    return from_arrow(table, file=IN_MEMORY, sha256=None, source=None, metadata=metadata)
 
 
-def _from_arrow(
+def from_arrow(
     raw: pa.Table,
     *,
     file: str,
@@ -702,7 +703,25 @@ def _from_arrow(
     source: str | None,
     metadata: dict[str, Any] | None = None,
 ) -> Response:
-    """A response table read from Arrow: checked, conformed and hashed (IPC when no ``sha256``)."""
+    """A response table already read into Arrow: checked as :func:`read_response` checks a file.
+
+    Parameters
+    ----------
+    raw : pyarrow.Table
+        The table as read, with its schema metadata.
+    file : str
+        Where it came from, for error messages.
+    sha256 : str or None
+        SHA-256 of the file it was read from; None hashes the table's Arrow IPC stream.
+    source : str or None
+        Base name of that file.
+    metadata : dict, optional
+        The ``toolkit.response`` metadata, when not in the schema (a DataFrame's ``attrs``).
+
+    Returns
+    -------
+    Response
+    """
     if metadata is None:
         metadata = _schema_metadata(raw.schema, file)
     for column in RESPONSE_COLUMNS:
