@@ -180,12 +180,20 @@ def naive_bounds(shapes, samples, table, rule, c0, coverage, confidence, window)
     for members in groups.values():
         members.sort()
         for i, (d, _, sid) in enumerate(members):
-            pool = []
+            near = []
             for j in range(max(0, i - window), min(len(members), i + window + 1)):
                 dj = members[j][0]
                 if (d > 0 and dj < 0) or (d < 0 and dj > 0):
                     continue
-                pool += residuals(members[j][2])
+                near.append(members[j][2])
+            spread = {  # normalised range of the neighbours with two or more experiments
+                o: (max(values[o]) - min(values[o])) / scale(o) for o in near if len(values[o]) > 1
+            }
+            typical = max(np.median(list(spread.values())), 1 / scale(sid)) if spread else 0.0
+            pool = []
+            for o in near:
+                if spread.get(o, 0.0) <= S.REGIME_RATIO * typical:
+                    pool += residuals(o)
             pool.sort()
             n = len(pool)
             row = stats_by.loc[sid]
@@ -349,7 +357,8 @@ def test_pigeonhole_shortcut_brackets_the_exact_order_statistic():
     pool = np.array([runs.counts[a : b + 1].sum() for a, b in zip(lo, hi, strict=True)])
     m, _ = S._order_index(pool, 0.9, 0.9)
     q = pool - m + 1
-    args = (r, runs.weights, runs.first, runs.distinct, lo, hi, 2, q)
+    members, valid = S._members(lo, hi, 2)
+    args = (r, runs.weights, runs.first, runs.distinct, members, valid, q)
     for largest in (True, False):
         exact = S._pool_order_statistic(*args, largest=largest)
         bound = S._pigeonhole_bound(*args, largest=largest)
@@ -654,3 +663,66 @@ def test_bad_inputs():
     unused = samples[samples["shape"] != 1]
     r = R.build_response(shapes, unused, fit=False)
     assert len(r.table) == 2 and any("no experiment left" in w for w in r.warnings)
+
+
+SAMPLE = [
+    f"{__import__('pathlib').Path(__file__).parent.parent}/sample_data/{name}.parquet"
+    for name in ("paper_campaign", "fine_campaign")
+]
+
+
+@pytest.fixture(scope="module")
+def sample_response():
+    import toolkit
+
+    return toolkit.ingest(SAMPLE)
+
+
+def test_bounds_do_not_widen_across_breakaway(sample_response):
+    """A shape that sticks in some repeats and slides in others does not widen its neighbours.
+
+    On the paper rig 8 N·m for 9 ms sticks or slides (0..-78 counts); before the regime rule its
+    deviations, pooled into 10 N·m (raw -110..-103), gave that shape bounds -208..-1.7.
+    """
+    f = sample_response.table
+    f = f[f["n"] >= 2]
+    beyond = np.maximum(f["min"] - f["lower"], f["upper"] - f["max"])
+    raw_range = np.maximum(f["max"] - f["min"], 1)
+    assert (beyond <= 3 * raw_range).all(), f.loc[(beyond > 3 * raw_range), "shape_id"].tolist()
+    bounds = sample_response.metadata["bounds"]
+    assert bounds["regime_ratio"] == S.REGIME_RATIO and bounds["regime_excluded"] > 0
+
+
+def test_bounds_cover_fresh_repeats_per_family(sample_response):
+    """Fresh repeats of the bundled rig fall outside the bounds at most at the stated rate, per
+    family (duration and direction), not only on average.
+
+    Each side is a 90 %/90 % tolerance bound: at most 10 % of fresh displacements beyond it, in
+    90 % of the shapes. A family holds 20 fresh repeats of 10-60 shapes; 0.15 leaves three
+    binomial standard deviations of 400 repeats above 10 %. The rig's displacements are integer
+    counts with many ties, so the observed rates lie well below 10 % (the bounds never lie inside
+    the raw extremes).
+    """
+    from toolkit.sim import simulate
+    from toolkit.sim.shapes import rectangular
+
+    f = sample_response.table
+    f = f[(f["kind"] == "rectangular") & (f["n"] >= 2) & (f["direction"] != 0)].reset_index()
+    shapes = [rectangular([a], [d])[0] for a, d in zip(f["amplitude"], f["duration"], strict=True)]
+    fresh = simulate("paper", shapes, reps=20, seed=77)
+    x = (
+        fresh.column("final_position").to_numpy() - fresh.column("initial_position").to_numpy()
+    ).astype(np.float64)
+    row = np.repeat(np.arange(len(f)), 20)
+    family = [f"{t * 1e3:g} ms {s:+d}" for t, s in zip(f["duration"], f["direction"], strict=True)]
+    outside = pd.DataFrame(
+        {
+            "family": np.repeat(family, 20),
+            "above": x > f["upper"].to_numpy()[row],
+            "below": x < f["lower"].to_numpy()[row],
+        }
+    )
+    rates = outside.groupby("family")[["above", "below"]].mean()
+    assert len(rates) == 20  # ten durations, two directions
+    assert (rates <= 0.15).all().all(), rates[(rates > 0.15).any(axis=1)]
+    assert rates.to_numpy().mean() <= 0.1

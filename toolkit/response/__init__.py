@@ -57,6 +57,7 @@ from toolkit.response.statistics import (
     DEFAULT_COVERAGE,
     DEFAULT_WINDOW,
     DEFAULT_XI_MIN_CENTRE,
+    REGIME_RATIO,
     _runs_by_code,
     _statistics_from_runs,
     estimate_xi,
@@ -437,6 +438,8 @@ def build_response(
             coverage=float(coverage),
             confidence=float(confidence),
             window=int(window),
+            regime_ratio=REGIME_RATIO,
+            regime_excluded=int(b["excluded"]),
             rule=BOUNDS_RULE,
             min_pool=math.ceil(math.log(1.0 - confidence) / math.log(coverage)),
             below_confidence={

@@ -11,6 +11,7 @@ vectorised over one counting sort (or sort) of the displacements by shape.
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 from typing import Any
 
@@ -28,6 +29,7 @@ __all__ = [
     "DEFAULT_COVERAGE",
     "DEFAULT_WINDOW",
     "DEFAULT_XI_MIN_CENTRE",
+    "REGIME_RATIO",
     "estimate_xi",
     "inflated_bounds",
     "noise_scale",
@@ -51,6 +53,22 @@ DEFAULT_CONFIDENCE = 0.9
 DEFAULT_WINDOW = 2
 """Neighbouring amplitudes pooled on each side of a shape for its inflated bounds."""
 
+REGIME_RATIO = 3.0
+"""A neighbour joins a shape's pool only while its normalised range is at most this many times
+the median normalised range of the neighbourhood (at least one count, normalised).
+
+The tolerance bound assumes that the pooled normalised deviations share one distribution. Where
+the response changes regime (across breakaway a shape may stick in some repeats and slide in
+others) that fails, and one erratic neighbour would widen a calm shape's bounds many times over
+without saying anything about it. The median of the neighbourhood, not the shape's own range, is
+the reference, so a shape whose repeats happen to cluster still takes its neighbours' wider
+deviations (the winner's curse stays guarded). Under the assumption itself, the sample range of
+ten repeats exceeds three times another shape's by chance with probability 0.25 % for normal
+deviations and 0.01 % for uniform ones (3 % and 1.4 % for five repeats), and the median of a
+neighbourhood is steadier than one shape, so the rule almost never removes a neighbour that
+shares the distribution.
+"""
+
 DEFAULT_XI_MIN_CENTRE = 10.0
 """Smallest |centre| [counts] of the shapes that enter the estimate of xi.
 
@@ -67,7 +85,12 @@ BOUNDS_RULE = (
     "kind and duration ordered by amplitude (by impulse, sum of torque samples times sample "
     "period, for general shapes), the `window` nearest on each side and the shape itself, not "
     "across the sign change of the direction (the zero pulse pools with both sides, a shape of "
-    "either direction with its own side and the zero pulse). With N pooled deviations, the upper "
+    "either direction with its own side and the zero pulse), and of those only the neighbours in "
+    "the same regime: a neighbour whose normalised range (max - min) / (|centre| + c0) exceeds "
+    "`regime_ratio` times the median of the neighbourhood's (at least one count, normalised) is "
+    "left out, so a "
+    "shape that sticks in some repeats and slides in others does not widen its calm neighbours. "
+    "With N pooled deviations, the upper "
     "bound is centre + r(m) * (|centre| + c0), r(m) the m-th smallest, for the smallest m with "
     "P(Binomial(N, coverage) <= m - 1) >= confidence (a one-sided distribution-free tolerance "
     "bound: at least `coverage` of the displacements lie below it with probability "
@@ -261,9 +284,8 @@ def _pool_order_statistic(
     weights: np.ndarray,
     first: np.ndarray,
     distinct: np.ndarray,
-    pool_lo: np.ndarray,
-    pool_hi: np.ndarray,
-    window: int,
+    members: np.ndarray,
+    valid: np.ndarray,
     q: np.ndarray,
     *,
     largest: bool,
@@ -273,8 +295,8 @@ def _pool_order_statistic(
     """The q-th largest (or smallest) value of each pool of consecutive runs, vectorised.
 
     Run i (one per pool position) holds distinct values ``r[first[i] : first[i] + distinct[i]]``,
-    ascending, with multiplicities ``weights``; pool i is the union of runs ``pool_lo[i] ..
-    pool_hi[i]`` (within ``window`` of i). The q extreme elements of a union lie among the
+    ascending, with multiplicities ``weights``; pool i is the union of runs ``members[i]`` where
+    ``valid[i]`` (:func:`_members`). The q extreme elements of a union lie among the
     min(q, distinct) extreme distinct values of each run, so each pool gathers those tails
     (padded), sorts its row, and reads the value where the cumulative multiplicity reaches q.
     Pools are processed in chunks of similar tail length holding about ``budget`` values each.
@@ -285,7 +307,6 @@ def _pool_order_statistic(
     pools = np.arange(n_pools) if pools is None else np.asarray(pools, dtype=np.int64)
     if len(pools) == 0:
         return out
-    members, valid = _members(pool_lo, pool_hi, window)
     width = members.shape[1]
     tail = np.minimum(q, np.where(valid, distinct[members], 0).max(axis=1))
     order = pools[np.argsort(tail[pools], kind="stable")]
@@ -331,9 +352,8 @@ def _pigeonhole_bound(
     weights: np.ndarray,
     first: np.ndarray,
     distinct: np.ndarray,
-    pool_lo: np.ndarray,
-    pool_hi: np.ndarray,
-    window: int,
+    members: np.ndarray,
+    valid: np.ndarray,
     q: np.ndarray,
     *,
     largest: bool,
@@ -345,7 +365,6 @@ def _pigeonhole_bound(
     mirror for the smallest). Where this bound already lies inside a shape's raw extremes the
     exact order statistic cannot move its inflated bound, and is not computed.
     """
-    members, valid = _members(pool_lo, pool_hi, window)
     cw = np.cumsum(weights)
     last = first + distinct - 1  # every run in a pool has at least one entry
     end = cw[last]
@@ -494,6 +513,7 @@ def inflated_bounds(
     coverage: float = DEFAULT_COVERAGE,
     confidence: float = DEFAULT_CONFIDENCE,
     window: int = DEFAULT_WINDOW,
+    regime_ratio: float = REGIME_RATIO,
     direction: np.ndarray | None = None,
     scale: np.ndarray | None = None,
     centre_rule: str = "midrange",
@@ -508,7 +528,9 @@ def inflated_bounds(
     neighbourhood, the shapes of the same ``group`` ordered by ``direction`` and ``order_key``,
     the ``window`` nearest on each side and the shape itself, never across the sign change of
     ``direction``: a zero-direction shape (the zero pulse) pools with both sides, the others with
-    their own side and it. With N pooled deviations the upper bound is centre + r(m)·scale, r(m)
+    their own side and it, and of those only the neighbours in the same regime (``regime_ratio``:
+    a shape that sticks in some repeats and slides in others must not widen its calm
+    neighbours). With N pooled deviations the upper bound is centre + r(m)·scale, r(m)
     the m-th smallest, for the smallest m with P(Binomial(N, coverage) ≤ m − 1) ≥ confidence: a
     one-sided distribution-free tolerance bound (coverage of the displacement distribution with
     that confidence, as long as neighbouring shapes share the distribution of r, which is what
@@ -546,6 +568,9 @@ def inflated_bounds(
         In (0, 1).
     window : int
         Neighbouring shapes pooled on each side (0: the shape alone) [-].
+    regime_ratio : float
+        A neighbour whose normalised range exceeds this many times the neighbourhood's median
+        (at least one count, normalised) is not pooled (:data:`REGIME_RATIO`) [-].
     tiebreak : ndarray, optional
         Secondary sort key per code for shapes of equal ``order_key`` (default: the code).
 
@@ -553,13 +578,16 @@ def inflated_bounds(
     -------
     dict of ndarray
         Per shape code: ``lower``, ``upper`` [counts], ``pool`` (N), ``rank`` (m) and
-        ``confidence`` (achieved). NaN (0 for ``pool``) for codes without experiments.
+        ``confidence`` (achieved). NaN (0 for ``pool``) for codes without experiments. Beside
+        them ``excluded``: how many (shape, neighbour) pairs the regime rule left out.
     """
     check_fraction(coverage, "coverage")
     check_fraction(confidence, "confidence")
     if int(window) != window or window < 0:
         raise UsageError(f"window must be a non-negative integer, not {window!r}")
     window = int(window)
+    if not (math.isfinite(regime_ratio) and regime_ratio >= 1.0):
+        raise UsageError(f"regime_ratio must be at least 1, not {regime_ratio!r}")
     codes = np.asarray(codes, dtype=np.int64)
     n_codes = len(centre)
     runs = _runs if _runs is not None else _runs_by_code(codes, displacement, n_codes)
@@ -585,12 +613,22 @@ def inflated_bounds(
     lo, hi = _pool_positions(
         np.asarray(group)[ordered], window, None if direction is None else sign[ordered]
     )
-    cum = np.concatenate(([0], np.cumsum(np.where(informative, runs.counts, 0)[ordered])))
-    pool = cum[hi + 1] - cum[lo]
+    members, valid = _members(lo, hi, window)
+    sc = scale[ordered]
+    spread = np.where(informative[ordered], (vmax - vmin) / sc, np.nan)  # normalised range
+    near = np.where(valid, spread[members], np.nan)
+    with np.errstate(all="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN rows: no informative member
+        typical = np.nanmedian(near, axis=1)
+    typical = np.fmax(typical, 1.0 / sc) * regime_ratio
+    same_regime = ~(near > typical[:, None])
+    excluded = int((valid & ~same_regime).sum())
+    valid &= same_regime
+    size = np.where(informative, runs.counts, 0)[ordered]
+    pool = np.where(valid, size[members], 0).sum(axis=1)
     m, achieved = _order_index(pool, coverage, confidence)
     q = np.maximum(pool - m + 1, 1)
-    args = (r, weights, runs.first[ordered], runs.distinct[ordered], lo, hi, window, q)
-    sc = scale[ordered]
+    args = (r, weights, runs.first[ordered], runs.distinct[ordered], members, valid, q)
     # Exact order statistics only where a cheap bound does not already settle the result.
     r_hi = _pigeonhole_bound(*args, largest=True)
     r_lo = _pigeonhole_bound(*args, largest=False)
@@ -606,6 +644,7 @@ def inflated_bounds(
         "pool": np.zeros(n_codes, dtype=np.int64),
         "rank": np.zeros(n_codes, dtype=np.int64),
         "confidence": np.full(n_codes, np.nan),
+        "excluded": excluded,
     }
     out["lower"][ordered] = np.minimum(c[ordered] + r_lo * sc, vmin)
     out["upper"][ordered] = np.maximum(c[ordered] + r_hi * sc, vmax)
