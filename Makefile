@@ -25,25 +25,19 @@ $(VENV)/.installed-test: pyproject.toml | $(BIN)/python
 demo: $(VENV)/.installed
 	@mkdir -p $(OUT)
 	$(TK) ingest sample_data/paper_campaign.parquet sample_data/fine_campaign.parquet --out $(OUT)/response_rect.parquet > $(OUT)/ingest_rect.txt
-	$(TK) plan $(OUT)/response_rect.parquet --alpha 0.5 --range 128 --deadzone 4 --out $(OUT)/blend_plan.parquet
-	$(TK) simulate --rig paper --plan $(OUT)/blend_plan.parquet --seed 3 --trajectories --out $(OUT)/blends.parquet
-	$(TK) ingest sample_data/paper_campaign.parquet sample_data/fine_campaign.parquet $(OUT)/blends.parquet --out $(OUT)/response.parquet > $(OUT)/ingest.txt
-	$(TK) design $(OUT)/response.parquet --alpha 0.5 --range 128 --deadzone 4 --out $(OUT)/controller.json --plot $(OUT)/margin.png
-	$(TK) plan $(OUT)/controller.json --validate --repeats 20 --out $(OUT)/validation_plan.parquet
-	$(TK) simulate --rig paper --plan $(OUT)/validation_plan.parquet --seed 4 --out $(OUT)/validation.parquet
-	$(TK) certify $(OUT)/controller.json $(OUT)/validation.parquet --out $(OUT)/certified.json
-	$(TK) export $(OUT)/certified.json --target c --out $(OUT)/export/c --force
-	$(TK) export $(OUT)/certified.json --target python --out $(OUT)/export/python --force
-	$(TK) export $(OUT)/certified.json --target ros1 --counts-per-rev 1024000 --out $(OUT)/export/ros1 --force
-	$(TK) export $(OUT)/certified.json --target ros2 --counts-per-rev 1024000 --out $(OUT)/export/ros2 --force
-	$(TK) verify $(OUT)/certified.json --rig paper --runtime python,c,ros1 --episodes 1000 --seed 1 --export $(OUT)/export/python --export $(OUT)/export/c --export $(OUT)/export/ros1 --report $(OUT)/report --force
+	$(TK) campaign sample_data/paper_campaign.parquet sample_data/fine_campaign.parquet --alpha 0.5 --range 128 --rig paper --out $(OUT)/campaign | tee $(OUT)/campaign.txt
+	$(TK) export $(OUT)/campaign/certified.json --target c --out $(OUT)/export/c --force
+	$(TK) export $(OUT)/campaign/certified.json --target python --out $(OUT)/export/python --force
+	$(TK) export $(OUT)/campaign/certified.json --target ros1 --counts-per-rev 1024000 --out $(OUT)/export/ros1 --force
+	$(TK) export $(OUT)/campaign/certified.json --target ros2 --counts-per-rev 1024000 --out $(OUT)/export/ros2 --force
+	$(TK) verify $(OUT)/campaign/certified.json --rig paper --runtime python,c,ros1 --episodes 1000 --seed 1 --export $(OUT)/export/python --export $(OUT)/export/c --export $(OUT)/export/ros1 --report $(OUT)/report --force
 	@echo
 	@echo "demo outputs in $(OUT)/:"
-	@echo "  response.parquet   statistics per pulse shape (summary: $(OUT)/ingest.txt)"
-	@echo "  controller.json    the minimal node set and its certificate (margin curve: $(OUT)/margin.png)"
-	@echo "  certified.json     the table with its out-of-sample certificate"
-	@echo "  export/            the C, Python, ROS 1 and ROS 2 runtimes of certified.json"
-	@echo "  report/index.html  closed-loop verification of every runtime against the guarantee"
+	@echo "  response_rect.parquet  statistics per pulse shape of the sample campaigns ($(OUT)/ingest_rect.txt)"
+	@echo "  campaign/              every round: plans, experiments, responses, controllers, certificates"
+	@echo "  campaign/certified.json  the table whose out-of-sample certificate equals its design"
+	@echo "  export/                the C, Python, ROS 1 and ROS 2 runtimes of certified.json"
+	@echo "  report/index.html      closed-loop verification of every runtime against the guarantee"
 
 test: $(VENV)/.installed-test
 	$(BIN)/ruff check .

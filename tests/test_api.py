@@ -33,9 +33,9 @@ def test_ingest_and_design_through_the_package(experiments_file):
     response = toolkit.ingest(experiments_file, fit=False)
     again = toolkit.ingest.ingest(experiments_file, fit=False)
     pd.testing.assert_frame_equal(response.to_frame(), again.to_frame())
-    design = toolkit.design(response.to_frame(), alpha=0.5, range=60, deadzone=4, pulse_period=0.05)
+    design = toolkit.design(response.to_frame(), alpha=0.5, range=60, pulse_period=0.05)
     direct = toolkit.design.design(
-        response.to_frame(), alpha=0.5, range=60, deadzone=4, pulse_period=0.05
+        response.to_frame(), alpha=0.5, range=60, pulse_period=0.05
     )
     pd.testing.assert_frame_equal(design.to_frame(), direct.to_frame())
 

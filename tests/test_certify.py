@@ -15,7 +15,7 @@ import pytest
 from tests.toy import PERIOD, stats_row, synthetic_response, toy_measure
 from toolkit.certify import certify, plan_validation
 from toolkit.condition import max_pulses
-from toolkit.controller import SCHEMA_FILE, load_controller
+from toolkit.controller import SCHEMA_FILE, as_controller, load_controller
 from toolkit.design import design
 from toolkit.errors import DataError, InfeasibleDesign, UsageError
 from toolkit.plans import read_plan
@@ -177,7 +177,9 @@ def test_missing_pulses_and_breaks(toy_design, validation) -> None:
 # ---------------------------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def toy_table():
-    return design(synthetic_response(seed=3), alpha=0.5, range=128, statistics="raw").table
+    return design(
+        synthetic_response(seed=3), alpha=0.5, range=128, statistics="raw", objective="fewest"
+    ).table
 
 
 def _strip(p: np.ndarray) -> np.ndarray:
@@ -222,3 +224,212 @@ def test_validation_plan_accepts_a_path(toy_table, tmp_path: Path) -> None:
     assert len(plan_validation(path, repeats=3)) == len(plan_validation(toy_table, repeats=3))
     with pytest.raises(UsageError, match="repeats"):
         plan_validation(toy_table, repeats=0)
+
+
+# ---------------------------------------------------------------------------------------------
+# keep: raise the deadzone, or shrink the range, where the fresh data breaks (10)
+# ---------------------------------------------------------------------------------------------
+def break_the_ends(plan, log: pa.Table) -> pa.Table:
+    """The experiments log with one repeat of every pulse that serves |d| >= range - 1 moved
+    through its final_position to ±(range - 1) // 2 counts: its raw bound breaks (10) at alpha 0.5
+    for |d| >= range - 1 (and range - 2 when that pulse serves it too), nowhere else."""
+    rng = plan.metadata["range"]
+    ids = log.column("experiment_id").to_pylist()
+    initial = log.column("initial_position").to_pylist()
+    final = log.column("final_position").to_pylist()
+    for i, ds in enumerate(plan.metadata["desired"]):
+        if max(abs(d) for d in ds) >= rng - 1:
+            row = ids.index(f"val-{i:04d}-00")
+            final[row] = initial[row] + int(np.sign(ds[0])) * ((rng - 1) // 2)
+    field = log.schema.field("final_position")
+    return log.set_column(
+        log.schema.get_field_index(field.name), field, pa.array(final, type=field.type)
+    )
+
+
+def fresh_broken(plan, log: pa.Table) -> list[int]:
+    """Independently of certify: the d outside the deadzone where the log breaks (10) at 0.5."""
+    ids = log.column("experiment_id").to_pylist()
+    disp = np.asarray(log.column("final_position")) - np.asarray(log.column("initial_position"))
+    broken = []
+    for i, ds in enumerate(plan.metadata["desired"]):
+        x = disp[[k for k, e in enumerate(ids) if e.startswith(f"val-{i:04d}-")]]
+        broken += [d for d in ds if max(x.max() - d, d - x.min()) / abs(d) >= 0.5]
+    return sorted(broken)
+
+
+@pytest.fixture(scope="module")
+def ends_broken(toy_design, validation, tmp_path_factory: pytest.TempPathFactory):
+    """A fresh experiments log on which (10) breaks only at the range ends: (path, broken)."""
+    plan, draws = validation
+    log = break_the_ends(plan, _experiments(plan, draws))
+    path = tmp_path_factory.mktemp("certify") / "validation.parquet"
+    pq.write_table(log, path)
+    return path, fresh_broken(plan, log)
+
+
+def _stalled(plan, draws, i: int) -> list[np.ndarray]:
+    """The draws with pulse row i moving nothing: (10) breaks (lhs 1) at every d it serves."""
+    bad = list(draws)
+    bad[i] = np.zeros(20, dtype=np.int64)
+    return bad
+
+
+def test_only_the_range_ends_break_keep_range_shrinks_it(
+    toy_design, validation, ends_broken, tmp_path: Path
+) -> None:
+    design_table = toy_design.table
+    dz0 = design_table.deadzone
+    log, broken = ends_broken
+    assert {-128, -127, 127, 128} <= set(broken) and min(map(abs, broken)) >= 126
+    r = min(abs(d) for d in broken) - 1
+    # the deadzone would have to cover the range itself: infeasible, naming the other choice
+    with pytest.raises(InfeasibleDesign) as err:
+        certify(design_table, log)
+    message = str(err.value)
+    assert "deadzone of 128 counts" in message
+    assert f"--keep range (keep='range') gives range {r} with deadzone {dz0}" in message
+    assert err.value.exit_code == 1
+
+    cert = certify(design_table, log, keep="range")
+    assert cert.broken == broken
+    assert cert.range == r == cert.table.range and cert.design_range == 128
+    assert cert.deadzone == dz0 == cert.design_deadzone
+    assert cert.max_pulses == max_pulses(0.5, dz0, r) == cert.table.max_pulses
+    assert cert.kept == "range"
+    choices = [
+        {"keep": "deadzone", "deadzone": 128, "range": 128, "max_pulses": None, "feasible": False},
+        {
+            "keep": "range",
+            "deadzone": dz0,
+            "range": r,
+            "max_pulses": max_pulses(0.5, dz0, r),
+            "feasible": True,
+        },
+    ]
+    assert cert.choices == choices
+    assert (
+        f"range 128 -> {r} counts, max_pulses {cert.max_pulses}; fresh data broke (10) at d = "
+        f"{', '.join(map(str, broken))}; choices: deadzone 128 over range 128 (infeasible), or "
+        f"range {r} with deadzone {dz0} (max_pulses {cert.max_pulses}); kept: range"
+    ) in cert.summary()
+
+    table = cert.table
+    kept = list(range(-r, r + 1))
+    full = design_table.certificate
+    cut = table.certificate
+    assert cut["displacement"] == kept and cut["deadzone"] == dz0
+    for key in ("lhs", "lower", "upper", "amplitude", "duration", "evidence"):
+        assert len(cut[key]) == 2 * r + 1
+        assert cut[key] == full[key][128 - r : 128 + r + 1]
+    outside = [(v, d) for v, d in zip(cut["lhs"], kept, strict=True) if abs(d) > dz0]
+    assert (cut["worst"], cut["worst_displacement"]) == max(outside)
+    oos = table.out_of_sample
+    assert oos["displacement"] == kept
+    for key in ("lhs", "lower", "upper", "n", "shape_id"):
+        assert len(oos[key]) == 2 * r + 1
+    fresh = [v for v, d in zip(oos["lhs"], kept, strict=True) if abs(d) > dz0]
+    assert fresh and max(fresh) < 0.5 and oos["worst"] == max(fresh) == cert.worst
+    assert oos["lhs"][oos["displacement"].index(oos["worst_displacement"])] == oos["worst"]
+    assert oos["broken"] == broken and oos["choices"] == choices and oos["kept"] == "range"
+    assert oos["deadzone"] == oos["design_deadzone"] == dz0
+    # the nodes stay: the runtime emits the design's pulse for every error, inside range or not
+    np.testing.assert_array_equal(table.displacements, design_table.displacements)
+    for d in range(-140, 141):
+        np.testing.assert_array_equal(table.pulse(d), design_table.pulse(d))
+    # a self-consistent table: the schema, the loader, and the same bytes on a second run
+    path = tmp_path / "certified.json"
+    cert.write(path)
+    doc = json.loads(path.read_text())
+    jsonschema.validate(doc, json.loads(SCHEMA_FILE.read_text()))
+    again = as_controller(path)
+    assert again.to_dict() == table.to_dict() and again.range == r
+    assert as_controller(doc).max_pulses == cert.max_pulses
+    assert plan_validation(again, repeats=2).metadata["range"] == r
+    other = tmp_path / "again.json"
+    certify(design_table, log, keep="range").write(other)
+    assert other.read_bytes() == path.read_bytes()
+
+
+def test_both_choices_feasible(toy_design, validation) -> None:
+    plan, draws = validation
+    dz0 = toy_design.deadzone
+    desired = plan.metadata["desired"]
+    i = next(k for k, ds in enumerate(desired) if min(ds) > 40 and max(ds) < 120)
+    bad = _response(plan, _stalled(plan, draws, i))
+    by_deadzone = certify(toy_design.table, bad)
+    by_range = certify(toy_design.table, bad, keep="range")
+    assert by_deadzone.broken == by_range.broken == desired[i]
+    low, high = min(desired[i]), max(desired[i])
+    assert (by_deadzone.deadzone, by_deadzone.range) == (high, 128)
+    assert (by_range.deadzone, by_range.range) == (dz0, low - 1)
+    assert by_deadzone.max_pulses == max_pulses(0.5, high, 128)
+    assert by_range.max_pulses == max_pulses(0.5, dz0, low - 1)
+    assert by_deadzone.choices == by_range.choices
+    assert [c["feasible"] for c in by_range.choices] == [True, True]
+    text = (
+        f"choices: deadzone {high} over range 128 (max_pulses {by_deadzone.max_pulses}), or "
+        f"range {low - 1} with deadzone {dz0} (max_pulses {by_range.max_pulses})"
+    )
+    assert f"{text}; kept: deadzone" in by_deadzone.summary()
+    assert f"{text}; kept: range" in by_range.summary()
+    # keep="deadzone" writes what it wrote before, with the choices beside it
+    oos = by_deadzone.table.out_of_sample
+    assert oos["kept"] == "deadzone" and len(oos["lhs"]) == 257
+    assert by_deadzone.table.certificate == toy_design.table.certificate
+    assert "range 128 ->" not in by_deadzone.summary()
+
+
+def test_keep_range_below_the_deadzone_names_the_deadzone(
+    toy_design, validation, ends_broken
+) -> None:
+    plan, draws = validation
+    dz0 = toy_design.deadzone
+    i = next(k for k, ds in enumerate(plan.metadata["desired"]) if dz0 + 1 in ds)
+    high = max(plan.metadata["desired"][i])
+    bad = _response(plan, _stalled(plan, draws, i))
+    with pytest.raises(InfeasibleDesign) as err:
+        certify(toy_design.table, bad, keep="range")
+    message = str(err.value)
+    assert f"leaves range {dz0}, not above the design deadzone {dz0}" in message
+    assert f"--keep deadzone (keep='deadzone') gives deadzone {high} over range 128" in message
+    assert certify(toy_design.table, bad).deadzone == high
+    # a max_deadzone below the design deadzone rules the range choice out as well
+    with pytest.raises(InfeasibleDesign, match="redesign"):
+        certify(toy_design.table, ends_broken[0], keep="range", max_deadzone=dz0 - 1)
+
+
+def test_neither_choice_feasible(toy_design, validation) -> None:
+    plan, draws = validation
+    dz0 = toy_design.deadzone
+    i = next(k for k, ds in enumerate(plan.metadata["desired"]) if dz0 + 1 in ds)
+    log = break_the_ends(plan, _experiments(plan, _stalled(plan, draws, i)))
+    for keep in ("deadzone", "range"):
+        with pytest.raises(InfeasibleDesign) as err:
+            certify(toy_design.table, log, keep=keep)
+        message = str(err.value)
+        assert "deadzone of 128 counts" in message and "not above the design deadzone" in message
+        assert "--keep" not in message and "redesign" in message
+
+
+def test_nothing_broken_lists_the_one_table(toy_design, validation) -> None:
+    plan, draws = validation
+    resp = _response(plan, draws)
+    dz0 = toy_design.deadzone
+    for keep in ("deadzone", "range"):
+        cert = certify(toy_design.table, resp, keep=keep)
+        assert cert.broken == [] and cert.kept == keep
+        assert (cert.deadzone, cert.range) == (dz0, 128)
+        one = {
+            "keep": keep,
+            "deadzone": dz0,
+            "range": 128,
+            "max_pulses": max_pulses(0.5, dz0, 128),
+            "feasible": True,
+        }
+        assert cert.choices == [one] == cert.table.out_of_sample["choices"]
+        assert cert.table.out_of_sample["kept"] == keep
+        assert cert.table.certificate == toy_design.table.certificate
+        assert "choices" not in cert.summary()
+    with pytest.raises(UsageError, match="keep must be one of deadzone, range"):
+        certify(toy_design.table, resp, keep="both")

@@ -217,3 +217,60 @@ def test_a_missing_input_is_one_error_line_and_exit_2(
     first = next(a for a in args if str(missing) in a)  # the first input named is reported
     assert result.stderr.strip().splitlines() == [f"error: {first}: no such {what}"]
     assert list(tmp_path.iterdir()) == []
+
+
+# ---------------------------------------------------------------------------------------------
+# certify --keep: shrink the range instead of raising the deadzone
+# ---------------------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def ends_broken_files(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path, list[int]]:
+    """A designed controller.json and a validation log breaking (10) only at the range ends."""
+    import numpy as np
+
+    from tests.test_certify import _experiments, break_the_ends, fresh_broken
+    from tests.toy import toy_measure
+    from toolkit.certify import plan_validation
+    from toolkit.design import design
+
+    folder = tmp_path_factory.mktemp("keep")
+    table = design(synthetic_response(seed=6), alpha=0.5, range=128).table
+    controller = folder / "controller.json"
+    table.write(controller)
+    plan = plan_validation(table, repeats=20)
+    rng = np.random.default_rng(123)
+    draws = [toy_measure(t, 20, rng) for t in plan.frame["torque"]]
+    log = break_the_ends(plan, _experiments(plan, draws))
+    validation = folder / "validation.parquet"
+    pq.write_table(log, validation)
+    return controller, validation, fresh_broken(plan, log)
+
+
+def test_certify_keep_range_shrinks_the_range(ends_broken_files, tmp_path: Path) -> None:
+    controller, validation, broken = ends_broken_files
+    r = min(abs(d) for d in broken) - 1
+    out = tmp_path / "certified.json"
+    args = ["certify", str(controller), str(validation), "--out", str(out)]
+    result = runner.invoke(app, [*args, "--keep", "range"])
+    assert result.exit_code == 0, result.output
+    assert "kept: range" in result.output and f"wrote {out}" in result.output
+    doc = json.loads(out.read_text())
+    assert doc["range"] == r and len(doc["certificate"]["lhs"]) == 2 * r + 1
+    assert doc["out_of_sample"]["kept"] == "range"
+    # the default keeps the deadzone, which would have to cover the range: exit 1, nothing written
+    again = tmp_path / "default.json"
+    result = runner.invoke(app, ["certify", str(controller), str(validation), "--out", str(again)])
+    assert result.exit_code == 1, result.output
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: ") and "--keep range" in lines[0]
+    assert not again.exists()
+
+
+def test_certify_keep_bogus_exits_2_and_writes_nothing(ends_broken_files, tmp_path: Path) -> None:
+    controller, validation, _ = ends_broken_files
+    out = tmp_path / "certified.json"
+    args = ["certify", str(controller), str(validation), "--out", str(out), "--keep", "bogus"]
+    result = runner.invoke(app, args)
+    assert result.exit_code == 2, result.output
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: ") and "keep" in lines[0]
+    assert not out.exists()

@@ -24,13 +24,18 @@ from tests.toy import (
 )
 from toolkit.condition import max_pulses
 from toolkit.controller import SCHEMA_FILE, load_controller
-from toolkit.design import design
+from toolkit.design import design, recheck
 from toolkit.design.graph import build_graph
 from toolkit.design.model import ResponseModel
 from toolkit.design.paths import bottleneck_by_count, flow_path, shortest_path, smallest_deadzone
 from toolkit.errors import DataError, InfeasibleDesign, UsageError
 from toolkit.response import as_response
 from toolkit.schemas import RESPONSE_COLUMNS
+
+
+def fewest(*args, **kwargs):
+    """The minimal-node design (``objective="fewest"``), which these hand-checked cases pin."""
+    return design(*args, objective="fewest", **kwargs)
 
 
 @pytest.fixture(scope="module")
@@ -57,7 +62,7 @@ def test_hand_checked_minimal_chain_and_margin() -> None:
     # Linear interpolation between measured amplitudes. Chains of two nodes per side:
     # 0 -> 2 -> 16 (worst 0.39), 0 -> 4 -> 16 (worst 0.2 at d = 10: w = 1/2, A = 3, moves 8),
     # 0 -> 8 -> 16 (worst 0.25); 0 -> 16 alone fails at d = 1 (A = 0.25 moves 0.5: 0.5).
-    d = design(_hand_response(), alpha=0.5, range=16, deadzone=0, statistics="raw")
+    d = fewest(_hand_response(), alpha=0.5, range=16, deadzone=0, statistics="raw")
     assert list(d.nodes["displacement"]) == [-16, -4, 0, 4, 16]
     assert list(d.nodes["amplitude"]) == [-4.0, -2.0, 0.0, 2.0, 4.0]
     cert = d.certificate.set_index("displacement")
@@ -69,12 +74,12 @@ def test_hand_checked_minimal_chain_and_margin() -> None:
     assert math.isnan(cert.loc[0, "lhs"])
     assert d.paths[1].count == 2 and d.paths[1].bottleneck == pytest.approx(0.2)
     # without the margin tie-break: the first minimal chain (lowest node index: 0 -> 2 -> 16)
-    first = design(
+    first = fewest(
         _hand_response(), alpha=0.5, range=16, deadzone=0, statistics="raw", tie_break="none"
     )
     assert list(first.nodes["displacement"]) == [-16, -2, 0, 2, 16]
     # at alpha 0.2 (strict inequality) 0 -> 4 -> 16 fails: three nodes a side, all exact
-    tight = design(_hand_response(), alpha=0.2, range=16, deadzone=0, statistics="raw")
+    tight = fewest(_hand_response(), alpha=0.2, range=16, deadzone=0, statistics="raw")
     assert list(tight.nodes["displacement"]) == [-16, -8, -4, 0, 4, 8, 16]
     assert tight.worst == 0.0
     assert tight.max_pulses == max_pulses(0.2, 1, 16)
@@ -85,18 +90,18 @@ def test_hand_checked_hull_and_deadzone() -> None:
     # d = 3 has A = 1.5 in [2, 4]: 1/3. 4 -> 16: d = 9 has A = 2.83 in [4, 8]: 5/9 (fails),
     # d = 10 has A = 3 exactly: 0.2, d = 11..15 lie in [8, 16]: at most 5/11. 4 -> 8 fails at
     # d = 5 (3/5), 8 -> 16 at d = 10 (6/10), 0 -> 16 at d = 11 (7/11): the smallest deadzone is 9.
-    d = design(_hand_response(), alpha=0.5, range=16, statistics="raw", between="hull")
+    d = fewest(_hand_response(), alpha=0.5, range=16, statistics="raw", between="hull")
     assert d.deadzone == 9
     assert list(d.nodes["displacement"]) == [-16, -4, 0, 4, 16]
     cert = d.certificate.set_index("displacement")
     assert cert.loc[11, "lhs"] == pytest.approx(5 / 11)
     assert cert.loc[10, "lhs"] == pytest.approx(0.2)
     with pytest.raises(InfeasibleDesign):
-        design(_hand_response(), alpha=0.5, range=16, deadzone=8, statistics="raw", between="hull")
+        fewest(_hand_response(), alpha=0.5, range=16, deadzone=8, statistics="raw", between="hull")
     # beyond the last node its pulse alone: range 20, node 16 serves 17..20 with (e − 16)/e
     pos = {1.0: (2, 2), 2.0: (4, 4), 3.0: (8, 8), 4.0: (16, 16), 5.0: (20, 20)}
     far = exact_response({1: {**pos, **{-a: (-hi, -lo) for a, (lo, hi) in pos.items()}}})
-    d20 = design(
+    d20 = fewest(
         far,
         alpha=0.5,
         range=20,
@@ -226,24 +231,24 @@ def test_node_budget_programme_equals_brute_force(seed: int) -> None:
 
 
 def test_design_with_a_node_budget(toy: pd.DataFrame) -> None:
-    fewest = design(toy, alpha=0.5, range=128, deadzone=4)
-    roomy = design(toy, alpha=0.5, range=128, deadzone=4, max_nodes=len(fewest.nodes) + 4)
-    assert len(fewest.nodes) < len(roomy.nodes) <= len(fewest.nodes) + 4
-    assert roomy.worst < fewest.worst
-    same = design(toy, alpha=0.5, range=128, deadzone=4, max_nodes=len(fewest.nodes))
-    assert same.worst == pytest.approx(fewest.worst) and len(same.nodes) == len(fewest.nodes)
-    assert roomy.table.provenance["options"]["max_nodes"] == len(fewest.nodes) + 4
-    with pytest.raises(InfeasibleDesign, match=f"the fewest is {len(fewest.nodes)}"):
-        design(toy, alpha=0.5, range=128, deadzone=4, max_nodes=len(fewest.nodes) - 1)
+    minimal = fewest(toy, alpha=0.5, range=128, deadzone=4)
+    roomy = fewest(toy, alpha=0.5, range=128, deadzone=4, max_nodes=len(minimal.nodes) + 4)
+    assert len(minimal.nodes) < len(roomy.nodes) <= len(minimal.nodes) + 4
+    assert roomy.worst < minimal.worst
+    same = fewest(toy, alpha=0.5, range=128, deadzone=4, max_nodes=len(minimal.nodes))
+    assert same.worst == pytest.approx(minimal.worst) and len(same.nodes) == len(minimal.nodes)
+    assert roomy.table.provenance["options"]["max_nodes"] == len(minimal.nodes) + 4
+    with pytest.raises(InfeasibleDesign, match=f"the fewest is {len(minimal.nodes)}"):
+        fewest(toy, alpha=0.5, range=128, deadzone=4, max_nodes=len(minimal.nodes) - 1)
     with pytest.raises(UsageError, match="max_nodes"):
-        design(toy, alpha=0.5, range=128, max_nodes=2)
+        fewest(toy, alpha=0.5, range=128, max_nodes=2)
     # with deadzone auto: the smallest deadzone at which the budget suffices
-    auto = design(toy, alpha=0.5, range=128)
-    tight = design(toy, alpha=0.5, range=128, max_nodes=5)
+    auto = fewest(toy, alpha=0.5, range=128)
+    tight = fewest(toy, alpha=0.5, range=128, max_nodes=5)
     assert len(tight.nodes) <= 5 and tight.deadzone >= auto.deadzone
     if tight.deadzone > 0:
         with pytest.raises(InfeasibleDesign):
-            design(toy, alpha=0.5, range=128, max_nodes=5, deadzone=tight.deadzone - 1)
+            fewest(toy, alpha=0.5, range=128, max_nodes=5, deadzone=tight.deadzone - 1)
 
 
 def test_flow_model_as_milp_with_highs() -> None:
@@ -300,19 +305,19 @@ def test_realistic_design_figures(toy: pd.DataFrame) -> None:
 
 
 def test_deadzone_auto_is_the_smallest(toy: pd.DataFrame) -> None:
-    d = design(toy, alpha=0.5, range=128, statistics="raw")
+    d = fewest(toy, alpha=0.5, range=128, statistics="raw")
     assert d.deadzone >= 1
     with pytest.raises(InfeasibleDesign) as err:
-        design(toy, alpha=0.5, range=128, statistics="raw", deadzone=d.deadzone - 1)
+        fewest(toy, alpha=0.5, range=128, statistics="raw", deadzone=d.deadzone - 1)
     assert err.value.exit_code == 1
     assert err.value.diagnosis.deadzone_min == d.deadzone
-    fixed = design(toy, alpha=0.5, range=128, statistics="raw", deadzone=str(d.deadzone + 3))
+    fixed = fewest(toy, alpha=0.5, range=128, statistics="raw", deadzone=str(d.deadzone + 3))
     assert fixed.deadzone == d.deadzone + 3 and len(fixed.nodes) <= len(d.nodes)
 
 
 def test_infeasible_design_is_diagnosed(toy: pd.DataFrame) -> None:
     with pytest.raises(InfeasibleDesign) as err:
-        design(toy, alpha=0.1, range=128, deadzone=3)
+        fewest(toy, alpha=0.1, range=128, deadzone=3)
     diag = err.value.diagnosis
     assert diag.gaps, "the displacement intervals no segment serves"
     for gap in diag.gaps:
@@ -323,7 +328,7 @@ def test_infeasible_design_is_diagnosed(toy: pd.DataFrame) -> None:
     assert "alpha" in text and "what would help" in text and "toolkit plan" in text
     # a design exists just above the smallest alpha reported
     a_min = max(diag.alpha_min.values())
-    assert design(toy, alpha=min(a_min * 1.001 + 1e-9, 0.99), range=128, deadzone=3)
+    assert fewest(toy, alpha=min(a_min * 1.001 + 1e-9, 0.99), range=128, deadzone=3)
 
 
 def test_infeasible_with_inflated_bounds_suggests_more_repeats() -> None:
@@ -526,3 +531,62 @@ def test_with_the_ingest_stage(tmp_path: Path) -> None:
     for statistics in ("inflated", "raw", "fitted"):
         d = design(resp, alpha=0.5, range=128, statistics=statistics, pulse_period=0.1)
         assert d.worst < 0.5 and d.deadzone <= 4
+
+
+# ---------------------------------------------------------------------------------------------
+# The reserve objective (the default)
+# ---------------------------------------------------------------------------------------------
+def test_reserve_objective_keeps_its_reserve_and_its_deadzone_is_the_smallest(toy) -> None:
+    d = design(toy, alpha=0.5, range=128)
+    o = d.table.certificate["objective"]
+    assert o == {
+        "name": "reserve",
+        "reserve": 0.1,
+        "design_alpha": pytest.approx(0.45),
+        "max_nodes": 32,
+        "ends": o["ends"],
+    }
+    assert len(d.nodes) <= 32
+    again = recheck(d.table, d.model)  # the emitted pulses, looked up afresh
+    assert np.nanmax(again["lhs"]) < 0.45
+    # one count less of deadzone has no design at 0.45 within 32 nodes
+    with pytest.raises(InfeasibleDesign):
+        design(toy, alpha=0.5, range=128, deadzone=d.deadzone - 1)
+    # the reserve costs deadzone, never margin: against the fewest nodes at the same deadzone
+    minimal = fewest(toy, alpha=0.5, range=128, deadzone=d.deadzone)
+    assert d.worst <= minimal.worst
+    assert "reserve objective: designed at alpha 0.45" in d.summary()
+
+
+def test_reserve_objective_covers_the_range_ends_with_nodes(toy) -> None:
+    d = design(toy, alpha=0.5, range=100)
+    reach = d.model.cand_displacement
+    assert reach.max() >= 100 and reach.min() <= -100  # the candidates reach both ends
+    assert d.table.certificate["objective"]["ends"] == "nodes"
+    disp = d.nodes["displacement"]
+    assert disp.max() >= 100 and disp.min() <= -100
+    minimal = fewest(toy, alpha=0.5, range=100)
+    assert min(disp.max(), -disp.min()) >= min(
+        minimal.nodes["displacement"].max(), -minimal.nodes["displacement"].min()
+    )
+
+
+def test_a_larger_reserve_gives_more_margin(toy) -> None:
+    small = design(toy, alpha=0.5, range=128, reserve=0.0, deadzone=8)
+    large = design(toy, alpha=0.5, range=128, reserve=0.3, deadzone=8)
+    assert large.worst < 0.35 <= 0.5
+    assert large.worst <= small.worst
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"objective": "fewest", "reserve": 0.1}, "reserve belongs"),
+        ({"reserve": 1.0}, "reserve"),
+        ({"reserve": -0.1}, "reserve"),
+        ({"objective": "smallest"}, "objective"),
+    ],
+)
+def test_bad_objective_options_are_usage_errors(toy, kwargs, match) -> None:
+    with pytest.raises(UsageError, match=match):
+        design(toy, alpha=0.5, range=128, **kwargs)

@@ -45,7 +45,7 @@ STRICT = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic"]
 # ---------------------------------------------------------------------------------------------
 @functools.cache
 def _toy_document() -> dict:
-    return design(synthetic_response(), alpha=0.5, range=128).table.to_dict()
+    return design(synthetic_response(), alpha=0.5, range=128, objective="fewest").table.to_dict()
 
 
 def toy_table() -> ControllerTable:

@@ -27,7 +27,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("toolkit.response",),
     ("toolkit.ingest", "toolkit.design"),
     ("toolkit.certify", "toolkit.export"),
-    ("toolkit.verify",),
+    ("toolkit.verify", "toolkit.campaign"),
     ("toolkit.plots",),
     ("toolkit.report",),
     ("toolkit.cli", "toolkit.__main__", "toolkit"),

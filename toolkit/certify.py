@@ -7,9 +7,13 @@ emits for every integer d in range, the rig measures each again, and :func:`cert
 left-hand side of (10) for every d from those fresh measurements only, with no interpolation
 (the log's shapes are exactly the emitted pulses). The fresh log played no part in the selection,
 so its raw extremes are an unbiased check (``statistics="raw"``, the default); the inflated bounds
-of an ingested log are available too. Where the fresh data breaks (10) the deadzone is raised to
-cover the breaks (and ``max_pulses`` recomputed, Corollary 2.1), or, when that would exceed
-``max_deadzone``, the certificate fails with the displacements that break it.
+of an ingested log are available too. Where the fresh data breaks (10) there are two choices
+(``keep``): raise the deadzone to cover the breaks over the whole range (``"deadzone"``), or keep
+the design deadzone and shrink the range below the smallest |d| that breaks (``"range"``, the
+choice when only the range ends break); ``max_pulses`` is recomputed either way (Corollary 2.1).
+Both are reported; when the one asked for is infeasible (a deadzone beyond ``max_deadzone`` or not
+below the range) the certificate fails with the displacements that break it, naming the other
+choice when that one is feasible.
 
 :func:`plan_validation` writes the validation plan; :func:`certify` reads its log.
 """
@@ -26,7 +30,7 @@ import numpy as np
 import pandas as pd
 import pyarrow as pa
 
-from toolkit._checks import check_count
+from toolkit._checks import check_choice, check_count
 from toolkit._stage import callable_as
 from toolkit._version import __version__
 from toolkit.condition import lhs_bounds, max_pulses
@@ -44,10 +48,13 @@ from toolkit.plans import Plan, PulseSet, plan_frame
 from toolkit.response import as_response, from_arrow
 from toolkit.schemas import EXPERIMENTS_COLUMNS, PLAN_VERSION, conform
 
-__all__ = ["CERTIFY_STATISTICS", "Certified", "certify", "plan_validation"]
+__all__ = ["CERTIFY_KEEPS", "CERTIFY_STATISTICS", "Certified", "certify", "plan_validation"]
 
 CERTIFY_STATISTICS = ("raw", "inflated")
 """Bounds of the fresh data: the raw extremes, or the inflated bounds of an ingested log."""
+
+CERTIFY_KEEPS = ("deadzone", "range")
+"""What gives way where the fresh data breaks (10): the deadzone grows, or the range shrinks."""
 
 
 def plan_validation(
@@ -235,15 +242,28 @@ class Certified(TableDocument):
     Attributes
     ----------
     table : ControllerTable
-        The certified table: deadzone and ``max_pulses`` raised where the fresh data needs it,
-        ``out_of_sample`` beside the design-time ``certificate``.
+        The certified table: deadzone raised, or range shrunk, where the fresh data needs it
+        (``max_pulses`` recomputed), ``out_of_sample`` beside the design-time ``certificate``.
     certificate : pandas.DataFrame
-        displacement d [counts], lhs_design (design-time left-hand side of (10)), lhs (fresh
-        data), lower, upper [counts], n (fresh repeats), shape_id.
+        One row per d of the design range, beyond a shrunk range too: displacement d [counts],
+        lhs_design (design-time left-hand side of (10)), lhs (fresh data), lower, upper [counts],
+        n (fresh repeats), shape_id.
     design_deadzone : int
         The deadzone of the design [counts].
     broken : list of int
-        Displacements outside the design deadzone where the fresh data breaks (10).
+        Displacements outside the design deadzone where the fresh data breaks (10) [counts].
+    design_range : int
+        Θ* of the design [counts]; by default the certified table's range.
+    choices : list of dict
+        The tables the fresh data allows, as in ``out_of_sample["choices"]``: keep
+        (``"deadzone"`` or ``"range"``), deadzone [counts], range [counts], max_pulses (None when
+        infeasible), feasible. When (10) broke, the deadzone choice then the range choice; when
+        nothing broke, the one table kept.
+    kept : {"deadzone", "range"}
+        The choice written.
+    range : int
+        Θ*, the largest error covered [counts]: the design range, or below the smallest |d| that
+        broke (10) when the range was kept short.
     """
 
     def __init__(
@@ -252,38 +272,105 @@ class Certified(TableDocument):
         certificate: pd.DataFrame,
         design_deadzone: int,
         broken: list[int],
+        design_range: int | None = None,
+        choices: list[dict[str, Any]] | None = None,
+        kept: str = "deadzone",
     ) -> None:
         self.table = table
         self.certificate = certificate
         self.design_deadzone = design_deadzone
         self.broken = broken
+        self.design_range = table.range if design_range is None else int(design_range)
+        self.choices = [] if choices is None else choices
+        self.kept = kept
 
     deadzone = property(lambda self: self.table.deadzone, doc="Certified deadzone [counts].")
+    range = property(lambda self: self.table.range, doc="Certified range Θ* [counts].")
     max_pulses = property(lambda self: self.table.max_pulses, doc="n_o of Corollary 2.1.")
 
     @property
     def worst(self) -> float:
-        """Largest fresh left-hand side of (10) outside the certified deadzone."""
+        """Largest fresh left-hand side of (10) outside the certified deadzone, within range."""
         c = self.certificate
-        out = c.loc[c["displacement"].abs() > self.deadzone, "lhs"].to_numpy(dtype=np.float64)
+        mag = c["displacement"].abs()
+        out = c.loc[(mag > self.deadzone) & (mag <= self.range), "lhs"].to_numpy(np.float64)
         return float(np.max(out)) if out.size else float("nan")
 
     def summary(self) -> str:
-        """One paragraph for the terminal."""
+        """One paragraph for the terminal.
+
+        Returns
+        -------
+        str
+            The worst fresh and design-time left-hand sides, the deadzone (and range, when it
+            shrank) before and after, ``max_pulses``; when the fresh data broke (10), the
+            displacements, both choices and the one kept, e.g. ``fresh data broke (10) at d =
+            ...; choices: deadzone 9 over range 128 (max_pulses 7), or range 101 with deadzone 2
+            (max_pulses 8); kept: deadzone``.
+        """
         c = self.certificate
         design_out = c.loc[c["displacement"].abs() > self.design_deadzone, "lhs_design"]
         text = (
             f"out-of-sample certificate: worst left-hand side of (10) {self.worst:.4f} on fresh "
             f"data (design-time {float(design_out.max()):.4f}) at alpha {self.table.alpha:g}; "
-            f"deadzone {self.design_deadzone} -> {self.deadzone} counts, max_pulses "
-            f"{self.max_pulses}"
+            f"deadzone {self.design_deadzone} -> {self.deadzone} counts"
         )
+        if self.range != self.design_range:
+            text += f", range {self.design_range} -> {self.range} counts"
+        text += f", max_pulses {self.max_pulses}"
         if self.broken:
             text += f"; fresh data broke (10) at d = {', '.join(map(str, self.broken))}"
+            if self.choices:
+                shown = ", or ".join(_choice_text(choice) for choice in self.choices)
+                text += f"; choices: {shown}; kept: {self.kept}"
         return text
 
     def __repr__(self) -> str:
         return f"Certified({self.summary()})"
+
+
+def _choice_text(choice: dict[str, Any]) -> str:
+    """``deadzone 9 over range 128 (max_pulses 7)`` or ``range 101 with deadzone 2 (...)``."""
+    dz, rng = choice["deadzone"], choice["range"]
+    text = (
+        f"deadzone {dz} over range {rng}"
+        if choice["keep"] == "deadzone"
+        else f"range {rng} with deadzone {dz}"
+    )
+    if not choice["feasible"]:
+        return text + " (infeasible)"
+    return text + f" (max_pulses {choice['max_pulses']})"
+
+
+def _why_not(choice: dict[str, Any], max_deadzone: int | None) -> str:
+    """Why a choice is infeasible, for the message of InfeasibleDesign."""
+    dz, rng = choice["deadzone"], choice["range"]
+    if choice["keep"] == "deadzone":
+        limit = rng - 1 if max_deadzone is None else min(max_deadzone, rng - 1)
+        return (
+            f"covering them needs a deadzone of {dz} counts, beyond the largest allowed ({limit})"
+        )
+    if dz >= rng:
+        return (
+            f"shrinking the range below them leaves range {rng}, not above the design deadzone {dz}"
+        )
+    return (
+        f"shrinking the range below them (range {rng}) keeps the design deadzone {dz}, beyond the "
+        f"largest allowed ({max_deadzone})"
+    )
+
+
+def _cut_certificate(cert: dict[str, Any], rng: int) -> dict[str, Any]:
+    """The design-time certificate over |d| <= rng, its worst recomputed as the design does."""
+    keep = [abs(int(d)) <= rng for d in cert["displacement"]]
+    out = dict(cert)
+    for key in ("displacement", "lhs", "lower", "upper", "amplitude", "duration", "evidence"):
+        out[key] = [v for v, k in zip(cert[key], keep, strict=True) if k]
+    finite = [(v, d) for v, d in zip(out["lhs"], out["displacement"], strict=True) if v is not None]
+    worst, worst_d = max(finite) if finite else (None, None)
+    out["worst"] = worst
+    out["worst_displacement"] = None if worst_d is None else int(worst_d)
+    return out
 
 
 def certify(
@@ -293,6 +380,7 @@ def certify(
     statistics: str = "raw",
     max_deadzone: int | None = None,
     tolerance: float = BLEND_TOLERANCE,
+    keep: str = "deadzone",
 ) -> Certified:
     """Recompute condition (10) for every d on a fresh validation log of the emitted pulses.
 
@@ -306,9 +394,21 @@ def certify(
     statistics : {"raw", "inflated"}
         Bounds of the fresh data: the raw extremes, or the inflated bounds (ingested log only).
     max_deadzone : int, optional
-        Largest deadzone the certificate may raise to [counts]; by default below the range.
+        Largest deadzone the certificate may raise to, or keep with ``keep="range"`` [counts];
+        by default below the range.
     tolerance : float
         Per-sample tolerance matching emitted and logged pulses [N·m].
+    keep : {"deadzone", "range"}
+        Where the fresh data breaks (10) outside the design deadzone: ``"deadzone"`` raises the
+        deadzone to the largest |d| that breaks, over the design range; ``"range"`` keeps the
+        design deadzone and shrinks the range to the smallest |d| that breaks, minus one (every d
+        between holds on the fresh data). A choice is feasible when its deadzone is at most
+        ``max_deadzone`` and below its range. With ``"range"`` the table's design-time
+        ``certificate`` and its ``out_of_sample`` arrays list only |d| <= the new range (their
+        ``worst`` recomputed there); the nodes stay as designed, so the runtime emits the same
+        pulse for every error as before (see :func:`toolkit.controller.pulse`: errors beyond the
+        outermost node get its pulse), only errors beyond the new range lose the guarantee of
+        (10) and Corollary 2.1. Both choices are reported (``choices``, ``kept``) either way.
 
     Returns
     -------
@@ -319,11 +419,16 @@ def certify(
     DataError
         The log lacks the pulse emitted for some d (the message lists them).
     InfeasibleDesign
-        The fresh data breaks (10) beyond ``max_deadzone``: the message lists the d.
+        The choice asked for is infeasible: the message lists the d that break (10) and, when
+        the other choice is feasible, names it (``--keep range (keep='range') gives range 101
+        with deadzone 2 (max_pulses 8)``).
+    UsageError
+        ``statistics``, ``max_deadzone`` or ``keep`` is not one of the values allowed.
     """
     table = as_controller(controller)
     if statistics not in CERTIFY_STATISTICS:
         raise UsageError(f"statistics must be raw or inflated, got {statistics!r}")
+    keep = check_choice(keep, "keep", CERTIFY_KEEPS)
     if max_deadzone is not None:
         if isinstance(max_deadzone, bool) or not isinstance(max_deadzone, int | np.integer):
             raise UsageError(f"max_deadzone must be an integer number of counts: {max_deadzone!r}")
@@ -358,19 +463,46 @@ def certify(
             f"displacement(s): d = {shown}; measure `toolkit plan --validate` first"
         )
     broken = [int(d) for d, v in zip(d_all, lhs, strict=True) if not math.isnan(v) and v >= alpha]
-    new_dz = max([dz0] + [abs(d) for d in broken])
-    limit = rng - 1 if max_deadzone is None else min(int(max_deadzone), rng - 1)
-    if new_dz > limit:
+    cap = None if max_deadzone is None else int(max_deadzone)
+
+    def choice(kind: str, dz: int, r: int) -> dict[str, Any]:
+        ok = dz <= (r - 1 if cap is None else min(cap, r - 1))
+        mp = max_pulses(alpha, dz, r) if ok else None
+        return {"keep": kind, "deadzone": dz, "range": r, "max_pulses": mp, "feasible": ok}
+
+    if broken:
+        choices = [
+            choice("deadzone", max([dz0] + [abs(d) for d in broken]), rng),
+            choice("range", dz0, min(abs(d) for d in broken) - 1),
+        ]
+    else:
+        choices = [choice(keep, dz0, rng)]
+    chosen = next(c for c in choices if c["keep"] == keep)
+    if not chosen["feasible"]:
         shown = ", ".join(map(str, broken[:24])) + (" ..." if len(broken) > 24 else "")
-        raise InfeasibleDesign(
+        head = (
             f"the fresh data breaks condition (10) at alpha {alpha:g} for {len(broken)} "
-            f"displacement(s), d = {shown}; covering them needs a deadzone of {new_dz} counts, "
-            f"beyond the largest allowed ({limit}); redesign with more repeats per shape (wider "
-            "inflated bounds), a node budget for more margin (max_nodes), or a larger alpha"
+            f"displacement(s), d = {shown}; {_why_not(chosen, cap)}"
         )
-    out = np.abs(d_all) > new_dz
-    worst = float(np.max(lhs[out])) if out.any() else None
-    worst_d = int(d_all[out][np.argmax(lhs[out])]) if out.any() else None
+        other = next((c for c in choices if c["keep"] != keep), None)
+        if other is not None and other["feasible"]:
+            raise InfeasibleDesign(
+                f"{head}; --keep {other['keep']} (keep={other['keep']!r}) gives "
+                f"{_choice_text(other)}"
+            )
+        also = f", and {_why_not(other, cap)}" if other is not None else ""
+        raise InfeasibleDesign(
+            f"{head}{also}; redesign with more repeats per shape (wider inflated bounds), a node "
+            "budget for more margin (max_nodes), or a larger alpha"
+        )
+    new_dz, new_rng = int(chosen["deadzone"]), int(chosen["range"])
+    cut = np.abs(d_all) <= new_rng
+    d_kept, lhs_kept = d_all[cut], lhs[cut]
+    out = np.abs(d_kept) > new_dz
+    if np.any(~(lhs_kept[out] < alpha)):  # by construction; never write a failing certificate
+        raise InfeasibleDesign(f"internal: the kept table breaks (10) on the fresh data ({keep})")
+    worst = float(np.max(lhs_kept[out])) if out.any() else None
+    worst_d = int(d_kept[out][np.argmax(lhs_kept[out])]) if out.any() else None
 
     def listed(a: np.ndarray) -> list[float | None]:
         return [None if math.isnan(v) else float(v) for v in a]
@@ -379,20 +511,25 @@ def certify(
         "statistics": statistics,
         "design_deadzone": dz0,
         "deadzone": new_dz,
-        "displacement": [int(d) for d in d_all],
-        "lhs": listed(lhs),
-        "lower": listed(lo),
-        "upper": listed(hi),
-        "n": [None if abs(int(d)) <= dz0 else int(k) for d, k in zip(d_all, n, strict=True)],
-        "shape_id": label,
+        "displacement": [int(d) for d in d_kept],
+        "lhs": listed(lhs_kept),
+        "lower": listed(lo[cut]),
+        "upper": listed(hi[cut]),
+        "n": [None if abs(int(d)) <= dz0 else int(k) for d, k in zip(d_kept, n[cut], strict=True)],
+        "shape_id": [s for s, k in zip(label, cut, strict=True) if k],
         "worst": worst,
         "worst_displacement": worst_d,
         "broken": broken,
+        "choices": choices,
+        "kept": keep,
         "input_sha256": sha,
     }
     doc = table.to_dict()
     doc["deadzone"] = new_dz
-    doc["max_pulses"] = max_pulses(alpha, new_dz, rng)
+    doc["range"] = new_rng
+    doc["max_pulses"] = chosen["max_pulses"]
+    if new_rng < rng:
+        doc["certificate"] = _cut_certificate(doc["certificate"], new_rng)
     doc["out_of_sample"] = oos
     doc["provenance"]["validation_sha256"] = sha
     certified = ControllerTable(doc)
@@ -408,7 +545,7 @@ def certify(
             "shape_id": label,
         }
     )
-    return Certified(certified, frame, dz0, broken)
+    return Certified(certified, frame, dz0, broken, rng, choices, keep)
 
 
 callable_as(__name__, certify)  # toolkit.certify(...) is toolkit.certify.certify(...)

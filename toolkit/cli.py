@@ -103,6 +103,25 @@ AmplitudeStep = Annotated[
 SamplePeriod = Annotated[
     float | None, typer.Option(help="Control sample period [s], if the data has none.")
 ]
+PulsePeriod = Annotated[
+    float | None,
+    typer.Option(help="Time between pulses [s]; default: longest settling time rounded up."),
+]
+Objective = Annotated[
+    str,
+    typer.Option(
+        help="reserve: (10) at (1 - reserve) alpha within --max-nodes, then the largest margin; "
+        "fewest: the fewest nodes at alpha."
+    ),
+]
+Reserve = Annotated[
+    float | None,
+    typer.Option(help="Fraction of alpha kept free on the design data (reserve objective) [-]."),
+]
+MaxNodes = Annotated[
+    int | None,
+    typer.Option(help="At most this many nodes (32 for the reserve objective), largest margin."),
+]
 
 
 @app.command()
@@ -223,22 +242,20 @@ def design(
     durations: Durations = None,
     max_amplitude: MaxAmplitude = None,
     amplitude_step: AmplitudeStep = None,
+    objective: Objective = "reserve",
+    reserve: Reserve = None,
     tie_break: Annotated[
-        str, typer.Option(help="Among minimal node sets: margin (largest worst margin) or none.")
+        str,
+        typer.Option(help="Of --objective fewest: margin (largest worst margin) or none."),
     ] = "margin",
-    max_nodes: Annotated[
-        int | None, typer.Option(help="At most this many nodes, with the largest margin.")
-    ] = None,
-    pulse_period: Annotated[
-        float | None,
-        typer.Option(help="Time between pulses [s]; default: longest settling time rounded up."),
-    ] = None,
+    max_nodes: MaxNodes = None,
+    pulse_period: PulsePeriod = None,
     sample_period: SamplePeriod = None,
     plot: Annotated[
         Path | None, typer.Option(help="Write the margin curve (like Fig. 7b) to this PNG.")
     ] = None,
 ) -> None:
-    """Compute the minimal node set that satisfies condition (10), with its certificate."""
+    """Compute the node set that satisfies condition (10) with a reserve, with its certificate."""
     from toolkit.design import design as run
 
     result = run(
@@ -246,6 +263,8 @@ def design(
         alpha=alpha,
         range=range_,
         deadzone=deadzone,
+        objective=objective,
+        reserve=reserve,
         statistics=statistics,
         between=between,
         durations=_durations(durations),
@@ -334,14 +353,84 @@ def certify(
     max_deadzone: Annotated[
         int | None, typer.Option(help="Largest deadzone the certificate may raise to [counts].")
     ] = None,
+    keep: Annotated[
+        str,
+        typer.Option(
+            help="Where fresh data breaks (10): deadzone (raise it to cover the breaks) or range "
+            "(keep the deadzone, shrink the range below the smallest |d| that breaks)."
+        ),
+    ] = "deadzone",
 ) -> None:
     """Recompute condition (10) on a fresh log of the emitted pulses (out-of-sample)."""
     from toolkit.certify import certify as run
 
-    result = run(controller, validation, statistics=statistics, max_deadzone=max_deadzone)
+    result = run(
+        controller, validation, statistics=statistics, max_deadzone=max_deadzone, keep=keep
+    )
     result.write(out)
     typer.echo(result.summary())
     typer.echo(f"wrote {out}")
+
+
+@app.command()
+@_handles_errors
+def campaign(
+    logs: Annotated[
+        list[Path] | None,
+        typer.Argument(help="Experiment logs already measured (default: measure the paper grid)."),
+    ] = None,
+    out: Annotated[
+        Path, typer.Option("--out", "-o", help="The campaign folder (resumed if it holds one).")
+    ] = Path("campaign"),
+    alpha: Alpha = 0.5,
+    range_: Range = 128,
+    rig: Annotated[str, typer.Option(help="Measure on this bundled rig preset or TOML.")] = "paper",
+    runner: Annotated[
+        str | None,
+        typer.Option(
+            help="Measure with this command line instead: {plan} (Parquet to measure), {out} "
+            "(experiments Parquet to write), {round}."
+        ),
+    ] = None,
+    budget: Annotated[int, typer.Option(help="Experiments the campaign may measure.")] = 40_000,
+    seed: Annotated[int, typer.Option(help="Seed of the bundled rig's rounds.")] = 1,
+    deadzone: Deadzone = "auto",
+    objective: Objective = "reserve",
+    reserve: Reserve = None,
+    max_nodes: MaxNodes = None,
+    sample_period: SamplePeriod = None,
+    pulse_period: PulsePeriod = None,
+    as_json: Annotated[bool, typer.Option("--json", help="Print the summary as JSON.")] = False,
+) -> None:
+    """Run identify, plan, measure, design, validate and certify until the certificate holds."""
+    from toolkit.campaign import CommandRunner, RigRunner
+    from toolkit.campaign import campaign as run
+
+    options: dict[str, Any] = {"deadzone": deadzone, "objective": objective}
+    for key, value in (
+        ("reserve", reserve),
+        ("max_nodes", max_nodes),
+        ("sample_period", sample_period),
+        ("pulse_period", pulse_period),
+    ):
+        if value is not None:
+            options[key] = value
+    measure = CommandRunner(runner) if runner is not None else RigRunner(rig, seed)
+    result = run(
+        logs or [],
+        alpha=alpha,
+        range=range_,
+        out=out,
+        runner=measure,
+        budget=budget,
+        design_options=options,
+        progress=None if as_json else typer.echo,
+    )
+    if as_json:
+        typer.echo(json.dumps(result.to_dict(), sort_keys=True))
+    else:
+        typer.echo(result.summary())
+        typer.echo(f"wrote {out / 'certified.json'}")
 
 
 @app.command()

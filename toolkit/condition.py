@@ -18,7 +18,40 @@ from fractions import Fraction
 
 import numpy as np
 
-__all__ = ["lhs_bounds", "margin", "max_pulses", "round_half_away"]
+__all__ = [
+    "DEFAULT_RESERVE",
+    "design_alpha",
+    "lhs_bounds",
+    "margin",
+    "max_pulses",
+    "round_half_away",
+]
+
+DEFAULT_RESERVE = 0.1
+"""Fraction of alpha a design keeps free on its own data, for the fresh data that checks it.
+
+A node set chosen by an exact search over thousands of segments, each estimated from ten
+repeats, sits on the limit where it is tightest; fresh repeats of the emitted pulses then break
+(10) there. Designing at (1 - reserve) alpha leaves that room (:func:`design_alpha`).
+"""
+
+
+def design_alpha(alpha: float, reserve: float) -> float:
+    """The alpha a design aims at to keep a reserve below the promised alpha.
+
+    Parameters
+    ----------
+    alpha : float
+        The promised convergence rate of (10), 0 < alpha < 1 [-].
+    reserve : float
+        Fraction of alpha kept free, 0 <= reserve < 1 [-].
+
+    Returns
+    -------
+    float
+        (1 - reserve) alpha [-].
+    """
+    return float(alpha) * (1.0 - float(reserve))
 
 
 def margin(scatter: np.ndarray, centre: np.ndarray, desired: np.ndarray) -> np.ndarray:

@@ -12,12 +12,19 @@ the stability margin by eye (Fig. 7b). Here the node set is computed, and proved
 * **The node graph** (:mod:`toolkit.design.graph`): valid segments between candidate nodes, per
   direction; blends across durations only on measured evidence, and :mod:`toolkit.design.blends`
   plans the ones worth measuring (``toolkit plan``).
-* **The node set** (:mod:`toolkit.design.paths`): a shortest path from the zero node to the sink,
-  an exact dynamic programme; among minimal sets the largest worst-case margin (lexicographic:
-  node count, then the bottleneck max of the left-hand side, then its sum), or under a node budget
-  the largest margin. Where none exists, :mod:`toolkit.design.diagnosis` says why.
+* **The node set** (:mod:`toolkit.design.paths`): paths from the zero node to the sink, exact
+  dynamic programmes. The promise is checked later on fresh data (:mod:`toolkit.certify`), and a
+  node costs nearly nothing in any runtime, so the default objective (``reserve``) aims at that
+  check: condition (10) at ``(1 - reserve) alpha`` (:func:`toolkit.condition.design_alpha`),
+  the smallest deadzone at which that holds within a node budget, then the largest worst-case
+  margin within the budget, then the fewest nodes; with a node at or beyond each end of the range
+  where the candidates reach it (as the paper's Table 2 covers ±Θ* by its end nodes), so that no
+  error in range is served by an end node's pulse alone. ``objective="fewest"`` is the minimal
+  node set at alpha itself (lexicographic: node count, then the bottleneck max of the left-hand
+  side, then its sum). Where none exists, :mod:`toolkit.design.diagnosis` says why.
 * **Deadzone.** No pulse for ``|e| <= deadzone``; (10) is checked for ``|d| > deadzone``.
-  ``deadzone="auto"`` is the smallest deadzone at which a design exists at α (a minimax path).
+  ``deadzone="auto"`` is the smallest deadzone at which a design exists at the design alpha
+  (a minimax path; under a node budget, a bisection).
 * **Corollary 2.1.** ``max_pulses = Integer[(ln Δo − ln Θ*)/ln α] + 1`` (floor), with
   Δo = max(deadzone, 1): errors are integers, so |e| < 1 means e = 0.
 
@@ -30,6 +37,7 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Sequence
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -44,15 +52,24 @@ from toolkit._checks import (
 )
 from toolkit._stage import callable_as
 from toolkit._version import __version__
-from toolkit.condition import lhs_bounds, max_pulses
+from toolkit.condition import design_alpha, lhs_bounds, max_pulses
 from toolkit.controller import SCHEMA_VERSION, ControllerTable, TableDocument, float32_list
 from toolkit.design.diagnosis import Diagnosis, diagnose
 from toolkit.design.graph import BLEND, RECT, TERMINAL, NodeGraph, _rect_pairs, build_graph
 from toolkit.design.model import BLEND_TOLERANCE, ResponseModel, response_model
-from toolkit.design.paths import Chain, _budget_split, shortest_path, smallest_deadzone
+from toolkit.design.paths import (
+    OBJECTIVES,
+    Chain,
+    _budget_split,
+    aimed_alpha,
+    shortest_path,
+    smallest_deadzone,
+)
 from toolkit.errors import InfeasibleDesign, UsageError
 
 __all__ = [
+    "DEFAULT_NODE_BUDGET",
+    "OBJECTIVES",
     "PULSE_PERIOD_STEP",
     "TIE_BREAKS",
     "Design",
@@ -60,6 +77,12 @@ __all__ = [
     "recheck",
 ]
 
+DEFAULT_NODE_BUDGET = 32
+"""Node budget of the ``reserve`` objective, the zero node included [-].
+
+A bracket search over 32 nodes costs a few comparisons in every runtime; the budget bounds the
+table, not the work.
+"""
 TIE_BREAKS = ("margin", "none")
 """Among minimal node sets: the largest worst-case margin, or the first found."""
 PULSE_PERIOD_STEP = 0.01
@@ -290,13 +313,31 @@ class Design(TableDocument):
         ]
         return "\n".join(lines)
 
+    @property
+    def objective(self) -> dict[str, Any]:
+        """What made the node set: name, reserve, design_alpha, max_nodes, ends."""
+        return dict(self.table.certificate.get("objective") or {"name": "fewest"})
+
     def summary(self) -> str:
-        """One paragraph: nodes, deadzone, max_pulses, margins."""
+        """One paragraph: nodes, deadzone, max_pulses, margins, the objective."""
+        o = self.objective
+        if o["name"] == "reserve":
+            how = (
+                f"reserve objective: designed at alpha {o['design_alpha']:.4g} "
+                f"(reserve {o['reserve']:g}) with at most {o['max_nodes']} nodes, "
+                + (
+                    "a node at each end of the range"
+                    if o["ends"] == "nodes"
+                    else "end nodes' pulses to the range"
+                )
+            )
+        else:
+            how = "fewest-nodes objective"
         return (
             f"{len(self.nodes)} nodes at alpha {self.alpha:g}, range {self.range}: deadzone "
             f"{self.deadzone} counts, max_pulses {self.max_pulses}, worst left-hand side of (10) "
-            f"{self.worst:.4f} ({self.statistics} statistics, {self.candidates} candidates, "
-            f"{self.segments} segments); pulse period {self.table.pulse_period:g} s"
+            f"{self.worst:.4f} ({how}; {self.statistics} statistics, {self.candidates} "
+            f"candidates, {self.segments} segments); pulse period {self.table.pulse_period:g} s"
         )
 
     def plot(self, ax: Any = None) -> Any:
@@ -337,6 +378,8 @@ def design(
     alpha: float,
     range: int,
     deadzone: int | str = "auto",
+    objective: str = "reserve",
+    reserve: float | None = None,
     statistics: str = "inflated",
     durations: Sequence[float] | None = None,
     max_amplitude: float | None = None,
@@ -348,18 +391,26 @@ def design(
     blend_tolerance: float = BLEND_TOLERANCE,
     max_nodes: int | None = None,
 ) -> Design:
-    """The minimal node set satisfying condition (10), with its certificate.
+    """The node set satisfying condition (10) with a reserve (or the fewest nodes), certified.
 
     Parameters
     ----------
     response : path, DataFrame or pyarrow Table
         The response table (``toolkit ingest`` output).
     alpha : float
-        Convergence rate, 0 < alpha < 1.
+        Convergence rate, 0 < alpha < 1 [-].
     range : int
         Θ*, the largest error the guarantee covers [counts].
     deadzone : int or "auto"
         Δo [counts], or the smallest at which a design exists.
+    objective : {"reserve", "fewest"}
+        ``reserve``: (10) at ``(1 - reserve) alpha``, the smallest deadzone at which that holds
+        with at most ``max_nodes`` nodes, then the largest worst-case margin within the budget,
+        then the fewest nodes, with a node at or beyond each end of the range where the
+        candidates reach it. ``fewest``: the fewest nodes at alpha (``tie_break`` among them).
+    reserve : float, optional
+        Of the ``reserve`` objective: the fraction of alpha kept free on the design data,
+        0 <= reserve < 1 (:data:`toolkit.condition.DEFAULT_RESERVE` by default) [-].
     statistics : {"inflated", "raw", "fitted"}
         Displacement bounds used in (10).
     durations : sequence of float, optional
@@ -369,7 +420,8 @@ def design(
     amplitude_step : float, optional
         With fitted statistics, candidate amplitudes on this step [N·m].
     tie_break : {"margin", "none"}
-        Among minimal node sets: the largest worst-case margin, or the first.
+        Of the ``fewest`` objective: among minimal node sets the largest worst-case margin, or
+        the first.
     pulse_period : float, optional
         Time between pulses [s]; by default the longest settling time rounded up to 0.01 s.
     sample_period : float, optional
@@ -379,9 +431,10 @@ def design(
     blend_tolerance : float
         Per-sample tolerance matching blends to measured general pulses [N·m].
     max_nodes : int, optional
-        A node budget (the zero node included): instead of the fewest nodes, the largest
-        worst-case margin of (10) with at most this many nodes, then the fewest nodes. With
-        ``deadzone="auto"``, the smallest deadzone at which the budget suffices.
+        A node budget (the zero node included) [-]: the largest worst-case margin of (10) with
+        at most this many nodes, then the fewest nodes; with ``deadzone="auto"``, the smallest
+        deadzone at which the budget suffices. :data:`DEFAULT_NODE_BUDGET` for the ``reserve``
+        objective; none for ``fewest``.
 
     Returns
     -------
@@ -392,13 +445,17 @@ def design(
     UsageError, DataError
         Bad options or data (exit code 2).
     InfeasibleDesign
-        No node set at alpha and the deadzone; ``err.diagnosis`` says why (exit code 1).
+        No node set at the design alpha and the deadzone; ``err.diagnosis`` says why (exit 1).
     """
     a = check_alpha(alpha)
     rng = check_count(range, "range", minimum=1)
     dz_req = check_deadzone(deadzone, rng)
+    obj = check_choice(objective, "objective", OBJECTIVES)
     tie = check_choice(tie_break, "tie_break", TIE_BREAKS)
     pp = check_positive(pulse_period, "pulse_period", "s")
+    res, a_design = aimed_alpha(a, obj, reserve)
+    if obj == "reserve":
+        max_nodes = DEFAULT_NODE_BUDGET if max_nodes is None else max_nodes
     budget = None if max_nodes is None else check_count(max_nodes, "max_nodes", minimum=3)
     model = response_model(
         response,
@@ -411,15 +468,12 @@ def design(
         amplitude_step=amplitude_step,
         blend_tolerance=blend_tolerance,
     )
-    graphs = {s: build_graph(model, s, alpha=a, range=rng) for s in (1, -1)}
+    graphs = {s: build_graph(model, s, alpha=a_design, range=rng) for s in (1, -1)}
     if dz_req is None:
         mins = [smallest_deadzone(graphs[s]) for s in (1, -1)]
         if any(m is None for m in mins):
             failing = [s for s, m in zip((1, -1), mins, strict=True) if m is None]
-            diag = diagnose(model, graphs, rng - 1, a, failing)
-            err = InfeasibleDesign(diag.text())
-            err.diagnosis = diag  # type: ignore[attr-defined]
-            raise err
+            raise _infeasible(model, graphs, rng - 1, a, res, failing)
         dz = max(m for m in mins if m is not None)
         if budget is not None and _budget_split(graphs, dz, budget) is None:
             lo, hi = dz + 1, rng - 1  # feasibility grows with the deadzone: bisect
@@ -434,6 +488,12 @@ def design(
             dz = lo
     else:
         dz = dz_req
+    ends = "terminal"
+    if obj == "reserve":
+        covered = {s: _ends_covered(graphs[s]) for s in (1, -1)}
+        if all(c is not None for c in covered.values()):
+            if _budget_split(covered, dz, budget) is not None:  # type: ignore[arg-type]
+                graphs, ends = covered, "nodes"  # type: ignore[assignment]
     if budget is not None:
         target = _budget_split(graphs, dz, budget)
         if target is None:
@@ -446,10 +506,7 @@ def design(
         paths = {s: shortest_path(graphs[s], dz, tie_break=tie) for s in (1, -1)}
     failing = [s for s in (1, -1) if paths[s] is None]
     if failing:
-        diag = diagnose(model, graphs, dz, a, failing)
-        err = InfeasibleDesign(diag.text())
-        err.diagnosis = diag  # type: ignore[attr-defined]
-        raise err
+        raise _infeasible(model, graphs, dz, a, res, failing)
     return _assemble(
         model,
         graphs,
@@ -458,10 +515,19 @@ def design(
         range=rng,
         deadzone=dz,
         pulse_period=pp,
+        objective={
+            "name": obj,
+            "reserve": res,
+            "design_alpha": a_design,
+            "max_nodes": budget,
+            "ends": ends,
+        },
         options={
             "alpha": a,
             "range": rng,
             "deadzone": "auto" if dz_req is None else dz_req,
+            "objective": obj,
+            "reserve": res,
             "statistics": model.statistics,
             "between": model.between,
             "durations": None if durations is None else [float(t) for t in durations],
@@ -474,6 +540,53 @@ def design(
             "max_nodes": budget,
         },
     )
+
+
+def _ends_covered(graph: NodeGraph) -> NodeGraph | None:
+    """The graph without the terminal edges of nodes inside the range (None: no node reaches it).
+
+    A chain through it ends at a node at or beyond the range, so every error in range is served
+    between two nodes (or by a node's own pulse at its displacement), as the paper's Table 2
+    covers ±Θ* by its end nodes, and none by an end node's pulse alone far from its centre.
+    """
+    reach = np.abs(graph.displacement) >= graph.range
+    if not reach[1:].any():
+        return None
+    keep = (graph.kind != TERMINAL) | reach[graph.src]
+    if keep.all():
+        return graph
+    entry = np.repeat(keep, graph.pair_count)
+    return replace(
+        graph,
+        src=graph.src[keep],
+        dst=graph.dst[keep],
+        kind=graph.kind[keep],
+        pair_count=graph.pair_count[keep],
+        pair_abs=graph.pair_abs[entry],
+        pair_lhs=graph.pair_lhs[entry],
+    )
+
+
+def _infeasible(
+    model: ResponseModel,
+    graphs: dict[int, NodeGraph],
+    deadzone: int,
+    alpha: float,
+    reserve: float | None,
+    failing: list[int],
+) -> InfeasibleDesign:
+    """No node set: the diagnosis at the design alpha, and how to design without a reserve."""
+    a_design = alpha if reserve is None else design_alpha(alpha, reserve)
+    diag = diagnose(model, graphs, deadzone, a_design, failing)
+    text = diag.text()
+    if reserve:
+        text += (
+            f" (designed at alpha {a_design:g}: alpha {alpha:g} less the reserve {reserve:g}; "
+            "a smaller --reserve, or --objective fewest, designs closer to alpha)"
+        )
+    err = InfeasibleDesign(text)
+    err.diagnosis = diag  # type: ignore[attr-defined]
+    return err
 
 
 def _metadata_digest(meta: dict[str, Any] | None) -> dict[str, Any] | None:
@@ -524,6 +637,7 @@ def _assemble(
     range: int,
     deadzone: int,
     pulse_period: float | None,
+    objective: dict[str, Any],
     options: dict[str, Any],
 ) -> Design:
     period = model.period
@@ -605,6 +719,7 @@ def _assemble(
         "evidence": ev,
         "worst": worst,
         "worst_displacement": None if worst_d is None else int(worst_d),
+        "objective": objective,
     }
     doc = {
         "schema_version": SCHEMA_VERSION,

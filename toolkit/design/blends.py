@@ -22,7 +22,7 @@ from toolkit.condition import lhs_bounds
 from toolkit.controller import strip_trailing_zeros
 from toolkit.design.graph import PREDICTED, NodeGraph, _interior, build_graph, emitted_levels
 from toolkit.design.model import BLEND_TOLERANCE, ResponseModel, response_model
-from toolkit.design.paths import _layered, _trace, smallest_deadzone
+from toolkit.design.paths import _layered, _trace, aimed_alpha, smallest_deadzone
 from toolkit.plans import Plan, PulseSet, plan_frame
 from toolkit.schemas import PLAN_VERSION
 
@@ -167,6 +167,8 @@ def plan_blends(
     alpha: float,
     range: int,
     deadzone: int | str = "auto",
+    objective: str = "reserve",
+    reserve: float | None = None,
     statistics: str = "inflated",
     durations: Sequence[float] | None = None,
     max_amplitude: float | None = None,
@@ -188,6 +190,11 @@ def plan_blends(
         Θ*, the largest error the guarantee covers [counts].
     deadzone : int or "auto"
         Δo [counts], or the smallest at which a design exists.
+    objective : {"reserve", "fewest"}
+        As in :func:`toolkit.design.design`: with ``reserve`` the blends are planned for a
+        design at ``(1 - reserve) alpha``.
+    reserve : float, optional
+        Fraction of alpha kept free (:data:`toolkit.condition.DEFAULT_RESERVE` by default) [-].
     statistics, durations, max_amplitude, amplitude_step, between, sample_period, blend_tolerance
         As in :func:`toolkit.design.design` (durations [s], amplitudes [N·m], sample period [s],
         tolerance [N·m]).
@@ -207,6 +214,7 @@ def plan_blends(
     rng = check_count(range, "range", minimum=1)
     dz_req = check_deadzone(deadzone, rng)
     reps = check_count(repeats, "repeats", minimum=1)
+    a = aimed_alpha(a, objective, reserve)[1]
     model = response_model(
         response,
         range=rng,

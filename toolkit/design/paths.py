@@ -16,16 +16,61 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from toolkit._checks import check_choice, check_fraction
+from toolkit.condition import DEFAULT_RESERVE, design_alpha
 from toolkit.design.graph import NodeGraph
+from toolkit.errors import UsageError
 
 __all__ = [
+    "OBJECTIVES",
     "Chain",
+    "aimed_alpha",
     "bottleneck_by_count",
     "flow_path",
     "shortest_path",
     "smallest_alpha",
     "smallest_deadzone",
 ]
+
+
+OBJECTIVES = ("reserve", "fewest")
+"""What a design's node set optimises: a reserve below alpha within a node budget (the largest
+worst-case margin), or the fewest nodes (:func:`toolkit.design.design`)."""
+
+
+def aimed_alpha(alpha: float, objective: str, reserve: float | None) -> tuple[float | None, float]:
+    """The reserve of an objective and the alpha its design aims at.
+
+    Parameters
+    ----------
+    alpha : float
+        The promised convergence rate, already checked [-].
+    objective : {"reserve", "fewest"}
+        The design objective.
+    reserve : float, optional
+        Fraction of alpha kept free; of the ``reserve`` objective only (default
+        :data:`toolkit.condition.DEFAULT_RESERVE`) [-].
+
+    Returns
+    -------
+    (reserve, alpha) : (float or None, float)
+        The reserve (None for ``fewest``) and ``(1 - reserve) alpha`` (alpha for ``fewest``).
+
+    Raises
+    ------
+    UsageError
+        An unknown objective, a reserve outside [0, 1), or a reserve given with ``fewest``.
+    """
+    if check_choice(objective, "objective", OBJECTIVES) == "fewest":
+        if reserve is not None:
+            raise UsageError("reserve belongs to the reserve objective, not to objective 'fewest'")
+        return None, alpha
+    res = (
+        DEFAULT_RESERVE
+        if reserve is None
+        else check_fraction(reserve, "reserve", interval="[0, 1)")
+    )
+    return res, design_alpha(alpha, res)
 
 
 @dataclass(frozen=True)

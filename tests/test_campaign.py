@@ -1,0 +1,199 @@
+"""The campaign loop end to end on the bundled rig, its resumption and its runners' failures."""
+
+from __future__ import annotations
+
+import json
+import re
+import shlex
+import subprocess
+import sys
+from pathlib import Path
+
+import pyarrow.parquet as pq
+import pytest
+
+from toolkit.campaign import (
+    MANIFEST,
+    CommandRunner,
+    RigRunner,
+    RunnerError,
+    campaign,
+    identification_plan,
+)
+from toolkit.certify import certify
+from toolkit.controller import load_controller
+from toolkit.errors import InfeasibleDesign, UsageError
+
+SAMPLE = Path(__file__).resolve().parent.parent / "sample_data"
+LOGS = [SAMPLE / "paper_campaign.parquet", SAMPLE / "fine_campaign.parquet"]
+TOOLKIT = [sys.executable, "-m", "toolkit"]
+SIMULATE = (
+    " ".join([*map(shlex.quote, TOOLKIT), "simulate --rig paper --plan {plan} --seed 1{round}"])
+    + " --trajectories --out {out}"
+)
+
+
+class Counting:
+    """The bundled rig, counting the rounds it measured."""
+
+    def __init__(self, fail_at: int | None = None) -> None:
+        self.rig = RigRunner("paper", 1)
+        self.name = self.rig.name
+        self.calls: list[int] = []
+        self.fail_at = fail_at
+
+    def __call__(self, plan: Path, out: Path, round: int) -> None:
+        self.calls.append(round)
+        if round == self.fail_at:
+            raise RunnerError(f"{self.name}, round {round}: the joint stopped")
+        self.rig(plan, out, round)
+
+
+@pytest.fixture(scope="module")
+def done(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("campaign") / "paper"
+    lines: list[str] = []
+    result = campaign(LOGS, alpha=0.5, range=128, out=folder, progress=lines.append)
+    return result, folder, lines
+
+
+def test_the_loop_converges_on_the_paper_rig(done) -> None:
+    result, folder, lines = done
+    assert result.converged
+    last = result.rounds[-1]
+    assert last.kind == "validate" and last.certified_deadzone == last.design_deadzone
+    assert result.certified.deadzone == last.design_deadzone <= 4
+    table = load_controller(folder / "certified.json")
+    assert table.deadzone == result.certified.deadzone
+    # the final table's certificate holds on its own validation log, recomputed here
+    again = certify(folder / f"round{last.index:02d}_controller.json", folder / last.log)
+    assert again.deadzone == table.deadzone and again.worst < 0.5
+    assert result.rounds[0].kind == "blends"
+    assert len(lines) == len(result.rounds)
+    assert lines[-1].startswith(f"round {last.index} validate: ")
+    assert result.experiments == sum(
+        pq.read_metadata(folder / r.log).num_rows for r in result.rounds
+    )
+    manifest = json.loads((folder / MANIFEST).read_text())
+    assert [r["log"] for r in manifest["rounds"]] == [r.log for r in result.rounds]
+    assert manifest["summary"]["certified_deadzone"] == table.deadzone
+
+
+def test_a_finished_campaign_resumes_without_measuring(done, tmp_path) -> None:
+    result, folder, _ = done
+    runner = Counting()
+    again = campaign(LOGS, alpha=0.5, range=128, out=folder, runner=runner)
+    assert runner.calls == []
+    assert again.certified.deadzone == result.certified.deadzone
+    assert again.experiments == result.experiments
+
+
+def test_an_interrupted_campaign_keeps_its_rounds_and_resumes(tmp_path) -> None:
+    folder = tmp_path / "c"
+    broken = Counting(fail_at=1)
+    with pytest.raises(RunnerError, match="round 1: the joint stopped"):
+        campaign(LOGS, alpha=0.5, range=128, out=folder, runner=broken)
+    kept = folder / "round00_blends.parquet"
+    before = kept.read_bytes()
+    assert not (folder / "certified.json").exists()
+    assert not list(folder.glob(".*.part"))
+    runner = Counting()
+    result = campaign(LOGS, alpha=0.5, range=128, out=folder, runner=runner)
+    assert runner.calls[0] == 1  # round 0 was not measured again
+    assert kept.read_bytes() == before
+    assert result.converged
+
+
+def test_a_folder_of_another_campaign_is_refused(done) -> None:
+    _, folder, _ = done
+    with pytest.raises(UsageError, match="other settings"):
+        campaign(LOGS, alpha=0.8, range=128, out=folder)
+
+
+def test_no_certificate_within_the_budget_writes_no_table(tmp_path) -> None:
+    with pytest.raises(InfeasibleDesign, match="no certificate held"):
+        campaign(LOGS, alpha=0.5, range=128, out=tmp_path / "c", budget=1500)
+    assert not (tmp_path / "c" / "certified.json").exists()
+    with pytest.raises(UsageError, match="identification grid"):
+        campaign([], alpha=0.5, range=128, out=tmp_path / "d", budget=100)
+
+
+def test_the_identification_plan_is_the_paper_grid() -> None:
+    plan = identification_plan()
+    assert len(plan) == 451 and int(plan.frame["repeats"].sum()) == 4510
+    assert plan.frame["amplitude"].min() == -20 and plan.frame["duration"].max() == 0.01
+
+
+# ---------------------------------------------------------------------------------------------
+# Runners: a command line, and what it may do wrong
+# ---------------------------------------------------------------------------------------------
+def test_a_command_runner_measures_like_the_rig(tmp_path) -> None:
+    """The toolkit's own simulate command as the rig's logger, through the CLI."""
+    out = tmp_path / "c"
+    cmd = [*TOOLKIT, "campaign", *map(str, LOGS), "--out", str(out), "--json"]
+    done = subprocess.run([*cmd, "--runner", SIMULATE], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    summary = json.loads(done.stdout)
+    assert summary["converged"] and summary["certified_deadzone"] <= 4
+    assert summary["rounds"][0]["kind"] == "blends"
+    assert load_controller(out / "certified.json").deadzone == summary["certified_deadzone"]
+
+
+def _bad(script: str, tmp_path: Path) -> tuple[subprocess.CompletedProcess, Path]:
+    runner = tmp_path / "runner.py"
+    runner.write_text(script)
+    out = tmp_path / "c"
+    cmd = [*TOOLKIT, "campaign", *map(str, LOGS), "--out", str(out)]
+    line = f"{shlex.quote(sys.executable)} {shlex.quote(str(runner))} {{plan}} {{out}}"
+    return subprocess.run([*cmd, "--runner", line], capture_output=True, text=True), out
+
+
+@pytest.mark.parametrize(
+    ("script", "message"),
+    [
+        ("import sys; sys.exit('motor fault')", "exit code 1 measuring .* \\(motor fault\\)"),
+        ("pass", "wrote no experiments file"),
+        ("import sys; open(sys.argv[2], 'w').write('not parquet')", "runner .*, round 0: .*part"),
+        (
+            "import sys, toolkit.sim as s, pyarrow.parquet as q\n"
+            "q.write_table(s.simulate('paper', 'paper', reps=1), sys.argv[2])",
+            "pulse shapes the plan does not ask for",
+        ),
+        (
+            "import sys, toolkit.sim as s, pyarrow.parquet as q\n"
+            "t = s.simulate('paper', sys.argv[1], reps=1)\n"
+            "q.write_table(t.slice(0, t.num_rows - 1), sys.argv[2])",
+            "has 9 of the 10 experiments the plan asks for",
+        ),
+    ],
+    ids=["fails", "writes-nothing", "malformed", "wrong-shapes", "short"],
+)
+def test_a_bad_runner_is_named_with_its_round(tmp_path, script, message) -> None:
+    done, out = _bad(script, tmp_path)
+    assert done.returncode == 2, done.stderr
+    errors = [line for line in done.stderr.splitlines() if line.startswith("error: ")]
+    assert len(errors) == 1 and "Traceback" not in done.stderr
+    assert "runner '" in errors[0] and "round 0" in errors[0]
+    assert re.search(message, errors[0]), errors[0]
+    assert not (out / "certified.json").exists()
+    assert not (out / "round00_blends.parquet").exists()
+    assert not list(out.glob(".*.part"))
+
+
+def test_a_runner_without_placeholders_is_refused() -> None:
+    with pytest.raises(UsageError, match=r"\{out\}"):
+        CommandRunner("my_rig --plan {plan}")
+    with pytest.raises(UsageError, match="only"):
+        CommandRunner("my_rig {plan} {out} {when}")
+
+
+def test_a_short_log_is_refused_by_the_library(tmp_path) -> None:
+    def short(plan: Path, out: Path, round: int) -> None:
+        from toolkit.sim import simulate
+
+        table = simulate("paper", plan, seed=round)
+        pq.write_table(table.slice(0, table.num_rows // 2), out)
+
+    with pytest.raises(RunnerError, match="round 0"):
+        campaign(LOGS, alpha=0.5, range=128, out=tmp_path / "c", runner=short)
+    assert not (tmp_path / "c" / "round00_blends.parquet").exists()

@@ -1,0 +1,631 @@
+"""The campaign loop: identify, ingest, plan, measure, design, validate, certify, until it holds.
+
+A design is only as good as its out-of-sample certificate (:mod:`toolkit.certify`). When the
+fresh repeats of the emitted pulses raise the deadzone, the validation log is evidence like any
+other: it measured exactly the pulses the table emits, twenty times each. :func:`campaign` adds it
+to the logs, designs again and validates the new table on fresh experiments, round after round,
+until the certified deadzone equals the design's (the design holds on data it never saw) or the
+experiment budget is spent. The rounds::
+
+    identify   the paper's grid (section 4.2), unless logs are given   (experiments)
+    blends     the blends worth measuring (toolkit plan)                (experiments)
+    validate   design, its validation plan, fresh experiments, certify  (experiments)
+    validate   ... again with the last validation log as evidence, until certified == design
+
+Every round's plan, experiments, response, controller and certificate stay in the campaign
+folder; ``campaign.json`` records the rounds, so a campaign resumes where it was interrupted: a
+round whose plan is the same as before and whose experiments file is intact is not measured
+again. ``certified.json`` is the final table, written only when a certificate holds.
+
+Measurements go through a runner: the bundled rig (:class:`RigRunner`) or any command line
+(:class:`CommandRunner`) with the placeholders ``{plan}`` (the plan to measure, Parquet),
+``{out}`` (the experiments file it must write) and ``{round}``; that is how a real rig plugs in.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shlex
+import subprocess
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+
+from toolkit._checks import check_alpha, check_count
+from toolkit._version import __version__
+from toolkit.certify import Certified, certify, plan_validation
+from toolkit.controller import strip_trailing_zeros
+from toolkit.design import Design, design
+from toolkit.design.blends import plan_blends
+from toolkit.errors import InfeasibleDesign, MissingFileError, ToolkitError, UsageError
+from toolkit.ingest import ingest, read_experiments
+from toolkit.io import file_sha256, ipc_sha256, json_text, write_json, write_parquet
+from toolkit.plans import Plan, read_plan
+from toolkit.sim import Rig, simulate
+from toolkit.sim.shapes import grid_shapes
+
+__all__ = [
+    "DEFAULT_BUDGET",
+    "MANIFEST",
+    "Campaign",
+    "CommandRunner",
+    "RigRunner",
+    "Round",
+    "RunnerError",
+    "campaign",
+    "identification_plan",
+]
+
+DEFAULT_BUDGET = 40_000
+"""Experiments a campaign may spend, identification included [-].
+
+The paper's grid is 4,510 experiments, a blend plan about a thousand and a validation round
+about 2,800 (the pulses emitted for every d in range of 128, twenty repeats each): the budget
+leaves room for about ten validation rounds.
+"""
+
+MANIFEST = "campaign.json"
+"""The record of a campaign's rounds in its folder."""
+
+
+class RunnerError(ToolkitError, RuntimeError):
+    """A runner failed, wrote nothing, or wrote experiments that are not the plan's (exit 2)."""
+
+
+@dataclass(frozen=True)
+class RigRunner:
+    """Measure plans on the bundled simulated rig.
+
+    Attributes
+    ----------
+    rig : str or Rig
+        A preset name or TOML file (:func:`toolkit.sim.rig.load_rig`), or a rig.
+    seed : int
+        The campaign's seed; round k measures with seed ``1000 * seed + k``.
+    """
+
+    rig: str | Rig = "paper"
+    seed: int = 1
+
+    @property
+    def name(self) -> str:
+        """How the runner is named in messages."""
+        return f"rig {self.rig.name if isinstance(self.rig, Rig) else self.rig}"
+
+    def __call__(self, plan: Path, out: Path, round: int) -> None:
+        """Measure the plan (with trajectories) and write the experiments to ``out``."""
+        table = simulate(self.rig, plan, seed=1000 * self.seed + round, trajectories=True)
+        write_parquet(table, out)
+
+
+@dataclass(frozen=True)
+class CommandRunner:
+    """Measure plans with any command line: ``{plan}``, ``{out}`` and ``{round}`` filled in.
+
+    The command runs in a shell (pipes and redirections work), with the paths quoted. It must
+    exit 0 and write ``{out}``: an experiments Parquet file of exactly the plan's pulses.
+
+    Attributes
+    ----------
+    command : str
+        The command line, e.g. ``"python my_rig.py --plan {plan} --log {out}"``.
+    """
+
+    command: str
+
+    def __post_init__(self) -> None:
+        for needed in ("{plan}", "{out}"):
+            if needed not in self.command:
+                raise UsageError(f"--runner {self.command!r} needs the placeholder {needed}")
+        try:
+            self.command.format(plan="p", out="o", round=0)
+        except (KeyError, IndexError, ValueError) as err:
+            raise UsageError(
+                f"--runner {self.command!r}: only {{plan}}, {{out}} and {{round}} may be "
+                f"filled in ({err!r})"
+            ) from None
+
+    @property
+    def name(self) -> str:
+        """How the runner is named in messages."""
+        return f"runner {self.command!r}"
+
+    def __call__(self, plan: Path, out: Path, round: int) -> None:
+        """Run the command; a non-zero exit is a RunnerError with the command's last words."""
+        line = self.command.format(
+            plan=shlex.quote(str(plan)), out=shlex.quote(str(out)), round=round
+        )
+        done = subprocess.run(line, shell=True, capture_output=True, text=True, check=False)
+        if done.returncode != 0:
+            tail = (done.stderr or done.stdout).strip().splitlines()[-1:] or ["no output"]
+            raise RunnerError(
+                f"{self.name}, round {round}: exit code {done.returncode} measuring {plan} "
+                f"({tail[0]})"
+            )
+
+
+Runner = Callable[[Path, Path, int], None]
+
+
+@dataclass
+class Round:
+    """One measurement of a campaign and what came of it.
+
+    Attributes
+    ----------
+    index : int
+        The round number, from 0 [-].
+    kind : {"identify", "blends", "validate"}
+        What was measured.
+    experiments : int
+        Experiments measured in this round [-].
+    plan : str
+        The plan's file name in the campaign folder.
+    log : str
+        The experiments' file name in the campaign folder.
+    log_sha256 : str
+        SHA-256 of the experiments file, as measured.
+    design_deadzone, certified_deadzone : int or None
+        Of a validation round: the design's deadzone and the certified one (None: the fresh
+        data broke (10) beyond any deadzone) [counts].
+    nodes : int or None
+        Of a validation round: the design's node count [-].
+    broken : list of int
+        Of a validation round: the d where the fresh data broke (10) [counts].
+    """
+
+    index: int
+    kind: str
+    experiments: int
+    plan: str
+    log: str
+    log_sha256: str
+    design_deadzone: int | None = None
+    certified_deadzone: int | None = None
+    nodes: int | None = None
+    broken: list[int] = field(default_factory=list)
+
+    def line(self, spent: int, budget: int) -> str:
+        """The progress line of the round.
+
+        Parameters
+        ----------
+        spent : int
+            Experiments the campaign has measured so far [-].
+        budget : int
+            Its experiment budget [-].
+        """
+        head = (
+            f"round {self.index} {self.kind}: {self.experiments} experiments "
+            f"({spent} of budget {budget})"
+        )
+        if self.kind != "validate":
+            return head
+        cert = "none" if self.certified_deadzone is None else str(self.certified_deadzone)
+        return (
+            f"{head}: design deadzone {self.design_deadzone} ({self.nodes} nodes), certified {cert}"
+        )
+
+
+@dataclass
+class Campaign:
+    """The outcome of :func:`campaign`.
+
+    Attributes
+    ----------
+    folder : pathlib.Path
+        The campaign folder.
+    rounds : list of Round
+        Every round, in order.
+    certified : Certified or None
+        The final certified table (``certified.json``), None when no certificate held.
+    converged : bool
+        The certified deadzone equals the final design's.
+    budget : int
+        The experiment budget [-].
+    given : int
+        Experiments in the logs given at the start (not counted against the budget) [-].
+    """
+
+    folder: Path
+    rounds: list[Round]
+    certified: Certified | None
+    converged: bool
+    budget: int
+    given: int
+
+    @property
+    def experiments(self) -> int:
+        """Experiments the campaign measured [-]."""
+        return sum(r.experiments for r in self.rounds)
+
+    def to_dict(self) -> dict[str, Any]:
+        """The summary as plain data (``--json``)."""
+        c = self.certified
+        return {
+            "folder": str(self.folder),
+            "converged": self.converged,
+            "experiments": self.experiments,
+            "given_experiments": self.given,
+            "budget": self.budget,
+            "certified_deadzone": None if c is None else c.deadzone,
+            "max_pulses": None if c is None else c.max_pulses,
+            "rounds": [r.__dict__ for r in self.rounds],
+        }
+
+    def summary(self) -> str:
+        """The rounds as a table and one closing line."""
+        lines = ["round  kind      experiments  design dz  certified dz"]
+        for r in self.rounds:
+            design_dz = "" if r.design_deadzone is None else str(r.design_deadzone)
+            cert = "" if r.kind != "validate" else str(r.certified_deadzone)
+            lines.append(
+                f"{r.index:>5}  {r.kind:<8}  {r.experiments:>11}  {design_dz:>9}  {cert:>12}"
+            )
+        if self.certified is None:
+            end = "no certificate held: no table written"
+        else:
+            state = "converged" if self.converged else "budget spent before convergence"
+            end = (
+                f"{state}: certified deadzone {self.certified.deadzone} counts, max_pulses "
+                f"{self.certified.max_pulses}, after {self.experiments} experiments"
+            )
+            if self.given:
+                end += f" (and {self.given} given)"
+        return "\n".join([*lines, end])
+
+
+def identification_plan(*, repeats: int = 10) -> Plan:
+    """The paper's identification grid (section 4.2) as a plan for any runner.
+
+    Parameters
+    ----------
+    repeats : int
+        Experiments per pulse shape [-].
+
+    Returns
+    -------
+    Plan
+        Rectangular pulses, -20..20 N·m in steps of 1 N·m times 0..10 ms in steps of 1 ms.
+    """
+    shapes = grid_shapes("paper")
+    n = len(shapes)
+    frame = pd.DataFrame(
+        {
+            "amplitude": [float(s.amplitude) for s in shapes],
+            "duration": [float(s.duration) for s in shapes],
+            "torque": [None] * n,
+            "sample_period": pd.Series([np.nan] * n, dtype=np.float64),
+            "repeats": pd.Series([repeats] * n, dtype=np.int64),
+        }
+    )
+    meta = {"kind": "identification", "grid": "paper", "toolkit_version": __version__}
+    return Plan(frame, meta)
+
+
+def _shape_keys(table: pa.Table, period: float | None) -> list[tuple]:
+    """A comparable key per row: the torque samples (trailing zeros cut), rounded to 1e-6 N·m.
+
+    Rectangular rows (amplitude, duration) are turned into samples at ``period`` when it is
+    known, so that a runner may log either form; without it they compare as (amplitude,
+    duration)."""
+    cols = table.column_names
+    torque = table.column("torque").to_pylist() if "torque" in cols else [None] * table.num_rows
+    amp = table.column("amplitude").to_pylist() if "amplitude" in cols else [None] * len(torque)
+    dur = table.column("duration").to_pylist() if "duration" in cols else [None] * len(torque)
+    keys = []
+    for t, a, d in zip(torque, amp, dur, strict=True):
+        if t is None and period is not None and a is not None and d is not None:
+            t = [a] * round(d / period)
+        if t is not None:
+            v = strip_trailing_zeros(np.round(np.asarray(t, dtype=np.float64), 6))
+            keys.append(("torque", tuple(v.tolist())))
+        else:
+            keys.append(("rect", round(float(a), 6), round(float(d), 9)))
+    return keys
+
+
+def _check_log(runner_name: str, index: int, plan: Plan, log: Path, period: float | None) -> int:
+    """The runner's experiments are the plan's: every shape, its repeats, nothing else."""
+    where = f"{runner_name}, round {index}"
+    if not log.exists():
+        raise RunnerError(f"{where}: wrote no experiments file {log}")
+    try:
+        exp = read_experiments([log])
+    except ToolkitError as err:
+        raise RunnerError(f"{where}: {err}") from None
+    table = exp.table
+    if period is None:
+        periods = [p for p in plan.frame["sample_period"] if pd.notna(p)]
+        if not periods and "sample_period" in table.column_names:
+            periods = [p for p in table.column("sample_period").to_pylist() if p is not None]
+        period = float(periods[0]) if periods else None
+    want: dict[tuple, int] = {}
+    for key, reps in zip(
+        _shape_keys(plan.to_arrow(), period), plan.frame["repeats"].tolist(), strict=True
+    ):
+        want[key] = want.get(key, 0) + int(reps)
+    got: dict[tuple, int] = {}
+    for key in _shape_keys(table, period):
+        got[key] = got.get(key, 0) + 1
+    foreign = [k for k in got if k not in want]
+    if foreign:
+        raise RunnerError(
+            f"{where}: {log} holds {sum(got[k] for k in foreign)} experiments of pulse shapes "
+            f"the plan does not ask for (first: {_describe(foreign[0])})"
+        )
+    short = [k for k, n in want.items() if got.get(k, 0) < n]
+    if short:
+        k = short[0]
+        raise RunnerError(
+            f"{where}: {log} has {got.get(k, 0)} of the {want[k]} experiments the plan asks for "
+            f"of {_describe(k)} ({len(short)} shapes short)"
+        )
+    return int(table.num_rows)
+
+
+def _describe(key: tuple) -> str:
+    if key[0] == "rect":
+        return f"amplitude {key[1]:g} N·m for {key[2] * 1e3:g} ms"
+    samples = key[1]
+    head = ", ".join(f"{x:g}" for x in samples[:4]) + (", ..." if len(samples) > 4 else "")
+    return f"torque [{head}] N·m ({len(samples)} samples)"
+
+
+class _Folder:
+    """The campaign folder: its manifest, and the files of each round."""
+
+    def __init__(self, path: Path, settings: dict[str, Any]) -> None:
+        self.path = path
+        self.settings = settings
+        self.done: list[dict[str, Any]] = []
+        manifest = path / MANIFEST
+        if manifest.exists():
+            try:
+                old = json.loads(manifest.read_text(encoding="utf-8"))
+            except ValueError:
+                raise UsageError(f"{manifest}: not a campaign manifest (JSON)") from None
+            if old.get("settings") != settings:
+                raise UsageError(
+                    f"{path} holds a campaign with other settings ({manifest}); resume it with "
+                    "the same options or choose another --out"
+                )
+            self.done = list(old.get("rounds", []))
+        elif path.exists() and any(path.iterdir()):
+            raise UsageError(
+                f"{path} exists and holds no campaign ({MANIFEST}); choose another --out"
+            )
+        path.mkdir(parents=True, exist_ok=True)
+
+    def file(self, index: int, what: str) -> Path:
+        return self.path / f"round{index:02d}_{what}"
+
+    def reusable(self, index: int, plan_sha: str) -> dict[str, Any] | None:
+        """The recorded round ``index`` when its plan is the same and its log intact."""
+        if index >= len(self.done):
+            return None
+        rec = self.done[index]
+        log = self.path / rec["log"]
+        if rec.get("plan_sha256") != plan_sha or not log.exists():
+            return None
+        return rec if file_sha256(log) == rec["log_sha256"] else None
+
+    def record(self, index: int, rec: dict[str, Any], rounds: list[Round]) -> None:
+        """Write round ``index`` into the manifest; the later rounds stay only if it is the
+        round recorded before (a resumed campaign), else they are of another history."""
+        if index < len(self.done) and self.done[index] != rec:
+            del self.done[index:]
+        if index < len(self.done):
+            self.done[index] = rec
+        else:
+            self.done.append(rec)
+        write_json(
+            {
+                "settings": self.settings,
+                "rounds": self.done,
+                "summary": [r.__dict__ for r in rounds],
+            },
+            self.path / MANIFEST,
+        )
+
+
+def campaign(
+    logs: Sequence[str | os.PathLike[str]] = (),
+    *,
+    alpha: float,
+    range: int,
+    out: str | os.PathLike[str],
+    runner: Runner | None = None,
+    budget: int = DEFAULT_BUDGET,
+    repeats: int = 10,
+    validation_repeats: int = 20,
+    design_options: dict[str, Any] | None = None,
+    progress: Callable[[str], None] | None = None,
+) -> Campaign:
+    """Run the loop identify → ingest → plan → measure → design → validate → certify.
+
+    Parameters
+    ----------
+    logs : sequence of path
+        Experiment logs already measured; without them the first round measures the paper's
+        identification grid (:func:`identification_plan`).
+    alpha : float
+        Convergence rate of condition (10), 0 < alpha < 1 [-].
+    range : int
+        Θ*, the largest error the guarantee covers [counts].
+    out : path
+        The campaign folder: every round's files, ``campaign.json`` and ``certified.json``.
+    runner : callable(plan, out, round), optional
+        Measures a plan into an experiments file (:class:`RigRunner` of the paper rig by
+        default, :class:`CommandRunner` for a real rig).
+    budget : int
+        Experiments the campaign may measure [-]; the logs given do not count.
+    repeats : int
+        Experiments per shape of the identification grid and the blend plan [-].
+    validation_repeats : int
+        Experiments per emitted pulse of each validation round [-].
+    design_options : dict, optional
+        Keyword arguments of :func:`toolkit.design.design` (``deadzone``, ``objective``,
+        ``reserve``, ``max_nodes``, ``sample_period``, ``pulse_period``, ...); the deadzone is
+        ``"auto"`` unless given.
+    progress : callable(str), optional
+        Called with a line per round.
+
+    Returns
+    -------
+    Campaign
+
+    Raises
+    ------
+    RunnerError
+        The runner failed or wrote something else than the plan's experiments; the files of
+        earlier rounds stay as they were (exit 2).
+    InfeasibleDesign
+        No design exists on the evidence, or none held on fresh data within the budget: the
+        message carries the diagnosis; no ``certified.json`` is written (exit 1).
+    """
+    a = check_alpha(alpha)
+    rng = check_count(range, "range", minimum=1)
+    budget = check_count(budget, "budget", minimum=1)
+    repeats = check_count(repeats, "repeats", minimum=1)
+    validation_repeats = check_count(validation_repeats, "validation_repeats", minimum=1)
+    options = dict(design_options or {})
+    options.setdefault("deadzone", "auto")
+    blend_keys = ("deadzone", "statistics", "durations", "max_amplitude", "sample_period")
+    blend_keys += ("between", "amplitude_step", "reserve", "objective")
+    run = runner if runner is not None else RigRunner()
+    name = getattr(run, "name", repr(run))
+    given = [Path(p) for p in logs]
+    for p in given:
+        if not p.exists():
+            raise MissingFileError(p, "experiments log")
+    folder = _Folder(
+        Path(out),
+        {
+            "alpha": a,
+            "range": rng,
+            "logs": [{"name": p.name, "sha256": file_sha256(p)} for p in given],
+            "runner": name,
+            "budget": budget,
+            "repeats": repeats,
+            "validation_repeats": validation_repeats,
+            "design": {k: options[k] for k in sorted(options)},
+            "toolkit_version": __version__,
+        },
+    )
+    say = progress or (lambda _line: None)
+    evidence: list[Path] = list(given)
+    given_count = sum(read_experiments([p]).table.num_rows for p in given) if given else 0
+    rounds: list[Round] = []
+    spent = 0
+    period = options.get("sample_period")
+
+    def measure(kind: str, plan: Plan) -> Round | None:
+        """Measure a plan (or reuse the recorded round); None when the budget is spent."""
+        nonlocal spent
+        index = len(rounds)
+        n = int(plan.frame["repeats"].sum())
+        plan_path = folder.file(index, f"{kind}_plan.parquet")
+        log_path = folder.file(index, f"{kind}.parquet")
+        plan_sha = _plan_sha(plan)
+        rec = folder.reusable(index, plan_sha)
+        if rec is None:
+            if spent + n > budget:
+                return None
+            plan.write(plan_path)
+            part = log_path.with_name(f".{log_path.name}.part")
+            part.unlink(missing_ok=True)
+            try:
+                run(plan_path, part, index)
+                got = _check_log(name, index, read_plan(plan_path), part, period)
+            except RunnerError:
+                part.unlink(missing_ok=True)
+                raise
+            except ToolkitError as err:
+                part.unlink(missing_ok=True)
+                raise RunnerError(f"{name}, round {index}: {err}") from None
+            os.replace(part, log_path)
+            rec = {
+                "index": index,
+                "kind": kind,
+                "plan": plan_path.name,
+                "plan_sha256": plan_sha,
+                "log": log_path.name,
+                "log_sha256": file_sha256(log_path),
+                "experiments": got,
+            }
+        r = Round(index, kind, int(rec["experiments"]), rec["plan"], rec["log"], rec["log_sha256"])
+        spent += r.experiments
+        rounds.append(r)
+        folder.record(index, rec, rounds)
+        evidence.append(log_path)
+        return r
+
+    if not given:
+        if measure("identify", identification_plan(repeats=repeats)) is None:
+            raise UsageError(
+                f"the budget of {budget} experiments does not cover the identification grid "
+                f"({int(identification_plan(repeats=repeats).frame['repeats'].sum())})"
+            )
+        say(rounds[-1].line(spent, budget))
+    response = ingest(evidence)
+    blend_options = {k: options[k] for k in blend_keys if k in options}
+    blends = plan_blends(response, alpha=a, range=rng, repeats=repeats, **blend_options)
+    if len(blends) and measure("blends", blends) is not None:
+        say(rounds[-1].line(spent, budget))
+        response = ingest(evidence)
+    certified: Certified | None = None
+    converged = False
+    last_error: InfeasibleDesign | None = None
+    while True:
+        result: Design = design(response, alpha=a, range=rng, **options)
+        index = len(rounds)
+        response.write(folder.file(index, "response.parquet"))
+        result.write(folder.file(index, "controller.json"))
+        r = measure("validate", plan_validation(result.table, repeats=validation_repeats))
+        if r is None:
+            break
+        r.design_deadzone, r.nodes = result.deadzone, len(result.nodes)
+        try:
+            cert = certify(result.table, folder.path / r.log)
+        except InfeasibleDesign as err:
+            r.certified_deadzone, last_error = None, err
+        else:
+            cert.write(folder.file(index, "certified.json"))
+            r.certified_deadzone, r.broken = cert.deadzone, list(cert.broken)
+            certified, last_error = cert, None
+            converged = cert.deadzone == result.deadzone
+        folder.record(index, folder.done[index], rounds)
+        say(r.line(spent, budget))
+        if converged:
+            break
+        response = ingest(evidence)
+    final = folder.path / "certified.json"
+    if certified is None:
+        final.unlink(missing_ok=True)
+        why = f": {last_error}" if last_error is not None else ""
+        raise InfeasibleDesign(
+            f"no certificate held on fresh data within the budget of {budget} experiments "
+            f"({spent} spent){why}"
+        )
+    certified.write(final)
+    done = Campaign(folder.path, rounds, certified, converged, budget, given_count)
+    write_json(
+        {"settings": folder.settings, "rounds": folder.done, "summary": done.to_dict()},
+        folder.path / MANIFEST,
+    )
+    return done
+
+
+def _plan_sha(plan: Plan) -> str:
+    """SHA-256 of a plan's content (its Arrow table and metadata)."""
+    return hashlib.sha256(
+        (ipc_sha256(plan.to_arrow()) + json_text(plan.metadata)).encode()
+    ).hexdigest()
