@@ -34,9 +34,7 @@ def test_ingest_and_design_through_the_package(experiments_file):
     again = toolkit.ingest.ingest(experiments_file, fit=False)
     pd.testing.assert_frame_equal(response.to_frame(), again.to_frame())
     design = toolkit.design(response.to_frame(), alpha=0.5, range=60, pulse_period=0.05)
-    direct = toolkit.design.design(
-        response.to_frame(), alpha=0.5, range=60, pulse_period=0.05
-    )
+    direct = toolkit.design.design(response.to_frame(), alpha=0.5, range=60, pulse_period=0.05)
     pd.testing.assert_frame_equal(design.to_frame(), direct.to_frame())
 
 
