@@ -97,8 +97,8 @@ def _pulse_period(model: ResponseModel, given: float | None, rows: Sequence[int]
     t = model.settling_time(rows)
     if t is None:
         raise UsageError(
-            f"{model.data.file}: no settling_time in the response table; give pulse_period "
-            "(the time between pulses [s])"
+            f"{model.data.file}: no settling_time in the response table; give "
+            "--pulse-period (pulse_period=, the time between pulses [s])"
         )
     step = PULSE_PERIOD_STEP
     period = round(math.ceil(t / step - 1e-9) * step, 12)

@@ -316,7 +316,7 @@ class ResponseModel:
         if values.size == 0:
             raise UsageError(
                 f"{self.data.file}: the response table has no sample_period; give "
-                "sample_period (the control sample period [s])"
+                "--sample-period (sample_period=, the control sample period [s])"
             )
         ref = float(values[0])
         bad = np.flatnonzero(np.abs(values - ref) > 1e-9 * ref)
