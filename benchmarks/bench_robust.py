@@ -111,7 +111,7 @@ def main() -> None:
                 row = {"rig": rig.name, "alpha": alpha}
                 try:
                     c = campaign([], alpha=alpha, range=RANGE, out=folder, runner=RigRunner(rig, 7))
-                except ToolkitError as err:  # no design (exit 1) or a range beyond reach (exit 2)
+                except InfeasibleDesign as err:  # no design, or a range beyond the rig's reach
                     row.update(
                         exit_code=err.exit_code,
                         certified=None,

@@ -197,3 +197,24 @@ def test_a_short_log_is_refused_by_the_library(tmp_path) -> None:
     with pytest.raises(RunnerError, match="round 0"):
         campaign(LOGS, alpha=0.5, range=128, out=tmp_path / "c", runner=short)
     assert not (tmp_path / "c" / "round00_blends.parquet").exists()
+
+
+def test_a_rig_that_cannot_reach_the_range_gets_exit_1_and_no_table(tmp_path) -> None:
+    out = tmp_path / "c"
+    cmd = [*TOOLKIT, "campaign", *map(str, LOGS), "--out", str(out), "--range", "400"]
+    done = subprocess.run(cmd, capture_output=True, text=True)
+    assert done.returncode == 1, done.stderr
+    errors = [line for line in done.stderr.splitlines() if line.startswith("error: ")]
+    assert len(errors) == 1 and "beyond what any measured pulse reaches" in errors[0]
+    assert "a range of at most" in errors[0]
+    assert not (out / "certified.json").exists()
+
+
+def test_the_same_campaign_gives_the_same_bytes(done, tmp_path) -> None:
+    _, folder, _ = done
+    again = tmp_path / "again"
+    campaign(LOGS, alpha=0.5, range=128, out=again)
+    names = sorted(p.name for p in folder.iterdir())
+    assert names == sorted(p.name for p in again.iterdir())
+    for name in names:
+        assert (folder / name).read_bytes() == (again / name).read_bytes(), name

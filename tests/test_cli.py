@@ -43,7 +43,6 @@ def test_design_writes_table_and_plot(response_file: Path, tmp_path: Path) -> No
         (["--deadzone", "-3"], "deadzone"),
         (["--deadzone", "2.5"], "deadzone"),
         (["--range", "-4"], "range"),
-        (["--range", "100000"], "range"),
         (["--statistics", "best"], "statistics"),
     ],
 )
@@ -66,6 +65,15 @@ def test_design_of_a_file_that_is_not_a_response_exits_2(tmp_path: Path) -> None
     assert result.exit_code == 2, result.output
     assert "bogus.parquet" in result.stderr
     assert not out.exists()
+
+
+def test_a_range_beyond_reach_exits_1(response_file: Path, tmp_path: Path) -> None:
+    out = tmp_path / "controller.json"
+    result = runner.invoke(
+        app, ["design", str(response_file), "--out", str(out), "--range", "100000"]
+    )
+    assert result.exit_code == 1 and "beyond what any measured pulse reaches" in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1 and not out.exists()
 
 
 def test_infeasible_design_exits_1_with_a_diagnosis(response_file: Path, tmp_path: Path) -> None:
@@ -274,3 +282,45 @@ def test_certify_keep_bogus_exits_2_and_writes_nothing(ends_broken_files, tmp_pa
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error: ") and "keep" in lines[0]
     assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    ("with_period", "option", "rest"),
+    [(False, "--sample-period", "--pulse-period"), (True, "--pulse-period", "--sample-period")],
+)
+def test_a_rectangular_log_without_periods_names_the_option(
+    tmp_path: Path, with_period: bool, option: str, rest: str
+) -> None:
+    """A log of amplitude, duration and positions only: design names the option it needs."""
+    import numpy as np
+
+    from toolkit.sim import simulate
+
+    log = simulate("paper", "paper", reps=3, seed=1)  # no trajectories: no settling time
+    period = np.full(log.num_rows, 0.001) if with_period else None
+    log = log.set_column(
+        log.column_names.index("sample_period"),
+        "sample_period",
+        pa.array(period if period is not None else [None] * log.num_rows, type=pa.float64()),
+    )
+    pq.write_table(log, tmp_path / "log.parquet")
+    response = tmp_path / "response.parquet"
+    assert (
+        runner.invoke(
+            app, ["ingest", str(tmp_path / "log.parquet"), "--out", str(response)]
+        ).exit_code
+        == 0
+    )
+    out = tmp_path / "c.json"
+    result = runner.invoke(
+        app, ["design", str(response), "--alpha", "0.8", "--range", "60", "--out", str(out)]
+    )
+    assert result.exit_code == 2 and option in result.output and not out.exists()
+    given = ["--sample-period", "0.001"] if not with_period else ["--pulse-period", "0.1"]
+    result = runner.invoke(
+        app, ["design", str(response), "--alpha", "0.8", "--range", "60", "--out", str(out), *given]
+    )
+    if with_period:
+        assert result.exit_code == 0, result.output
+    else:  # the sample period given, the pulse period is the next thing named
+        assert result.exit_code == 2 and rest in result.output

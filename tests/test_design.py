@@ -477,7 +477,6 @@ def test_plot_and_save_plot(toy_design, tmp_path: Path) -> None:
         ({"deadzone": 128}, "deadzone"),
         ({"deadzone": "1.5"}, "deadzone"),
         ({"deadzone": "some"}, "deadzone"),
-        ({"range": 400}, "beyond what any measured pulse reaches"),
         ({"statistics": "median"}, "statistics"),
         ({"tie_break": "random"}, "tie_break"),
         ({"between": "spline"}, "between"),
@@ -590,3 +589,10 @@ def test_a_larger_reserve_gives_more_margin(toy) -> None:
 def test_bad_objective_options_are_usage_errors(toy, kwargs, match) -> None:
     with pytest.raises(UsageError, match=match):
         design(toy, alpha=0.5, range=128, **kwargs)
+
+
+def test_a_range_beyond_the_rigs_reach_has_no_design(toy) -> None:
+    """Not a usage error: the rig does not reach it (exit 1), and the message says what would."""
+    with pytest.raises(InfeasibleDesign, match="beyond what any measured pulse reaches") as err:
+        design(toy, alpha=0.5, range=400)
+    assert err.value.exit_code == 1 and "a range of at most" in str(err.value)

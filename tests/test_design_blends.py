@@ -18,7 +18,7 @@ from tests.toy import (
 )
 from toolkit.design import design
 from toolkit.design.blends import plan_blends
-from toolkit.errors import UsageError
+from toolkit.errors import InfeasibleDesign, UsageError
 from toolkit.plans import read_plan
 
 
@@ -112,5 +112,5 @@ def test_blend_plan_bad_options() -> None:
         plan_blends(plannable_response(), alpha=1.2, range=20)
     with pytest.raises(UsageError, match="deadzone"):
         plan_blends(plannable_response(), alpha=0.5, range=20, deadzone=20)
-    with pytest.raises(UsageError, match="beyond"):
+    with pytest.raises(InfeasibleDesign, match="beyond"):
         plan_blends(plannable_response(), alpha=0.5, range=50)

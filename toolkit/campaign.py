@@ -488,8 +488,10 @@ def campaign(
         The runner failed or wrote something else than the plan's experiments; the files of
         earlier rounds stay as they were (exit 2).
     InfeasibleDesign
-        No design exists on the evidence, or none held on fresh data within the budget: the
-        message carries the diagnosis; no ``certified.json`` is written (exit 1).
+        No design exists on the evidence (a range beyond the rig's reach included), or none
+        held on fresh data within the budget: the message carries the diagnosis; no
+        ``certified.json`` is written (exit 1). When a later round's evidence leaves no design,
+        the last table that held is kept and the campaign ends unconverged.
     """
     a = check_alpha(alpha)
     rng = check_count(range, "range", minimum=1)
@@ -585,7 +587,15 @@ def campaign(
     converged = False
     last_error: InfeasibleDesign | None = None
     while True:
-        result: Design = design(response, alpha=a, range=rng, **options)
+        try:
+            result: Design = design(response, alpha=a, range=rng, **options)
+        except InfeasibleDesign as err:
+            if certified is None:
+                raise InfeasibleDesign(
+                    f"no design on the evidence of {len(evidence)} logs: {err}"
+                ) from None
+            last_error = err  # the evidence of the last round left no design: keep what held
+            break
         index = len(rounds)
         response.write(folder.file(index, "response.parquet"))
         result.write(folder.file(index, "controller.json"))
@@ -617,8 +627,10 @@ def campaign(
         )
     certified.write(final)
     done = Campaign(folder.path, rounds, certified, converged, budget, given_count)
+    summary = done.to_dict()
+    del summary["folder"]  # the manifest is the same wherever the folder is
     write_json(
-        {"settings": folder.settings, "rounds": folder.done, "summary": done.to_dict()},
+        {"settings": folder.settings, "rounds": folder.done, "summary": summary},
         folder.path / MANIFEST,
     )
     return done

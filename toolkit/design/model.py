@@ -25,7 +25,7 @@ import pandas as pd
 from toolkit._checks import check_choice, check_positive
 from toolkit.condition import round_half_away
 from toolkit.controller import strip_trailing_zeros
-from toolkit.errors import DataError, UsageError
+from toolkit.errors import DataError, InfeasibleDesign, UsageError
 from toolkit.response import Response, as_response
 
 __all__ = [
@@ -536,8 +536,9 @@ def response_model(
 
     Raises
     ------
-    UsageError
-        When no measured pulse reaches the range in one direction.
+    InfeasibleDesign
+        When no measured pulse reaches the range in one direction (exit 1: the rig does not
+        reach it, whatever the options).
     """
     model = ResponseModel(
         as_response(response),
@@ -550,10 +551,12 @@ def response_model(
         blend_tolerance=blend_tolerance,
     )
     for sign, word in ((1, "positive"), (-1, "negative")):
-        if model.reach[sign] < range:
-            raise UsageError(
+        if model.reach[sign] < range:  # the rig, not the request: no design (exit 1)
+            raise InfeasibleDesign(
                 f"range {range} is beyond what any measured pulse reaches in the {word} direction "
                 f"(largest measured displacement {model.reach[sign]:g} counts; "
-                f"{model.reach[1]:g} positive, {model.reach[-1]:g} negative)"
+                f"{model.reach[1]:g} positive, {model.reach[-1]:g} negative); what would help: "
+                f"a range of at most {min(model.reach.values()):g} counts, or longer or stronger "
+                f"pulses in the {word} direction measured"
             )
     return model
