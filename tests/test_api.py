@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import inspect
+import re
 import subprocess
 import sys
 
@@ -51,3 +52,31 @@ def test_simulate_takes_the_commands_names_and_unknown_names_fail(tmp_path):
         toolkit.simulate("paper", tmp_path / "plan.parquet", durations=[0.001])
     with pytest.raises(AttributeError, match="no attribute 'nope'"):
         _ = toolkit.nope
+
+
+@pytest.mark.parametrize("name", STAGES)
+def test_help_of_a_stage_starts_with_its_function(name):
+    import pydoc
+    import textwrap
+
+    from tests.test_docstrings import documented
+
+    module = getattr(toolkit, name)
+    function = getattr(module, name)
+    summary = inspect.getdoc(function).partition("\n")[0]
+    assert summary in pydoc.render_doc(module)  # help()'s own rendering
+    text = pydoc.render_doc(module, renderer=pydoc.plaintext)  # the same, without bold
+    # The synopsis is the function's summary; the description opens with the call ...
+    assert f"toolkit.{name} - {summary}\n" in text
+    section = text.split("\nDESCRIPTION\n", 1)[1]
+    description = textwrap.dedent(re.split(r"\n(?=[A-Z][A-Z ]+\n)", section, maxsplit=1)[0])
+    assert description.startswith(f"toolkit.{name}("), description[:200]
+    call = description.split("\n\n", 1)[0]
+    parameters = inspect.signature(function).parameters
+    assert all(re.search(rf"\b{p}\b", call) for p in parameters), call
+    # ... then the function's parameters, each documented, then the module's own text.
+    function_part, own = description.split(f"\nModule toolkit.{name}\n", 1)
+    assert set(parameters) <= set(documented(function_part, "Parameters")), function_part
+    assert inspect.getdoc(function).splitlines()[-1].strip() in function_part
+    assert pydoc.synopsis(module.__file__) in own  # the module's own docstring, from its source
+    assert inspect.signature(module) == inspect.signature(function)

@@ -587,3 +587,134 @@ def test_schema_failures_and_unknown_options_write_nothing(tmp_path: Path) -> No
     with pytest.raises(UsageError, match="unknown option"):
         export(toy_table(), target="c", out=out, counts_per_rev=4096)
     assert not out.exists()
+
+
+# ---------------------------------------------------------------------------------------------
+# examples/main.c: the control-loop skeleton, run on its simulated joint
+# ---------------------------------------------------------------------------------------------
+def expected_run(table: ControllerTable, target: int, reach: int) -> tuple[str, list[int], int]:
+    """What the example's loop does on its simulated joint (start at rest at 0 counts).
+
+    Returns the outcome (``at``, ``handed`` or ``not``), the error of each pulse applied and the
+    error left [counts]. Each pulse moves the joint by reach percent of its error, truncated
+    towards zero as C99 divides.
+    """
+    error, errors = target, []
+    while True:
+        if abs(error) <= table.deadzone:
+            return "at", errors, error
+        if abs(error) > table.range:
+            return "handed", errors, error
+        if len(errors) >= table.max_pulses:
+            return "not", errors, error
+        errors.append(error)
+        moved = abs(error) * reach // 100
+        error -= moved if error > 0 else -moved
+
+
+def run_example(folder: Path, exe: Path, flags: list[str], targets: list[int]) -> tuple[int, str]:
+    gcc([*STRICT, "-O2", *flags, "-I.", "-o", str(exe), "examples/main.c", *SOURCES], folder)
+    result = subprocess.run(
+        [str(exe), *map(str, targets)], capture_output=True, text=True, timeout=60, check=False
+    )
+    return result.returncode, result.stdout
+
+
+def check_example_output(table: ControllerTable, out: str, targets: list[int], reach: int) -> None:
+    """Every pulse line and every outcome line of the example's output, target by target."""
+    lines = out.splitlines()
+    assert lines[0].startswith("pulse_example: table "), out
+    assert (
+        f"deadzone {table.deadzone} counts, range {table.range} counts, at most "
+        f"{table.max_pulses} pulses of up to {table.capacity} samples" in lines[0]
+    )
+    period_ms = round(float(np.float32(table.pulse_period)) * 1000)
+    want = []
+    for target in targets:
+        outcome, errors, left = expected_run(table, target, reach)
+        for k, e in enumerate(errors, start=1):
+            want.append(
+                f"target {target}: pulse {k} for error {e} counts: {len(pulse(table, e))} samples"
+            )
+        n = len(errors)
+        plural = "" if n == 1 else "s"
+        if outcome == "at":
+            want.append(
+                f"target {target}: at target after {n} pulse{plural}, error {left} counts, "
+                f"{n * period_ms} ms"
+            )
+        elif outcome == "handed":
+            want.append(
+                f"target {target}: error {left} counts beyond the range: handed over to the "
+                f"coarse controller after {n} pulse{plural}"
+            )
+        else:
+            want.append(f"target {target}: not at target after {n} pulses, error {left} counts")
+    assert lines[1:] == want, out
+
+
+def test_example_is_a_control_loop_skeleton_from_its_template(toy_c: Path) -> None:
+    template = Path(__file__).resolve().parents[1] / "toolkit/export/templates/c/examples/main.c.in"
+    assert "static int32_t read_encoder(void)" in template.read_text()
+    source = (toy_c / "examples/main.c").read_text()
+    assert "@@" not in source
+    for stub in ("read_encoder", "apply_torque", "wait_until", "coarse_position"):
+        body = re.search(rf"\n(static [^\n]*\b{stub}\([^)]*\)\n\{{.*?\n\}})", source, re.S)
+        assert body and "TODO" in body.group(1), stub
+    assert "error = target - position" in source
+    assert "Here positive torque makes the encoder count down" in source  # the toy's nodes
+    assert "wait_until(start + (example_time)k * sample_period);" in source  # absolute deadlines
+    assert "pc_pulse(&PC_TABLE, (int32_t)error, pulse, PC_TABLE_CAPACITY)" in source
+    header = (toy_c / "pulse_table.h").read_text()
+    assert f"#define PC_TABLE_MAX_PULSES {toy_table().max_pulses}\n" in header
+    readme = (toy_c / "README.md").read_text()
+    assert "## Control loop" in readme and "`PC_TABLE_MAX_PULSES` (7)" in readme
+
+
+@needs_gcc
+@pytest.mark.parametrize(
+    ("reach", "flags"),
+    [(100, []), (60, ["-DPC_EXAMPLE_SIM_REACH=60"]), (50, ["-DPC_EXAMPLE_SIM_REACH=50"])],
+)
+def test_example_loop_reaches_the_deadzone_on_the_simulated_joint(
+    toy_c: Path, tmp_path: Path, reach: int, flags: list[str]
+) -> None:
+    table = toy_table()
+    r, dz = table.range, table.deadzone
+    targets = [r, -r, r // 2, -(dz + 1), dz + 1, dz, 0, -dz, r + 1, -(r + 40), 2**31 - 1]
+    code, out = run_example(toy_c, tmp_path / "sim", ["-DPC_EXAMPLE_SIMULATE", *flags], targets)
+    assert code == 0, out
+    check_example_output(table, out, targets, reach)
+    pulses = [int(m) for m in re.findall(r"at target after (\d+) pulse", out)]
+    assert max(pulses) > (1 if reach < 100 else 0) and max(pulses) <= table.max_pulses
+    # The default targets: every one within the range reaches the deadzone.
+    code, out = run_example(toy_c, tmp_path / "sim", ["-DPC_EXAMPLE_SIMULATE", *flags], [])
+    assert code == 0 and "handed over" in out and "not at target" not in out, out
+
+
+@needs_gcc
+def test_example_loop_stops_after_max_pulses_and_runs_the_dac_table(
+    toy_c: Path, awkward_c: Path, tmp_path: Path
+) -> None:
+    table = toy_table()
+    targets = [50, -3, 1]
+    # A joint that pulses do not move: the loop stops after max_pulses and says so (exit 1).
+    stuck = ["-DPC_EXAMPLE_SIMULATE", "-DPC_EXAMPLE_SIM_REACH=0"]
+    code, out = run_example(toy_c, tmp_path / "stuck", stuck, targets)
+    assert code == 1
+    check_example_output(table, out, targets, 0)
+    assert f"not at target after {table.max_pulses} pulses, error 50 counts" in out
+    # The integer DAC table behind PC_NO_FLOAT: the same loop.
+    nf = ["-DPC_NO_FLOAT", "-DPC_EXAMPLE_SIMULATE", "-DPC_EXAMPLE_SIM_REACH=50"]
+    code, out = run_example(toy_c, tmp_path / "dac", nf, [100, -77])
+    assert code == 0 and "(DAC codes)" in out
+    dac = dac_table(table, 12, 20.0)
+    samples = [len(pulse_dac(dac, e)) for e in expected_run(table, 100, 50)[1]]
+    assert [int(n) for n in re.findall(r"target 100: pulse \d+ .*: (\d+) samples", out)] == samples
+    # The stubs alone (no simulation) build and run; a renamed table builds too.
+    code, out = run_example(awkward_c, tmp_path / "stubs", [], [7, -500])
+    assert code == 0 and "table rig_table" in out and "handed over" in out, out
+    gcc(
+        [*STRICT, "-DPC_NO_FLOAT", "-I.", "-c", "-o", str(tmp_path / "m.o"), "examples/main.c"],
+        awkward_c,
+    )

@@ -4,10 +4,14 @@ from __future__ import annotations
 
 import importlib.util
 import os
+import re
 import shutil
 import subprocess
 import sys
+import tomllib
 import zipfile
+from dataclasses import dataclass
+from importlib.metadata import version
 from pathlib import Path
 
 import pytest
@@ -30,22 +34,40 @@ def _data_files() -> set[str]:
     }
 
 
+@dataclass(frozen=True)
+class Build:
+    """A wheel and everything its build printed."""
+
+    wheel: Path
+    log: str
+
+
 @pytest.fixture(scope="module")
-def wheel(tmp_path_factory) -> Path:
-    """A wheel built from a copy of the sources (the build writes into its source tree)."""
+def build(tmp_path_factory) -> Build:
+    """A wheel built from a copy of the sources (the build writes into its source tree), with the
+    build backend's output (``pip -v``: its warnings included)."""
     src = tmp_path_factory.mktemp("src")
     for name in ("pyproject.toml", "README.md"):
         shutil.copy(ROOT / name, src / name)
     shutil.copytree(PACKAGE, src / "toolkit", ignore=shutil.ignore_patterns("__pycache__"))
     out = tmp_path_factory.mktemp("wheel")
-    subprocess.run(
+    result = subprocess.run(
         [sys.executable, "-m", "pip", "wheel", str(src), "--no-deps", "--no-build-isolation",
-         "--no-index", "-q", "-w", str(out)],
-        check=True,
+         "--no-index", "-v", "-w", str(out)],
         capture_output=True,
+        text=True,
+        check=False,
     )  # fmt: skip
+    log = result.stdout + result.stderr
+    assert result.returncode == 0, f"the wheel did not build (setuptools>=77 installed?)\n{log}"
     (built,) = out.glob("*.whl")
-    return built
+    return Build(built, log)
+
+
+@pytest.fixture(scope="module")
+def wheel(build) -> Path:
+    """The built wheel."""
+    return build.wheel
 
 
 @needs_wheel
@@ -74,3 +96,36 @@ def test_installed_wheel_reads_its_own_schemas_and_rigs(wheel, tmp_path):
     )
     assert result.returncode == 0, result.stderr
     assert result.stdout.strip().startswith(str(site))
+
+
+def _warnings(log: str, context: int = 12) -> list[str]:
+    """Each warning of a build log with the lines after it (setuptools warns over many lines)."""
+    lines = log.splitlines()
+    return [
+        "\n".join(lines[i : i + context])
+        for i, line in enumerate(lines)
+        if re.search(r"warn", line, re.IGNORECASE)
+    ]
+
+
+@needs_wheel
+def test_wheel_has_an_spdx_license_and_its_build_no_license_warning(build):
+    warned = [w for w in _warnings(build.log) if re.search(r"licen[cs]e", w, re.IGNORECASE)]
+    assert not warned, "\n\n".join(warned)
+    assert _warnings("x\nSetuptoolsDeprecationWarning: License classifiers are deprecated.\ny")
+    with zipfile.ZipFile(build.wheel) as whl:
+        (metadata,) = [n for n in whl.namelist() if n.endswith(".dist-info/METADATA")]
+        headers = whl.read(metadata).decode().split("\n\n", 1)[0].splitlines()
+    assert "License-Expression: BSD-3-Clause" in headers
+    assert not [h for h in headers if h.startswith("License:")]  # the old field is gone
+
+
+def test_the_venv_setuptools_meets_the_build_requirement():
+    """The wheel tests build without isolation: with the environment's setuptools, which must be
+    one the build requires (PEP 639 license expressions need setuptools>=77)."""
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))
+    assert project["project"]["license"] == "BSD-3-Clause"
+    (pin,) = [r for r in project["build-system"]["requires"] if r.startswith("setuptools")]
+    minimum = int(re.fullmatch(r"setuptools>=(\d+)(\.\d+)*", pin).group(1))
+    assert minimum >= 77
+    assert int(version("setuptools").split(".")[0]) >= minimum, version("setuptools")

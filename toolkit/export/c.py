@@ -3,9 +3,10 @@
 The folder holds the hand-written runtime ``pulse_controller.h`` / ``pulse_controller.c``
 (copied verbatim from ``templates/c``), the generated ``pulse_table.c`` (the const table, every
 number a C99 hexadecimal floating constant, exact in float32) and ``pulse_table.h`` (its
-declaration and capacity), and nothing with a ``main``; ``examples/main.c`` and
-``tests/test_pulse_controller.c`` live below it, with ``CMakeLists.txt``, ``Makefile`` and
-``test_vectors/``.
+declaration, capacity, deadzone, range and pulse count), and nothing with a ``main``;
+``examples/main.c`` (a control-loop skeleton with stubs for the encoder, the amplifier and the
+timer, and a simulated joint behind ``PC_EXAMPLE_SIMULATE``) and ``tests/test_pulse_controller.c``
+live below it, with ``CMakeLists.txt``, ``Makefile`` and ``test_vectors/``.
 
 The no-FPU option (``dac_bits``, ``dac_full_scale``) adds an integer table of DAC codes and its
 own vectors. Its arithmetic, implemented by ``pc_pulse_dac`` and referenced here by
@@ -71,6 +72,7 @@ __all__ = [
     "find_compiler",
     "pulse_dac",
     "pulse_table_sources",
+    "torque_direction",
     "vector_errors",
     "vector_span",
 ]
@@ -510,6 +512,8 @@ def pulse_table_sources(
             "deadzone_macro": _macro(symbol, "DEADZONE"),
             "range_macro": _macro(symbol, "RANGE"),
             "range": table.range,
+            "max_pulses_macro": _macro(symbol, "MAX_PULSES"),
+            "max_pulses": table.max_pulses,
             "dac_declaration": dac_declaration,
         },
     )
@@ -517,9 +521,39 @@ def pulse_table_sources(
 
 
 def _example_errors(table: ControllerTable) -> list[int]:
+    """Default targets of ``examples/main.c``: the deadzone, within the range, beyond it."""
     r, dz = table.range, table.deadzone
-    picks = {-r, -(r // 2), -(dz + 1), 0, dz + 1, r // 2, r}
+    picks = {-(r + 1), -r, -(r // 2), -(dz + 1), 0, dz + 1, r // 2, r, r + 1}
     return sorted(int(e) for e in picks)
+
+
+def torque_direction(table: ControllerTable) -> str:
+    """Which way positive torque moves the encoder in a table, as its nodes show it.
+
+    Node ``j``'s pulse moved the joint by ``d_j`` counts on the rig, so a node with ``d_j > 0``
+    and positive torque says that positive torque makes the encoder count up.
+
+    Parameters
+    ----------
+    table : ControllerTable
+        The controller table.
+
+    Returns
+    -------
+    str
+        A sentence for the generated comments and README, e.g. ``"Here positive torque makes
+        the encoder count down (see the node torques)."``.
+    """
+    signs = set()
+    for d, q in zip(table.displacements, table.torques, strict=True):
+        total = float(np.sum(q, dtype=np.float64))
+        if d != 0 and total != 0.0 and math.isfinite(total):
+            signs.add(int(np.sign(d)) * (1 if total > 0 else -1))
+    if signs == {1}:
+        return "Here positive torque makes the encoder count up (see the node torques)."
+    if signs == {-1}:
+        return "Here positive torque makes the encoder count down (see the node torques)."
+    return "Here the node torques have mixed signs: the table alone sets the direction."
 
 
 def build(
@@ -537,7 +571,8 @@ def build(
         The controller table.
     name : str, optional
         Symbol of the generated table (default ``PC_TABLE``): a C identifier. The DAC table is
-        ``NAME_DAC``; macros ``NAME_CAPACITY``, ``NAME_DEADZONE`` and ``NAME_RANGE`` (upper case).
+        ``NAME_DAC``; macros ``NAME_CAPACITY``, ``NAME_DEADZONE``, ``NAME_RANGE`` and
+        ``NAME_MAX_PULSES`` (upper case).
     dac_bits : int, optional
         Width of a signed DAC for the integer runtime ``pc_pulse_dac``, 2..24 [bits].
     dac_full_scale : float, optional
@@ -558,6 +593,8 @@ def build(
         "capacity_macro": capacity_macro,
         "deadzone_macro": _macro(symbol, "DEADZONE"),
         "range_macro": _macro(symbol, "RANGE"),
+        "max_pulses_macro": _macro(symbol, "MAX_PULSES"),
+        "direction": torque_direction(table),
         "sample_period_bits": f"0x{f32_bits(table.sample_period):08x}",
         "pulse_period_bits": f"0x{f32_bits(table.pulse_period):08x}",
         "sample_period_ns": dac.sample_period_ns if dac else 0,
@@ -645,6 +682,11 @@ def _readme(table: ControllerTable, symbol: str, dac: DacTable | None, prov: Pro
             "provenance": prov.comment("    "),
             "deadzone": table.deadzone,
             "range": table.range,
+            "range_macro": _macro(symbol, "RANGE"),
+            "deadzone_macro": _macro(symbol, "DEADZONE"),
+            "max_pulses": table.max_pulses,
+            "max_pulses_macro": _macro(symbol, "MAX_PULSES"),
+            "direction": torque_direction(table),
             "capacity": table.capacity,
             "span": vector_span(table),
             "sample_period": f"{table.sample_period!r}",
