@@ -16,13 +16,12 @@ from toolkit.campaign import (
     MANIFEST,
     CommandRunner,
     RigRunner,
-    RunnerError,
     campaign,
     identification_plan,
 )
 from toolkit.certify import certify
 from toolkit.controller import load_controller
-from toolkit.errors import InfeasibleDesign, UsageError
+from toolkit.errors import DataError, InfeasibleDesign, RunnerError, UsageError
 
 SAMPLE = Path(__file__).resolve().parent.parent / "sample_data"
 LOGS = [SAMPLE / "paper_campaign.parquet", SAMPLE / "fine_campaign.parquet"]
@@ -218,3 +217,26 @@ def test_the_same_campaign_gives_the_same_bytes(done, tmp_path) -> None:
     assert names == sorted(p.name for p in again.iterdir())
     for name in names:
         assert (folder / name).read_bytes() == (again / name).read_bytes(), name
+
+
+def test_logs_under_the_rigs_own_names_are_read_through_a_mapping(done, tmp_path) -> None:
+    """The same campaign from logs whose columns the rig named: the same certified table."""
+    _, folder, _ = done
+    names = {"experiment_id": "run", "final_position": "enc_end", "initial_position": "enc_start"}
+    renamed = []
+    for log in LOGS:
+        table = pq.read_table(log)
+        table = table.rename_columns([names.get(n, n) for n in table.column_names])
+        pq.write_table(table, tmp_path / log.name)
+        renamed.append(tmp_path / log.name)
+    with pytest.raises(DataError, match="experiment_id"):
+        campaign(renamed, alpha=0.5, range=128, out=tmp_path / "unmapped")
+    result = campaign(renamed, mapping=names, alpha=0.5, range=128, out=tmp_path / "c")
+    assert (tmp_path / "c" / "given00_paper_campaign.parquet").exists()
+    mapped, plain = (
+        json.loads((f / "certified.json").read_text()) for f in (tmp_path / "c", folder)
+    )
+    for doc in (mapped, plain):  # the provenance names the files read: given00_... against ...
+        del doc["provenance"]
+    assert mapped == plain
+    assert result.given == 5870

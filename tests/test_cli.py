@@ -324,3 +324,272 @@ def test_a_rectangular_log_without_periods_names_the_option(
         assert result.exit_code == 0, result.output
     else:  # the sample period given, the pulse period is the next thing named
         assert result.exit_code == 2 and rest in result.output
+
+
+# ---------------------------------------------------------------------------------------------
+# The wrong artefact given to a stage: one line naming it and what to run, exit 2
+# ---------------------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def stage_files(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """An experiments log, a response table, a controller table and a plan, as written."""
+    import numpy as np
+
+    from tests.conftest import synthetic_experiments
+    from toolkit.certify import plan_validation
+    from toolkit.design import design
+
+    folder = tmp_path_factory.mktemp("stages")
+    files = {
+        "experiments": folder / "experiments.parquet",
+        "response": folder / "response.parquet",
+        "controller": folder / "controller.json",
+        "plan": folder / "plan.parquet",
+    }
+    log = synthetic_experiments(np.array([-9.0, 9.0]), np.array([0.002]), reps=2)
+    pq.write_table(log, files["experiments"])
+    response = synthetic_response(seed=6)
+    pq.write_table(pa.Table.from_pandas(response, schema=RESPONSE), files["response"])
+    table = design(response, alpha=0.5, range=128).table
+    table.write(files["controller"])
+    plan_validation(table, repeats=3).write(files["plan"])
+    return files
+
+
+RESPONSE_NOT_CONTROLLER = (
+    "{response} is a response table (Parquet); {stage} expects a controller table (JSON): "
+    "run toolkit design first"
+)
+
+
+@pytest.mark.parametrize(
+    ("command", "message"),
+    [
+        (
+            ["export", "{response}", "--target", "c", "--out", "{tmp}/export"],
+            RESPONSE_NOT_CONTROLLER.replace("{stage}", "export"),
+        ),
+        (
+            ["certify", "{response}", "{experiments}", "--out", "{tmp}/certified.json"],
+            RESPONSE_NOT_CONTROLLER.replace("{stage}", "certify"),
+        ),
+        (
+            ["plan", "--validate", "{response}", "--out", "{tmp}/plan.parquet"],
+            RESPONSE_NOT_CONTROLLER.replace("{stage}", "plan --validate"),
+        ),
+        (
+            ["verify", "{response}", "--runtime", "reference", "--report", "{tmp}/report"],
+            RESPONSE_NOT_CONTROLLER.replace("{stage}", "verify"),
+        ),
+        (
+            ["design", "{experiments}", "--out", "{tmp}/controller.json"],
+            "{experiments} is an experiments log (Parquet); design expects a response table "
+            "(Parquet): run toolkit ingest first",
+        ),
+        (
+            ["design", "{controller}", "--out", "{tmp}/controller.json"],
+            "{controller} is a controller table (JSON); design expects a response table "
+            "(Parquet): toolkit ingest writes one",
+        ),
+        (
+            ["design", "{plan}", "--out", "{tmp}/controller.json"],
+            "{plan} is a plan (Parquet); design expects a response table (Parquet): measure it "
+            "(toolkit simulate --plan, or the rig), then run toolkit ingest",
+        ),
+        (
+            ["plan", "{controller}", "--out", "{tmp}/plan.parquet"],
+            "{controller} is a controller table (JSON); plan expects a response table (Parquet): "
+            "give --validate to plan the validation of a controller table",
+        ),
+        (
+            ["simulate", "--plan", "{controller}", "--out", "{tmp}/experiments.parquet"],
+            "{controller} is a controller table (JSON); simulate expects a plan (Parquet): "
+            "run toolkit plan --validate first",
+        ),
+        (
+            ["simulate", "--plan", "{response}", "--out", "{tmp}/experiments.parquet"],
+            "{response} is a response table (Parquet); simulate expects a plan (Parquet): "
+            "run toolkit plan first",
+        ),
+        (
+            ["simulate", "--plan", "{experiments}", "--out", "{tmp}/experiments.parquet"],
+            "{experiments} is an experiments log (Parquet); simulate expects a plan (Parquet): "
+            "toolkit plan writes one",
+        ),
+        (
+            ["export", "{experiments}", "--target", "python", "--out", "{tmp}/export"],
+            "{experiments} is an experiments log (Parquet); export expects a controller table "
+            "(JSON): run toolkit ingest, then toolkit design, first",
+        ),
+    ],
+)
+def test_the_wrong_artefact_is_one_line_naming_it_and_exit_2(
+    stage_files: dict[str, Path], tmp_path: Path, command: list[str], message: str
+) -> None:
+    names = {k: str(v) for k, v in stage_files.items()}
+    before = {k: v.read_bytes() for k, v in stage_files.items()}
+    args = [a.format(tmp=tmp_path, **names) for a in command]
+    result = runner.invoke(app, args)
+    assert result.exit_code == 2, result.output
+    assert result.stderr.strip().splitlines() == ["error: " + message.format(**names)]
+    assert list(tmp_path.iterdir()) == []
+    assert {k: v.read_bytes() for k, v in stage_files.items()} == before
+
+
+def test_the_wrong_artefact_from_the_installed_command(stage_files: dict[str, Path]) -> None:
+    """As a user types it: no traceback (it was a UnicodeDecodeError, exit 1)."""
+    import subprocess
+    import sys
+
+    toolkit = Path(sys.executable).parent / "toolkit"
+    command = [str(toolkit), "export", str(stage_files["response"]), "--target", "c"]
+    done = subprocess.run(
+        [*command, "--out", str(stage_files["response"].parent / "never")],
+        capture_output=True,
+        text=True,
+    )
+    assert done.returncode == 2, done.stderr
+    assert done.stderr == (
+        "error: "
+        + RESPONSE_NOT_CONTROLLER.format(response=stage_files["response"], stage="export")
+        + "\n"
+    )
+    assert not (stage_files["response"].parent / "never").exists()
+
+
+# ---------------------------------------------------------------------------------------------
+# An output is never one of the inputs
+# ---------------------------------------------------------------------------------------------
+@pytest.mark.parametrize(
+    ("command", "option", "output"),
+    [
+        (["simulate", "--plan", "{plan}", "--out", "{plan}"], "--out", "{plan}"),
+        (["simulate", "--grid", "{plan}", "--out", "{plan}"], "--out", "{plan}"),
+        (["ingest", "{experiments}", "--out", "{experiments}"], "--out", "{experiments}"),
+        (["ingest", "{folder}", "--out", "{folder}/response.parquet"], "--out", None),
+        (["design", "{response}", "--out", "{response}"], "--out", "{response}"),
+        (
+            ["design", "{response}", "--out", "{tmp}/c.json", "--plot", "{response}"],
+            "--plot",
+            "{response}",
+        ),
+        (["plan", "{response}", "--out", "{response}"], "--out", "{response}"),
+        (["plan", "{controller}", "--validate", "--out", "{controller}"], "--out", "{controller}"),
+        (
+            ["certify", "{controller}", "{experiments}", "--out", "{controller}"],
+            "--out",
+            "{controller}",
+        ),
+        (
+            ["certify", "{controller}", "{experiments}", "--out", "{experiments}"],
+            "--out",
+            "{experiments}",
+        ),
+        (["campaign", "{experiments}", "--out", "{experiments}"], "--out", "{experiments}"),
+        (
+            ["export", "{controller}", "--target", "c", "--out", "{controller}"],
+            "--out",
+            "{controller}",
+        ),
+        (["export", "{controller}", "--target", "c", "--out", "{folder}", "--force"], None, None),
+        (["verify", "{controller}", "--report", "{folder}", "--force"], None, None),
+    ],
+)
+def test_an_output_that_is_an_input_is_refused_and_the_input_untouched(
+    stage_files: dict[str, Path],
+    tmp_path: Path,
+    command: list[str],
+    option: str | None,
+    output: str | None,
+) -> None:
+    folder = stage_files["response"].parent
+    names = {k: str(v) for k, v in stage_files.items()}
+    fill = {"tmp": tmp_path, "folder": folder, **names}
+    before = {p.name: (p.read_bytes(), p.stat().st_mtime_ns) for p in folder.iterdir()}
+    result = runner.invoke(app, [a.format(**fill) for a in command])
+    assert result.exit_code == 2, result.output
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1, lines
+    if output is not None:
+        expected = f"error: {option} {output.format(**fill)} is also an input; "
+        assert lines[0] == expected + "write the output elsewhere"
+    elif command[0] == "ingest":
+        assert lines[0] == (
+            f"error: --out {folder}/response.parquet is inside the input folder {folder}; "
+            "write the output elsewhere"
+        )
+    else:
+        option = "--out" if command[0] == "export" else "--report"
+        assert lines[0] == (
+            f"error: {option} {folder} contains the input {stage_files['controller']}; write "
+            "the output elsewhere"
+        )
+    after = {p.name: (p.read_bytes(), p.stat().st_mtime_ns) for p in folder.iterdir()}
+    assert after == before
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_the_same_file_under_another_name_is_the_same_input(
+    stage_files: dict[str, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    link = tmp_path / "link.parquet"
+    link.symlink_to(stage_files["response"])
+    monkeypatch.chdir(stage_files["response"].parent)
+    result = runner.invoke(app, ["design", "response.parquet", "--out", str(link)])
+    assert result.exit_code == 2, result.output
+    assert result.stderr.strip() == (
+        f"error: --out {link} is also an input; write the output elsewhere"
+    )
+    assert link.is_symlink() and link.resolve() == stage_files["response"]
+
+
+# ---------------------------------------------------------------------------------------------
+# --version, -h, and an unknown grid
+# ---------------------------------------------------------------------------------------------
+def test_version_prints_the_installed_version() -> None:
+    import subprocess
+    import sys
+
+    from toolkit._version import __version__
+
+    result = runner.invoke(app, ["--version"], prog_name="toolkit")
+    assert result.exit_code == 0 and result.output == f"toolkit {__version__}\n"
+    toolkit = Path(sys.executable).parent / "toolkit"
+    for command in ([str(toolkit)], [sys.executable, "-m", "toolkit"]):
+        done = subprocess.run([*command, "--version"], capture_output=True, text=True)
+        assert done.returncode == 0 and done.stdout == f"toolkit {__version__}\n", done.stderr
+
+
+@pytest.mark.parametrize("name", [None, *sorted(_commands())])
+def test_dash_h_is_help_for_the_root_and_every_command(name: str | None) -> None:
+    args = [] if name is None else [name]
+    short = runner.invoke(app, [*args, "-h"], env={"COLUMNS": "100"})
+    long = runner.invoke(app, [*args, "--help"], env={"COLUMNS": "100"})
+    assert short.exit_code == 0 and long.exit_code == 0, short.output
+    assert short.output == long.output
+    assert short.output.startswith("Usage: ") and "-h, --help" in short.output
+
+
+def test_an_unknown_grid_is_named_with_the_known_ones(tmp_path: Path) -> None:
+    out = tmp_path / "experiments.parquet"
+    result = runner.invoke(app, ["simulate", "--grid", "coarse", "--out", str(out)])
+    assert result.exit_code == 2, result.output
+    assert result.stderr.strip().splitlines() == [
+        "error: unknown grid 'coarse' (paper, fine), or a plan file"
+    ]
+    assert not out.exists()
+
+
+def test_a_controller_given_as_the_validation_log_is_named(
+    response_file: Path, tmp_path: Path
+) -> None:
+    table = tmp_path / "controller.json"
+    assert (
+        runner.invoke(
+            app, ["design", str(response_file), "--out", str(table), "--range", "60"]
+        ).exit_code
+        == 0
+    )
+    out = tmp_path / "certified.json"
+    result = runner.invoke(app, ["certify", str(table), str(table), "--out", str(out)])
+    assert result.exit_code == 2 and not out.exists()
+    assert f"{table} is a controller table (JSON); certify expects" in result.stderr

@@ -70,7 +70,7 @@ def test_row_groups_and_files_are_joined_into_one_chunk_per_column(tmp_path):
 
 def test_an_error_in_the_ids_comes_first_as_their_column_does(tmp_path):
     good = _small()
-    bad_ids = _replace(good, "experiment_id", pa.array(np.arange(good.num_rows)))
+    bad_ids = _replace(good, "experiment_id", pa.array(np.arange(good.num_rows) + 0.5))
     both = _replace(bad_ids, "amplitude", ["x"] * good.num_rows)  # a later column, also bad
     later = _replace(good, "amplitude", ["x"] * good.num_rows)
     one_file = [_write(both, tmp_path / "both.parquet")]
@@ -174,6 +174,7 @@ def test_rectangular_shapes_group_as_naive_rounding_does(tmp_path, magnitude):
     a = grid_a[rng.integers(0, 37, table.num_rows)] + rng.uniform(-4e-7, 4e-7, table.num_rows)
     d = grid_d[rng.integers(0, 13, table.num_rows)]
     table = _replace(_replace(table, "amplitude", a), "duration", d)
+    table = _replace(table, "sample_period", pa.nulls(table.num_rows, pa.float64()))  # any tau
     shapes = match_shapes(read_experiments(_write(table, tmp_path / "wide.parquet")))
     pairs = list(zip(np.rint(d * 1e7).astype(int).tolist(), np.rint(a * 1e6).tolist(), strict=True))
     naive = sorted(set(pairs))
@@ -226,7 +227,11 @@ def _bad_cases(tmp_path: Path) -> dict[str, tuple[Path, str]]:
 
     not_parquet = tmp_path / "not_parquet.parquet"
     not_parquet.write_text("experiment_id,amplitude\n")
-    cases["not_parquet"] = (not_parquet, "not a readable Parquet file")
+    cases["not_parquet"] = (not_parquet, "not a Parquet or CSV file")
+    truncated = tmp_path / "truncated.parquet"
+    _write(good, tmp_path / "whole.parquet")
+    truncated.write_bytes((tmp_path / "whole.parquet").read_bytes()[:200])
+    cases["truncated_parquet"] = (truncated, "not a readable Parquet file")
     empty = tmp_path / "empty.parquet"
     empty.write_bytes(b"")
     cases["empty"] = (empty, "file is empty")
@@ -234,7 +239,9 @@ def _bad_cases(tmp_path: Path) -> dict[str, tuple[Path, str]]:
     case(
         "missing_column",
         good.drop_columns(["initial_position"]),
-        "column 'initial_position': required column is missing",
+        "missing column: initial_position; the file has: experiment_id, amplitude, duration, "
+        "final_position, torque, position, sample_period, rig; "
+        "map it with --map initial_position=<column>",
     )
     fractional = good.column("final_position").to_numpy().astype(float)
     fractional[3] += 0.5
@@ -302,6 +309,7 @@ def _bad_cases(tmp_path: Path) -> dict[str, tuple[Path, str]]:
 
 CASES = [
     "not_parquet",
+    "truncated_parquet",
     "empty",
     "no_rows",
     "missing_column",

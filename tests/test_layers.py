@@ -1,4 +1,4 @@
-"""The layout rules of DESIGN.md ("Layout"), checked from the code's own imports (ast).
+"""The layout rules of docs/architecture.md ("The layers"), checked from the imports (ast).
 
 1. No import cycle at run time; the only imports that run upwards (to a higher layer) are the
    lazy presentation hooks listed in HOOKS, each inside its function.
@@ -21,7 +21,7 @@ ROOT = Path(__file__).resolve().parent.parent / "toolkit"
 
 LAYERS: tuple[tuple[str, ...], ...] = (
     ("toolkit._version", "toolkit.errors", "toolkit._stage", "toolkit.keys", "toolkit.background"),
-    ("toolkit.io", "toolkit._checks", "toolkit.schemas"),
+    ("toolkit.io", "toolkit._checks", "toolkit.schemas", "toolkit.artefacts"),
     ("toolkit.condition", "toolkit.plans"),
     ("toolkit.controller", "toolkit.sim"),
     ("toolkit.response",),

@@ -191,3 +191,133 @@ def test_save_png_is_byte_reproducible_and_carries_no_software_stamp(tmp_path: P
     plots.centre_map(_table()).figure.savefig(buffer, format="png", dpi=110)
     assert b"Software" in buffer.getvalue()  # what save_png leaves out
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a.png", "b.png", "c.png"]
+
+
+# --------------------------------------------------------------------------------------------
+# The margin curve (Fig. 7b) writes its verdict on the figure
+# --------------------------------------------------------------------------------------------
+
+
+def _failing(table):
+    """The table with its out-of-sample curve pushed above alpha at d = -7."""
+    from toolkit.controller import ControllerTable
+
+    data = table.to_dict()
+    oos = data["out_of_sample"]
+    oos["lhs"][oos["displacement"].index(-7)] = 0.52
+    oos["worst"], oos["worst_displacement"] = 0.52, -7
+    return ControllerTable(data)
+
+
+def test_margin_curve_says_pass_with_the_worst_d_in_plain_words() -> None:
+    from tests.test_verify import certified_table
+
+    table = certified_table()
+    ax = plots.margin_curve(table)
+    assert "(10)" in ax.get_title()
+    assert "contraction per pulse" in ax.get_ylabel()
+    assert not ax.get_ylabel().startswith("left-hand side")
+    texts = {t.get_text(): t.get_color() for t in ax.texts}
+    cert, oos = table.certificate, table.out_of_sample
+    design = next(t for t in texts if t.startswith("design: "))
+    fresh = next(t for t in texts if t.startswith("out of sample (certify): "))
+    for line, c in ((design, cert), (fresh, oos)):
+        at = f"{c['worst_displacement']:d}".replace("-", "\N{MINUS SIGN}")
+        assert f"worst {c['worst']:.3f} < α 0.5 at d = {at} counts" in line
+        assert "fails" not in line and texts[line] != "C3"
+    # The design's worst lies inside the widened deadzone of the certified table: it says whose.
+    assert f"outside its deadzone ±{cert['deadzone']}" in design
+    # The worst points are marked.
+    marks = [ln for ln in ax.get_lines() if ln.get_marker() == "x"]
+    assert sorted((float(m.get_xdata()[0]), float(m.get_ydata()[0])) for m in marks) == sorted(
+        [
+            (float(cert["worst_displacement"]), cert["worst"]),
+            (float(oos["worst_displacement"]), oos["worst"]),
+        ]
+    )
+
+
+def test_margin_curve_writes_a_failure_in_red() -> None:
+    from tests.test_verify import certified_table
+
+    ax = plots.margin_curve(_failing(certified_table()))
+    texts = {t.get_text(): t.get_color() for t in ax.texts}
+    line = next(t for t in texts if t.startswith("out of sample (certify): "))
+    assert line.endswith("worst 0.520 ≥ α 0.5 at d = \N{MINUS SIGN}7 counts: fails")
+    assert texts[line] == "C3"
+    design = next(t for t in texts if t.startswith("design: "))
+    assert "fails" not in design and texts[design] != "C3"
+
+
+def test_worst_text_tells_close_values_apart_and_finds_an_unstated_worst() -> None:
+    cert = {
+        "displacement": [-3, -2, -1, 0, 1, 2, 3],
+        "lhs": [0.2, None, 0.9, None, 0.9, 0.4, 0.4996],
+        "worst": None,
+        "worst_displacement": None,
+    }
+    text, passed = plots.worst_text(cert, 0.5, 1)  # inside ±1 does not count
+    assert passed is True and text == "worst 0.4996 < α 0.5 at d = 3 counts"
+    text, passed = plots.worst_text({**cert, "deadzone": 2}, 0.5, 1)  # the certificate's own
+    assert text == "worst 0.4996 < α 0.5 at d = 3 counts (outside its deadzone ±2)"
+    assert plots.worst_text(cert, 0.5, 3) == (
+        "no left-hand side measured outside the deadzone",
+        None,
+    )
+    assert plots.worst_text({**cert, "worst": 0.5, "worst_displacement": -4}, 0.5, 1) == (
+        "worst 0.500 ≥ α 0.5 at d = \N{MINUS SIGN}4 counts: fails",
+        False,
+    )
+
+
+def test_margin_png_is_byte_reproducible(tmp_path: Path) -> None:
+    from tests.test_verify import certified_table
+
+    for name in ("a.png", "b.png"):
+        plots.save_png(plots.margin_curve(_failing(certified_table())), tmp_path / name)
+    assert (tmp_path / "a.png").read_bytes() == (tmp_path / "b.png").read_bytes()
+    assert b"Software" not in (tmp_path / "a.png").read_bytes()
+
+
+# --------------------------------------------------------------------------------------------
+# The xi warning of a response (toolkit.response) says what it means for the design
+# --------------------------------------------------------------------------------------------
+
+
+def test_xi_warning_explains_itself_on_one_line() -> None:
+    from toolkit.response import build_response
+
+    shapes = pd.DataFrame(
+        {
+            "shape_id": ["rect:A=+8:tau=0.004", "rect:A=+12:tau=0.004"],
+            "kind": ["rectangular"] * 2,
+            "amplitude": [8.0, 12.0],
+            "duration": [0.004] * 2,
+            "sample_period": [np.nan] * 2,
+            "torque": [None] * 2,
+            "direction": np.array([1, 1], dtype=np.int8),
+        }
+    )
+    # At breakaway: sticks in half the repeats, slides 20 counts in the others.
+    stick_slide = [0] * 5 + [20] * 5
+    samples = pd.DataFrame(
+        {
+            "shape": [0] * 10 + [1] * 10,
+            "displacement": [*stick_slide, 40, 41, 42, 40, 41, 42, 40, 41, 42, 41],
+            "initial_position": np.arange(20) * 1000,
+        }
+    )
+    r = build_response(shapes, samples, fit=False, bounds=False)
+    assert r.xi == pytest.approx(1.0)
+    (line,) = [w for w in r.warnings if w.startswith("xi = ")]
+    assert line.startswith("xi = 1.000 >= 1 (at rect:A=+8:tau=0.004)")
+    assert "\n" not in line
+    for words in (
+        "random scatter is at least as large as its centre displacement",
+        "sticks in some repeats and slides in others",
+        "information, not a failure",
+        "the design does not use xi",
+        "condition (10) takes the measured bounds of each emitted pulse",
+        "cannot be a node for small d",
+    ):
+        assert words in line

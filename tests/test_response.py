@@ -632,9 +632,12 @@ def test_read_response_refuses_other_files(tmp_path):
 def test_summary_json_and_plot():
     shapes, samples, _ = campaign(knee, amplitudes=range(-12, 13), seed=51)
     r = R.build_response(shapes, samples)
-    text = r.summary()
+    text = r.summary(verbose=True)  # the table of every shape, per duration
     assert "duration 1 ms, rectangular" in text and "duration 3 ms" in text
     assert "xi = " in text and "initial-position check" in text
+    short = r.summary()  # the shapes by kind only
+    assert "  rectangular: 50 shapes at 2 durations (1, 3 ms)" in short
+    assert "duration 1 ms, rectangular" not in short and "xi = " in short
     blob = r.to_json()
     json.dumps(blob, allow_nan=False)
     assert len(blob["shapes"]) == len(r.table)

@@ -129,7 +129,7 @@ def f32(x: float) -> float:
 
 
 def reference_pulse(nodes: list[tuple[int, list[float]]], deadzone: int, e: int) -> list[float]:
-    """The pulse of DESIGN.md's runtime semantics, in plain Python with float32 rounding."""
+    """The pulse of the runtime semantics (docs/architecture.md), plain Python, float32 rounding."""
     if -deadzone <= e <= deadzone:
         return []
     if e < nodes[0][0]:

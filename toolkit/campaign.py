@@ -29,7 +29,7 @@ import json
 import os
 import shlex
 import subprocess
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -44,7 +44,13 @@ from toolkit.certify import Certified, certify, plan_validation
 from toolkit.controller import strip_trailing_zeros
 from toolkit.design import Design, design
 from toolkit.design.blends import plan_blends
-from toolkit.errors import InfeasibleDesign, MissingFileError, ToolkitError, UsageError
+from toolkit.errors import (
+    InfeasibleDesign,
+    MissingFileError,
+    RunnerError,
+    ToolkitError,
+    UsageError,
+)
 from toolkit.ingest import ingest, read_experiments
 from toolkit.io import file_sha256, ipc_sha256, json_text, write_json, write_parquet
 from toolkit.plans import Plan, read_plan
@@ -58,7 +64,6 @@ __all__ = [
     "CommandRunner",
     "RigRunner",
     "Round",
-    "RunnerError",
     "campaign",
     "identification_plan",
 ]
@@ -73,10 +78,6 @@ leaves room for about ten validation rounds.
 
 MANIFEST = "campaign.json"
 """The record of a campaign's rounds in its folder."""
-
-
-class RunnerError(ToolkitError, RuntimeError):
-    """A runner failed, wrote nothing, or wrote experiments that are not the plan's (exit 2)."""
 
 
 @dataclass(frozen=True)
@@ -439,6 +440,7 @@ class _Folder:
 def campaign(
     logs: Sequence[str | os.PathLike[str]] = (),
     *,
+    mapping: Mapping[str, str] | None = None,
     alpha: float,
     range: int,
     out: str | os.PathLike[str],
@@ -456,6 +458,10 @@ def campaign(
     logs : sequence of path
         Experiment logs already measured; without them the first round measures the paper's
         identification grid (:func:`identification_plan`).
+    mapping : mapping, optional
+        Canonical column name -> the name the given logs use (as ``toolkit ingest --map``); the
+        logs are kept in the schema's names in the campaign folder (``given00_NAME.parquet``).
+        The runner writes the schema's names.
     alpha : float
         Convergence rate of condition (10), 0 < alpha < 1 [-].
     range : int
@@ -514,6 +520,7 @@ def campaign(
             "alpha": a,
             "range": rng,
             "logs": [{"name": p.name, "sha256": file_sha256(p)} for p in given],
+            "mapping": dict(sorted((mapping or {}).items())),
             "runner": name,
             "budget": budget,
             "repeats": repeats,
@@ -523,8 +530,17 @@ def campaign(
         },
     )
     say = progress or (lambda _line: None)
-    evidence: list[Path] = list(given)
-    given_count = sum(read_experiments([p]).table.num_rows for p in given) if given else 0
+    evidence: list[Path] = []
+    given_count = 0
+    for k, p in enumerate(given):  # each given log read once, under the mapping if there is one
+        table = read_experiments([p], mapping=mapping).table
+        given_count += table.num_rows
+        if mapping:  # in the schema's names, beside the rounds, so every round reads alike
+            copy = folder.path / f"given{k:02d}_{p.stem}.parquet"
+            write_parquet(table, copy)
+            evidence.append(copy)
+        else:
+            evidence.append(p)
     rounds: list[Round] = []
     spent = 0
     period = options.get("sample_period")

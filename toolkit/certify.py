@@ -33,6 +33,7 @@ import pyarrow as pa
 from toolkit._checks import check_choice, check_count
 from toolkit._stage import callable_as
 from toolkit._version import __version__
+from toolkit.artefacts import wrong_stage
 from toolkit.condition import lhs_bounds, max_pulses
 from toolkit.controller import (
     ControllerTable,
@@ -202,6 +203,9 @@ def _load_validation(log: Any, period: float, statistics: str) -> tuple[_Shapes,
     """A validation log (experiments) or its ingested response table, and its SHA-256."""
     if isinstance(log, str | os.PathLike):
         path = Path(log)
+        wrong = wrong_stage(path, None, ("experiments", "response"))
+        if wrong is not None:  # e.g. the controller given twice
+            raise wrong
         table, sha = read_parquet_hashed(path)
         file = str(path)
     elif isinstance(log, pd.DataFrame):

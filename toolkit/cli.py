@@ -16,6 +16,8 @@ from typing import Annotated, Any, TypeVar
 
 import typer
 
+from toolkit._version import __version__
+from toolkit.artefacts import WrongArtefactError, refuse_overwrite
 from toolkit.errors import ToolkitError
 
 __all__ = ["app", "main"]
@@ -23,6 +25,7 @@ __all__ = ["app", "main"]
 app = typer.Typer(
     add_completion=False,
     no_args_is_help=True,
+    context_settings={"help_option_names": ["-h", "--help"]},
     rich_markup_mode=None,  # plain help: rich markup would eat the units ([counts], [s])
     help="Precise positioning with fuzzy-logic torque pulses: simulate, ingest, design, export, "
     "verify.",
@@ -31,8 +34,21 @@ app = typer.Typer(
 F = TypeVar("F", bound=Callable[..., Any])
 
 
+def _print_version(value: bool) -> None:
+    if value:
+        typer.echo(f"toolkit {__version__}")
+        raise typer.Exit()
+
+
 @app.callback()
-def _root() -> None:
+def _root(
+    version: Annotated[
+        bool,
+        typer.Option(
+            "--version", is_eager=True, callback=_print_version, help="Print the version and exit."
+        ),
+    ] = False,
+) -> None:
     """Precise positioning with fuzzy-logic torque pulses (Popović, Gorinevsky, Goldenberg)."""
 
 
@@ -42,12 +58,19 @@ def _fail(message: str, code: int) -> None:
 
 
 def _handles_errors(command: F) -> F:
-    """Turn the toolkit's exceptions into one line on stderr and their exit code."""
+    """Turn the toolkit's exceptions into one line on stderr and their exit code.
+
+    A file given to the wrong stage is named with the command that read it (``plan --validate``
+    when the flag changes what the command reads).
+    """
 
     @functools.wraps(command)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
         try:
             return command(*args, **kwargs)
+        except WrongArtefactError as err:
+            stage = command.__name__ + (" --validate" if kwargs.get("validate") else "")
+            _fail(str(err if err.stage is not None else err.at(stage)), err.exit_code)
         except ToolkitError as err:
             _fail(str(err), err.exit_code)
         except (FileExistsError, FileNotFoundError, IsADirectoryError, PermissionError) as err:
@@ -69,6 +92,12 @@ def _progress(label: str) -> Iterator[Callable[[int, int], None] | None]:
             bar.update(done - bar.pos)
 
         yield update
+
+
+def _file(name: str) -> Path | None:
+    """A name that is an existing file (a rig TOML, a plan given as --grid), else None."""
+    path = Path(name)
+    return path if path.is_file() else None
 
 
 def _durations(text: str | None) -> list[float] | None:
@@ -148,7 +177,10 @@ def simulate(
     from toolkit.io import write_parquet
     from toolkit.sim import load_rig, simulate_campaign
     from toolkit.sim.campaign import campaign_shapes
+    from toolkit.sim.shapes import GRIDS
 
+    grid_plan = None if plan is not None or grid in GRIDS else _file(grid)
+    refuse_overwrite("--out", out, [plan, grid_plan, _file(rig)])
     preset = load_rig(rig)
     shapes = campaign_shapes(plan or grid, durations=None if plan else _durations(durations))
     with _progress("simulating") as progress:
@@ -164,13 +196,17 @@ def simulate(
 @_handles_errors
 def ingest(
     experiments: Annotated[
-        list[Path], typer.Argument(help="Parquet files or directory datasets of experiments.")
+        list[Path],
+        typer.Argument(help="Parquet or CSV files of experiments, or directories of them."),
     ],
     out: Annotated[Path, typer.Option("--out", "-o", help="The response table to write.")],
     map_: Annotated[
         list[str] | None,
         typer.Option(
-            "--map", help="Column mapping CANONICAL=SOURCE, e.g. final_position=theta_end."
+            "--map",
+            help="Column mapping CANONICAL=SOURCE or CANONICAL=SOURCE:UNIT, repeatable, e.g. "
+            "final_position=theta_end, duration=pulse_ms:ms (units: s, ms, us; N·m, mN·m; "
+            "counts).",
         ),
     ] = None,
     centre: Annotated[
@@ -200,11 +236,15 @@ def ingest(
         int, typer.Option(help="Largest spread over that window counted as rest [counts].")
     ] = 0,
     as_json: Annotated[bool, typer.Option("--json", help="Print the summary as JSON.")] = False,
+    verbose: Annotated[
+        bool, typer.Option("--verbose", "-v", help="Print the statistics of every pulse shape.")
+    ] = False,
 ) -> None:
     """Validate experiment logs and write the displacement statistics per pulse shape."""
     from toolkit.ingest import ingest as run
     from toolkit.ingest import parse_mapping
 
+    refuse_overwrite("--out", out, experiments)
     response = run(
         experiments,
         mapping=parse_mapping(map_ or []),
@@ -222,10 +262,10 @@ def ingest(
     response.write(out)
     if as_json:
         typer.echo(json.dumps(response.to_json(), indent=2, sort_keys=True, allow_nan=False))
-    else:
-        typer.echo(response.summary())
-        for warning in response.warnings:
-            typer.echo(f"warning: {warning}", err=True)
+    else:  # the summary holds the warnings (all of them with --verbose)
+        typer.echo(response.summary(verbose=verbose))
+        if not verbose:
+            typer.echo("the statistics of every shape: --verbose; everything as JSON: --json")
         typer.echo(f"wrote {out}")
 
 
@@ -258,6 +298,8 @@ def design(
     """Compute the node set that satisfies condition (10) with a reserve, with its certificate."""
     from toolkit.design import design as run
 
+    refuse_overwrite("--out", out, [response])
+    refuse_overwrite("--plot", plot, [response])
     result = run(
         response,
         alpha=alpha,
@@ -314,6 +356,7 @@ def plan(
     from toolkit.certify import plan_validation
     from toolkit.design.blends import plan_blends
 
+    refuse_overwrite("--out", out, [source])
     if validate:
         result = plan_validation(source, repeats=20 if repeats is None else repeats)
     else:
@@ -364,6 +407,7 @@ def certify(
     """Recompute condition (10) on a fresh log of the emitted pulses (out-of-sample)."""
     from toolkit.certify import certify as run
 
+    refuse_overwrite("--out", out, [controller, validation])
     result = run(
         controller, validation, statistics=statistics, max_deadzone=max_deadzone, keep=keep
     )
@@ -400,12 +444,19 @@ def campaign(
     max_nodes: MaxNodes = None,
     sample_period: SamplePeriod = None,
     pulse_period: PulsePeriod = None,
+    map_: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--map", help="Column mapping of the logs given, CANONICAL=SOURCE (as for ingest)."
+        ),
+    ] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print the summary as JSON.")] = False,
 ) -> None:
     """Run identify, plan, measure, design, validate and certify until the certificate holds."""
     from toolkit.campaign import CommandRunner, RigRunner
     from toolkit.campaign import campaign as run
 
+    refuse_overwrite("--out", out, [*(logs or []), _file(rig)])
     options: dict[str, Any] = {"deadzone": deadzone, "objective": objective}
     for key, value in (
         ("reserve", reserve),
@@ -416,8 +467,11 @@ def campaign(
         if value is not None:
             options[key] = value
     measure = CommandRunner(runner) if runner is not None else RigRunner(rig, seed)
+    from toolkit.ingest import parse_mapping
+
     result = run(
         logs or [],
+        mapping=parse_mapping(map_ or []) or None,
         alpha=alpha,
         range=range_,
         out=out,
@@ -466,6 +520,7 @@ def export(
     """Generate a runtime (C99, standalone Python, ROS 1 or ROS 2) from a controller table."""
     from toolkit.export import export as run
 
+    refuse_overwrite("--out", out, [controller], folder=True)
     result = run(
         controller,
         target=target,
@@ -519,6 +574,7 @@ def verify(
     """Closed-loop Monte Carlo of every runtime on the bundled rig, against the guarantee."""
     from toolkit.verify import verify as run
 
+    refuse_overwrite("--report", report, [controller, *(export or []), _file(rig)], folder=True)
     with _progress("verifying") as progress:
         result = run(
             controller,

@@ -40,6 +40,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from toolkit.artefacts import check
 from toolkit.condition import max_pulses
 from toolkit.errors import DataError, MissingFileError, UsageError
 from toolkit.io import json_text, write_json
@@ -369,17 +370,26 @@ def load_controller(path: str | os.PathLike[str]) -> ControllerTable:
     ------
     MissingFileError
         The file does not exist.
+    WrongArtefactError
+        The file is another artefact of the pipeline (a response table, an experiments log, a
+        plan, CSV): the message says which, and what to run (:mod:`toolkit.artefacts`).
     DataError
         The file is not JSON or breaks the controller schema.
     """
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        raw = path.read_bytes()
     except FileNotFoundError:
         raise MissingFileError(path) from None
+    except IsADirectoryError:
+        raise DataError("a folder, not a controller table (JSON)", file=str(path)) from None
     try:
-        data = json.loads(text)
+        data = json.loads(raw.decode("utf-8"))
+    except UnicodeDecodeError:
+        check(path, "controller")
+        raise DataError("not JSON (not UTF-8 text)", file=str(path)) from None
     except json.JSONDecodeError as err:
+        check(path, "controller")
         raise DataError(f"not JSON ({err.msg} at line {err.lineno})", file=str(path)) from None
     if not isinstance(data, dict):
         raise DataError("not a controller document (expected a JSON object)", file=str(path))
@@ -399,11 +409,23 @@ def as_controller(
     Returns
     -------
     ControllerTable
+
+    Raises
+    ------
+    MissingFileError, WrongArtefactError, DataError
+        For a path, as :func:`load_controller`; DataError for a document that breaks the schema.
+    UsageError
+        Anything else (not a table, a mapping or a path).
     """
     if isinstance(controller, ControllerTable):
         return controller
     if isinstance(controller, Mapping):
         return ControllerTable(controller)
+    if not isinstance(controller, str | os.PathLike):
+        raise UsageError(
+            f"a controller table is a ControllerTable, its document or a JSON path, "
+            f"not {type(controller).__name__}"
+        )
     return load_controller(controller)
 
 

@@ -14,6 +14,7 @@ __all__ = [
     "FitError",
     "InfeasibleDesign",
     "MissingFileError",
+    "RunnerError",
     "ToolkitError",
     "UsageError",
 ]
@@ -99,3 +100,10 @@ class FitError(ToolkitError, RuntimeError):
     """A fit of the response curves that the solver could not solve."""
 
     exit_code = 1
+
+
+class RunnerError(ToolkitError, RuntimeError):
+    """A rig's runner failed, wrote nothing, or wrote experiments that are not the plan's.
+
+    The message names the runner, the round and the file (``toolkit campaign``); exit code 2.
+    """

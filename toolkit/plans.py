@@ -26,6 +26,7 @@ import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
+from toolkit.artefacts import WrongArtefactError, check, table_kind
 from toolkit.errors import DataError, MissingFileError
 from toolkit.io import write_parquet
 from toolkit.schemas import PLAN, PLAN_COLUMNS, conform
@@ -118,6 +119,10 @@ def read_plan(path: str | os.PathLike[str]) -> Plan:
     ------
     MissingFileError
         The file does not exist.
+    WrongArtefactError
+        The file is another artefact of the pipeline (an experiments log or a response table,
+        whose columns would read as pulse shapes; a controller table, CSV): the message says
+        which, and what to run (:mod:`toolkit.artefacts`).
     DataError
         Not Parquet, or a column or row that breaks the plan contract (file, column, row).
     """
@@ -128,7 +133,11 @@ def read_plan(path: str | os.PathLike[str]) -> Plan:
     except FileNotFoundError:
         raise MissingFileError(path) from None
     except (pa.ArrowInvalid, OSError) as err:
+        check(path, "plan")  # a controller table or CSV says so
         raise DataError(f"not a Parquet file ({err})", file=file) from None
+    found = table_kind(table.schema)
+    if found in ("experiments", "response"):  # their columns would read as pulse shapes
+        raise WrongArtefactError(file, found, "plan")
     names = set(table.column_names)
     has_torque, has_rect = "torque" in names, bool({"amplitude", "duration"} & names)
     if not (has_torque or has_rect):

@@ -46,6 +46,7 @@ __all__ = [
     "pulse_map",
     "response_curves",
     "save_png",
+    "worst_text",
 ]
 
 
@@ -106,8 +107,72 @@ def axes(ax: Axes | None = None, width: float = 7.0, height: float = 3.6) -> Axe
     return new_figure(width, height).add_subplot(1, 1, 1)
 
 
+def _lhs(cert: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
+    """A certificate's displacements [counts] and left-hand sides of (10), NaN where unmeasured."""
+    d = np.asarray(cert["displacement"], dtype=np.int64)
+    lhs = np.array([np.nan if v is None else v for v in cert["lhs"]], dtype=np.float64)
+    return d, lhs
+
+
+def _apart(value: float, threshold: float) -> tuple[str, str]:
+    """``value`` and ``threshold`` with the fewest decimals (three at least) that tell them apart:
+    0.4996 against 0.5 is "0.4996" and "0.5000", not "0.500" twice."""
+    for k in range(3, 9):
+        a, b = f"{value:.{k}f}", f"{threshold:.{k}f}"
+        if a != b:
+            return a, f"{threshold:g}"
+    return f"{value:.3f}", f"{threshold:g}"
+
+
+def worst_text(cert: dict[str, Any], alpha: float, deadzone: int) -> tuple[str, bool | None]:
+    """Pass or fail of condition (10) in one line: the worst left-hand side against α, and where.
+
+    Parameters
+    ----------
+    cert : dict
+        A certificate of a controller table (``certificate`` or ``out_of_sample``): its
+        ``displacement`` [counts] and ``lhs``, and ``worst`` and ``worst_displacement`` when it
+        states them.
+    alpha : float
+        Convergence rate α of condition (10).
+    deadzone : int
+        The deadzone outside which (10) must hold, when the certificate states none [counts].
+
+    Returns
+    -------
+    text : str
+        "worst 0.436 < α 0.5 at d = −3 counts", "worst 0.520 ≥ α 0.5 at d = 4 counts: fails", or
+        "no left-hand side measured outside the deadzone".
+    passed : bool or None
+        Whether the worst is below α; None when nothing outside the deadzone was measured.
+    """
+    worst, at = cert.get("worst"), cert.get("worst_displacement")
+    if worst is None or at is None:
+        d, lhs = _lhs(cert)
+        dz = int(cert.get("deadzone", deadzone))
+        outside = (np.abs(d) > dz) & ~np.isnan(lhs)
+        if not outside.any():
+            return "no left-hand side measured outside the deadzone", None
+        i = int(np.flatnonzero(outside)[np.argmax(lhs[outside])])
+        worst, at = float(lhs[i]), int(d[i])
+    worst, at = float(worst), int(at)
+    shown, limit = _apart(worst, alpha)
+    where = f"at d = {at:d} counts".replace("-", "\N{MINUS SIGN}")
+    own = cert.get("deadzone")
+    if own is not None and int(own) != deadzone:
+        where += f" (outside its deadzone ±{int(own)})"
+    if worst < alpha:
+        return f"worst {shown} < α {limit} {where}", True
+    return f"worst {shown} ≥ α {limit} {where}: fails", False
+
+
 def margin_curve(table: ControllerTable, ax: Axes | None = None) -> Axes:
     """The left-hand side of condition (10) against the desired displacement (Fig. 7b).
+
+    The left-hand side bounds the contraction of one pulse, |e(n+1)| / |e(n)|; the figure writes
+    the verdict on itself: the worst value outside the deadzone against α, and the d where it is
+    reached (marked ×), for the design and, when certified, for the out-of-sample curve, in red
+    with "fails" where the worst is not below α.
 
     Parameters
     ----------
@@ -124,25 +189,43 @@ def margin_curve(table: ControllerTable, ax: Axes | None = None) -> Axes:
     curves = [("design", table.certificate, "C0")]
     if table.out_of_sample is not None:
         curves.append(("out of sample (certify)", table.out_of_sample, "C2"))
+    verdicts = []
     for label, cert, colour in curves:
-        d = np.asarray(cert["displacement"], dtype=np.int64)
-        lhs = np.array([np.nan if v is None else v for v in cert["lhs"]], dtype=np.float64)
+        d, lhs = _lhs(cert)
         for k, side in enumerate((d < 0, d > 0)):
             ax.plot(d[side], lhs[side], color=colour, lw=1.1, label=label if k == 0 else None)
+        text, passed = worst_text(cert, table.alpha, table.deadzone)
+        verdicts.append((f"{label}: {text}", passed))
+        at = cert.get("worst_displacement")
+        if passed is not None and at is not None and cert.get("worst") is not None:
+            ax.plot([at], [cert["worst"]], "x", color="C3" if not passed else colour, ms=7, mew=1.5)
     ax.axhline(table.alpha, color="C3", ls="--", lw=1.0, label=f"α = {table.alpha:g}")
     ax.axvspan(-table.deadzone - 0.5, table.deadzone + 0.5, color="0.9", label="deadzone")
-    d = np.asarray(table.certificate["displacement"], dtype=np.int64)
-    lhs = np.array([np.nan if v is None else v for v in table.certificate["lhs"]], dtype=float)
+    d, lhs = _lhs(table.certificate)
     nodes = np.array([n["displacement"] for n in table.to_dict()["nodes"]], dtype=np.int64)
     on = (np.abs(nodes) <= table.range) & (np.abs(nodes) > table.deadzone)
     ax.plot(nodes[on], lhs[np.searchsorted(d, nodes[on])], "o", color="C1", ms=4, label="nodes")
     inside = np.abs(nodes) <= table.deadzone
     ax.plot(nodes[inside], np.zeros(int(inside.sum())), "o", mfc="none", color="C1", ms=4)
+    for i, (text, passed) in enumerate(verdicts):
+        ax.text(
+            0.01,
+            0.98 - 0.075 * i,
+            text,
+            transform=ax.transAxes,
+            ha="left",
+            va="top",
+            fontsize=8,
+            color="C3" if passed is False else "0.1",
+            fontweight="bold" if passed is False else "normal",
+            bbox={"facecolor": "white", "edgecolor": "none", "alpha": 0.85, "pad": 1.5},
+        )
     ax.set_xlabel("desired displacement d [counts]")
-    ax.set_ylabel("left-hand side of (10)")
+    ax.set_ylabel("contraction per pulse\n(bound on |error after| / |error before|)")
+    ax.set_title("margin of condition (10): converges where below α (paper's Fig. 7b)", fontsize=10)
     ax.set_xlim(-table.range - 1, table.range + 1)
     ax.set_ylim(0, max(1.0, table.alpha * 1.2))
-    ax.legend(loc="upper right", fontsize=8)
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, borderaxespad=0.0)
     return ax
 
 

@@ -14,8 +14,11 @@ The figures of a :class:`toolkit.verify.Verification` (each into a given Axes or
 ``write_report(verification, DIR)`` writes, atomically (the folder appears complete or not at
 all):
 
-- ``index.html``: the verdict, the figures per runtime, the agreement between runtimes, the PID
-  baseline, the rigs, the table's provenance, and the figures below;
+- ``index.html``: the verdict, and per runtime its success rate beside the threshold; the
+  figures per runtime, the agreement between runtimes, the PID baseline, the rigs, the figures
+  below, and the controller table: its provenance and its nodes (like the paper's Table 2). One
+  column at most 70em wide, tables that scroll inside their own box and images no wider than the
+  column: it fits a 1280 px window (:data:`STYLE`);
 - ``episodes.png`` (control action and displacement against time, like Fig. 8 and 9),
   ``pulses.png`` (pulses to reach the deadzone, with ``max_pulses``), ``final_error.png``
   (pulse controller and PID), ``contraction.png`` (Theorem 2.1, measured), ``margin.png`` (the
@@ -51,6 +54,7 @@ __all__ = [
     "KINDS",
     "PID_COLOUR",
     "PULSE_COLOUR",
+    "STYLE",
     "contraction_plot",
     "episodes_figure",
     "final_error_histogram",
@@ -380,9 +384,15 @@ def _figure(verification: Verification, name: str) -> Figure:
     return ax.figure
 
 
+class _Html(str):
+    """Text that is already HTML: :func:`_cell` writes it as it is."""
+
+
 def _cell(value: Any) -> str:
     if value is None:
         return "–"
+    if isinstance(value, _Html):
+        return str(value)
     if isinstance(value, bool):
         return "yes" if value else "no"
     if isinstance(value, float):
@@ -390,16 +400,78 @@ def _cell(value: Any) -> str:
     return html.escape(str(value))
 
 
-def _table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
+def _table(header: Sequence[str], rows: Sequence[Sequence[Any]], *, kind: str = "") -> str:
+    """A table in a box of its own that scrolls sideways when the table is wider than the page."""
     head = "".join(f"<th>{html.escape(h)}</th>" for h in header)
     body = "\n".join(
         "<tr>" + "".join(f"<td>{_cell(v)}</td>" for v in row) + "</tr>" for row in rows
     )
-    return f"<table>\n<tr>{head}</tr>\n{body}\n</table>"
+    attr = f' class="{kind}"' if kind else ""
+    return f'<div class="scroll">\n<table{attr}>\n<tr>{head}</tr>\n{body}\n</table>\n</div>'
+
+
+def _fields(rows: Sequence[tuple[str, Any]]) -> str:
+    """A two-column table of named values, the names as row headers."""
+    body = "\n".join(f"<tr><th>{html.escape(k)}</th><td>{_cell(v)}</td></tr>" for k, v in rows)
+    return f'<div class="scroll">\n<table class="fields">\n{body}\n</table>\n</div>'
 
 
 def _percent(value: float | None) -> str:
     return "–" if value is None else f"{value:.2%}"
+
+
+def _percents(value: float | None, threshold: float) -> tuple[str, str]:
+    """A rate and its threshold as "99.5 %", with the fewest decimals (one at least) that tell
+    them apart: 98.96 % against 99 % is "98.96 %" and "99.00 %", not "99.0 %" twice."""
+    if value is None:
+        return "–", f"{threshold * 100:.1f} %"
+    for k in range(1, 5):
+        a, b = f"{value * 100:.{k}f} %", f"{threshold * 100:.{k}f} %"
+        if a != b or value == threshold:
+            return a, b
+    return a, b
+
+
+def _verdict(passed: bool) -> str:
+    word = "PASSED" if passed else "FAILED"
+    return f'<strong class="{word.lower()}">{word}</strong>'
+
+
+def _nodes(table: ControllerTable) -> list[list[Any]]:
+    """The rows of the node table: node, Δθ [counts], A [N·m] ("–" for a pulse that is not
+    rectangular), τ [ms]."""
+    rows = []
+    for rec in table.nodes_frame().itertuples(index=False):
+        amplitude = None if rec.amplitude is None or np.isnan(rec.amplitude) else rec.amplitude
+        if rec.duration is None or np.isnan(rec.duration):
+            tau = rec.samples * table.sample_period
+        else:
+            tau = float(rec.duration)
+        rows.append(
+            [
+                int(rec.node),
+                int(rec.displacement),
+                "–" if amplitude is None else f"{float(amplitude):.5g}",
+                f"{tau * 1e3:.6g}",
+            ]
+        )
+    return rows
+
+
+STYLE = (
+    "*,*::before,*::after{box-sizing:border-box}"
+    "body{font-family:sans-serif;max-width:70em;margin:2em auto;padding:0 1em;line-height:1.4}"
+    ".scroll{max-width:100%;overflow-x:auto;margin:1em 0}"
+    "table{border-collapse:collapse}"
+    "td,th{border:1px solid #bbb;padding:0.25em 0.6em;text-align:right;overflow-wrap:anywhere}"
+    "th{background:#eee}td:first-child{text-align:left}"
+    "table.fields th{text-align:left}table.fields td{text-align:left}"
+    "code{overflow-wrap:anywhere}"
+    ".passed{color:#060}.failed{color:#a00}"
+    "figure{margin:1em 0;max-width:100%}img{max-width:100%;height:auto}"
+)
+"""The page's CSS: one column at most 70em wide, tables that scroll inside their own box, images
+no wider than the column (the page fits a 1280 px window without sideways scrolling)."""
 
 
 def html_page(verification: Verification) -> str:
@@ -422,6 +494,30 @@ def html_page(verification: Verification) -> str:
     table = data["table"]
     settings = data["settings"]
     verdict = "PASSED" if v.passed else "FAILED"
+    need = float(settings["min_success"])
+    results = []
+    for name, f in data["runtimes"].items():
+        rate = f["success_rate"]
+        shown, limit = _percents(rate, need)
+        results.append(
+            f"<li><code>{html.escape(name)}</code>: success {shown} (threshold {limit}): "
+            f"{_verdict(rate is not None and rate >= need)}</li>"
+        )
+    results.append(
+        "<li>agreement: "
+        + (
+            "every runtime emits the reference's pulses"
+            if v.agreed
+            else "the runtimes emit different pulses"
+        )
+        + f": {_verdict(v.agreed)}</li>"
+    )
+    low = [n for n, f in data["runtimes"].items() if (f["success_rate"] or 0.0) < need]
+    why = []
+    if low:
+        why.append(f"success below the threshold for {', '.join(low)}")
+    if not v.agreed:
+        why.append("the runtimes disagree")
     runtime_rows = []
     for name, f in data["runtimes"].items():
         p, t, fe, c = f["pulses"], f["time_to_position"], f["final_error"], f["contraction"]
@@ -460,16 +556,23 @@ def html_page(verification: Verification) -> str:
         "<head>",
         '<meta charset="utf-8">',
         "<title>toolkit verify: closed-loop verification</title>",
-        "<style>body{font-family:sans-serif;max-width:70em;margin:2em auto;padding:0 1em}"
-        "table{border-collapse:collapse;margin:1em 0}td,th{border:1px solid #bbb;padding:"
-        "0.25em 0.6em;text-align:right}th{background:#eee}td:first-child{text-align:left}"
-        ".passed{color:#060}.failed{color:#a00}img{max-width:100%}</style>",
+        '<meta name="viewport" content="width=device-width, initial-scale=1">',
+        f"<style>{STYLE}</style>",
         "</head>",
         "<body>",
         "<h1>Closed-loop verification of the pulse controller</h1>",
-        f'<p class="{verdict.lower()}"><strong>{verdict}</strong>: minimum success '
-        f"{_percent(settings['min_success'])}; runtimes "
-        f"{'agree' if v.agreed else 'DISAGREE'}.</p>",
+        f'<p class="verdict {verdict.lower()}"><strong>{verdict}</strong>: '
+        + (
+            "; ".join(why)
+            if why
+            else "every runtime reached the deadzone within max_pulses = "
+            f"{table['max_pulses']} pulses (Corollary 2.1) in at least "
+            f"{_percents(need, need)[1]} of its episodes, and the runtimes agree"
+        )
+        + ".</p>",
+        '<ul class="results">',
+        *results,
+        "</ul>",
         f"<p>{settings['episodes']} episodes per runtime on rig "
         f"<code>{html.escape(v.rig.name)}</code>"
         + (
@@ -558,30 +661,27 @@ def html_page(verification: Verification) -> str:
         )
     parts += [
         "<h2>Controller table</h2>",
-        _table(
+        _fields(
             [
-                "sha256",
-                "designed from (sha256)",
-                "nodes",
-                "alpha",
-                "range",
-                "deadzone",
-                "max_pulses",
-                "certified",
-            ],
-            [
-                [
-                    table["sha256"],
-                    table["input_sha256"],
-                    table["nodes"],
-                    table["alpha"],
-                    table["range"],
-                    table["deadzone"],
-                    table["max_pulses"],
-                    table["certified"],
-                ]
-            ],
+                ("sha256", _Html(f"<code>{html.escape(str(table['sha256']))}</code>")),
+                (
+                    "designed from (sha256)",
+                    _Html(f"<code>{html.escape(str(table['input_sha256']))}</code>"),
+                ),
+                ("nodes", table["nodes"]),
+                ("alpha", table["alpha"]),
+                ("range [counts]", table["range"]),
+                ("deadzone [counts]", table["deadzone"]),
+                ("max_pulses", table["max_pulses"]),
+                ("certified", table["certified"]),
+            ]
         ),
+        "<h3>Interpolation nodes</h3>",
+        "<p>The nodes (Δθ<sub>j</sub>, Q<sub>j</sub>) of the table, like the paper's Table 2: "
+        "the displacement each node's pulse is meant to produce, and the amplitude and duration "
+        "of that pulse (– for a pulse that is not rectangular); between two nodes the controller "
+        "blends their pulses (eq. 13).</p>",
+        _table(["node", "Δθ [counts]", "A [N·m]", "τ [ms]"], _nodes(v.table), kind="nodes"),
         '<p>Every figure of this page is in <a href="summary.json">summary.json</a>.</p>',
         "</body>",
         "</html>",

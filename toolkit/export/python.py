@@ -1,9 +1,9 @@
 """Export target ``python``: one standalone module, standard library only, the table embedded.
 
 The module (``pulse_controller.py``, or ``NAME.py``) defines ``SAMPLE_PERIOD``, ``PULSE_PERIOD``,
-``DEADZONE`` and ``pulse(error_counts: int) -> list[float]`` (DESIGN.md, "Python runtime"), plus
-the class ``PulseController`` that runs any table (the ROS nodes build one from their
-parameters). Its values equal the reference :func:`toolkit.controller.pulse` bit for bit: it
+``DEADZONE`` and ``pulse(error_counts: int) -> list[float]`` (docs/architecture.md, the
+contracts), plus the class ``PulseController`` that runs any table (the ROS nodes build one from
+their parameters). Its values equal the reference :func:`toolkit.controller.pulse` bit for bit: it
 rounds to binary32 with ``struct`` after every operation, which is exact for these operations.
 
 :class:`PythonRuntime` imports an export back from its file, for ``toolkit verify``.

@@ -1,26 +1,32 @@
 """The ingest stage: experiment logs in, the displacement statistics per pulse shape out.
 
-The first stage of the pipeline (DESIGN.md): experiment logs (Parquet files or directory
-datasets, one row per pulse applied from rest, ``schemas/experiments.schema.json``) are read and
-validated with their steady state (:mod:`toolkit.ingest.experiments`), matched to pulse shapes
-(:mod:`toolkit.ingest.matching`), and summarised per shape (:mod:`toolkit.response`).
+The first stage of the pipeline (docs/architecture.md): experiment logs (Parquet or CSV files,
+directories of them or tables in memory, one row per pulse applied from rest,
+``schemas/experiments.schema.json``; a mapping renames a rig's columns and converts their units)
+are read and validated with their steady state (:mod:`toolkit.ingest.experiments`), matched to
+pulse shapes (:mod:`toolkit.ingest.matching`), and summarised per shape (:mod:`toolkit.response`).
 """
 
 from __future__ import annotations
 
+import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pandas as pd
+import pyarrow as pa
 
 from toolkit._stage import callable_as
 from toolkit.errors import ToolkitError, UsageError
 from toolkit.ingest.experiments import (
     AMPLITUDE_DECIMALS,
     DURATION_DECIMALS,
+    IN_MEMORY_FRAME,
+    IN_MEMORY_TABLE,
     SETTLE_WINDOW,
+    UNITS,
     Experiments,
     SourceFile,
     parse_mapping,
@@ -34,7 +40,10 @@ if TYPE_CHECKING:
 __all__ = [
     "AMPLITUDE_DECIMALS",
     "DURATION_DECIMALS",
+    "IN_MEMORY_FRAME",
+    "IN_MEMORY_TABLE",
     "SETTLE_WINDOW",
+    "UNITS",
     "Experiments",
     "Shapes",
     "SourceFile",
@@ -46,7 +55,7 @@ __all__ = [
 
 
 def ingest(
-    paths: str | Path | Sequence[str | Path],
+    paths: str | os.PathLike[str] | pd.DataFrame | pa.Table | Sequence[Any],
     *,
     mapping: Mapping[str, str] | None = None,
     centre: str = "midrange",
@@ -64,10 +73,13 @@ def ingest(
 
     Parameters
     ----------
-    paths : path or sequence of paths
-        Parquet files or directory datasets of experiments.
+    paths : path, DataFrame, pyarrow.Table or a sequence of them
+        Parquet or CSV files of experiments, directories of them, or tables in memory (see
+        :func:`read_experiments` for the CSV format).
     mapping : mapping, optional
-        Canonical column name -> the rig's column name.
+        Canonical column name -> the rig's column name, with its unit after a colon when it is
+        not the schema's: ``{"final_position": "theta_end", "duration": "pulse_ms:ms"}``
+        (:func:`parse_mapping` makes it from ``--map`` options).
     centre : {"midrange", "median", "mean"}
         Centre of the displacement distribution; midrange minimises the scatter term of (10).
     coverage, confidence : float, optional
@@ -89,7 +101,15 @@ def ingest(
     Returns
     -------
     Response
-        The response table with its metadata (files, tolerances, exclusions, checks).
+        The response table with its metadata (files, tolerances, exclusions, checks, and notes
+        on what the log lacks for later stages).
+
+    Raises
+    ------
+    UsageError
+        An option outside its domain, or a mapping the schema does not allow.
+    DataError
+        Data that breaks the experiments contract (see :func:`read_experiments`).
     """
     from toolkit.response import build_response
 

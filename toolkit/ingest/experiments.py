@@ -1,8 +1,10 @@
 """The one reader of the experiments artefact: validation and the steady state per experiment.
 
-Experiment logs are Parquet files or directory datasets, one row per pulse applied from rest
-(``schemas/experiments.schema.json``). :func:`read_experiments` checks every column and row of the
-contract, naming the file, the column and the row of the first violation, and computes each
+Experiment logs are Parquet or CSV files, directories of them, or tables in memory, one row per
+pulse applied from rest (``schemas/experiments.schema.json``); a column mapping renames a rig's
+columns and converts their units (``duration=pulse_ms:ms``). :func:`read_experiments` checks every
+column and row of the contract, naming the file, the column and the row of the first violation
+(every missing column at once), and computes each
 experiment's steady-state displacement (from its position record where it logged one; an
 experiment not at rest by the end of its record is excluded and reported). Nothing here assumes a
 sign convention.
@@ -10,26 +12,35 @@ sign convention.
 
 from __future__ import annotations
 
+import csv
+import os
+import re
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import Future
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
 import pyarrow as pa
 import pyarrow.compute as pc
+import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
 
 from toolkit import background
+from toolkit.artefacts import WrongArtefactError, table_kind, wrong_stage
 from toolkit.errors import DataError, MissingFileError, UsageError
-from toolkit.io import file_sha256
-from toolkit.schemas import EXPERIMENTS_COLUMNS, arrow_schema, conform
+from toolkit.io import file_sha256, ipc_sha256
+from toolkit.schemas import EXPERIMENTS_COLUMNS, Column, arrow_schema, conform
 
 __all__ = [
     "AMPLITUDE_DECIMALS",
     "DURATION_DECIMALS",
+    "IN_MEMORY_FRAME",
+    "IN_MEMORY_TABLE",
     "SETTLE_WINDOW",
+    "UNITS",
     "Experiments",
     "SourceFile",
     "parse_mapping",
@@ -48,17 +59,18 @@ SETTLE_WINDOW = 0.02
 
 @dataclass(frozen=True)
 class SourceFile:
-    """One Parquet file that was read.
+    """One file (or table in memory) that was read.
 
     Attributes
     ----------
     path : str
-        The file, as found from the paths given (a directory's files in sorted order).
+        The file, as found from the paths given (a directory's files in sorted order), or
+        ``<DataFrame>`` / ``<Arrow table>`` for a table given in memory.
     rows : int
         Experiments read from it [-].
     sha256 : str
-        SHA-256 of the file's bytes, in hexadecimal; empty until :meth:`Experiments.finish` has
-        run when the file was read with ``defer=True``.
+        SHA-256 of the file's bytes (of a table's Arrow IPC stream), in hexadecimal; empty
+        until :meth:`Experiments.finish` has run when the file was read with ``defer=True``.
     """
 
     path: str
@@ -86,8 +98,9 @@ class Experiments:
     settled : ndarray of bool
         False for experiments whose trajectory had not come to rest by the end of its record.
     notes : list of str
-        Remarks on the reading for the response metadata (how many experiments were excluded
-        as not at rest).
+        Remarks on the reading for the response metadata: units converted, what later stages
+        will need that the log lacks (``no sample_period: design will need --sample-period``),
+        how many experiments were excluded as not at rest.
     finish : callable
         Waits for the work :func:`read_experiments` left on the background worker with
         ``defer=True`` (the duplicate-id check, the file hashes in :attr:`files`) and raises the
@@ -135,18 +148,158 @@ class Experiments:
         )
 
 
-def _expand(paths: Sequence[str | Path]) -> list[Path]:
-    """Files to read: each argument a Parquet file or a directory dataset of them."""
-    out: list[Path] = []
-    for p in paths:
+#: The name of experiments given in memory, in messages: a pandas DataFrame, an Arrow table.
+IN_MEMORY_FRAME = "<DataFrame>"
+IN_MEMORY_TABLE = "<Arrow table>"
+
+#: Units a ``--map`` may give a column, each with its divisor to the schema's unit (s, N·m,
+#: counts): ``duration=pulse_ms:ms`` reads ``pulse_ms`` and divides it by 1000.
+_TIME_UNITS = {"s": 1.0, "ms": 1e3, "us": 1e6, "µs": 1e6, "μs": 1e6}
+_TORQUE_UNITS = {
+    **dict.fromkeys(("N·m", "Nm", "N*m", "N.m"), 1.0),
+    **dict.fromkeys(("mN·m", "mNm", "mN*m", "mN.m"), 1e3),
+}
+_COUNT_UNITS = {"counts": 1.0}
+UNITS: dict[str, dict[str, float]] = {
+    "amplitude": _TORQUE_UNITS,
+    "duration": _TIME_UNITS,
+    "initial_position": _COUNT_UNITS,
+    "final_position": _COUNT_UNITS,
+    "torque": _TORQUE_UNITS,
+    "position": _COUNT_UNITS,
+    "sample_period": _TIME_UNITS,
+}
+"""Canonical column -> the units its mapping may name -> the divisor to the schema's unit."""
+_ALLOWED = {
+    "amplitude": "N·m, mN·m (also Nm, N*m, N.m, mNm)",
+    "torque": "N·m, mN·m (also Nm, N*m, N.m, mNm)",
+    "duration": "s, ms, us (µs)",
+    "sample_period": "s, ms, us (µs)",
+    "initial_position": "counts (positions are encoder counts)",
+    "final_position": "counts (positions are encoder counts)",
+    "position": "counts (positions are encoder counts)",
+}
+#: Suffixes of CSV files (anything else that is no Parquet file is refused).
+_CSV_SUFFIXES = (".csv", ".tsv")
+#: Cells a CSV reader reads as missing (null); ``nan`` is read as a number and refused as such.
+_CSV_NULLS = ["", "NA", "N/A", "null", "NULL", "None"]
+#: Names a rig may log a column under, for the suggestions of a missing-column error (lower
+#: case, without separators): suggested, never applied.
+_ALIASES = {
+    "experiment_id": ("id", "run", "runid", "exp", "expid", "experiment", "trial", "trialid",
+                      "shot", "test", "testid"),
+    "amplitude": ("amp", "a", "level", "torqueamplitude", "pulseamplitude", "q", "tq"),
+    "duration": ("dur", "tau", "width", "pulse", "pulsewidth", "pulseduration", "length",
+                 "pulselength", "tpulse"),
+    "initial_position": ("start", "initial", "begin", "thetastart", "theta0", "startposition",
+                         "posstart", "pos0", "thetainitial", "before", "x0"),
+    "final_position": ("end", "final", "stop", "thetaend", "theta1", "endposition", "posend",
+                       "pos1", "thetafinal", "after", "x1"),
+    "torque": ("torquesamples", "samples", "command", "commands", "qsamples"),
+    "position": ("trajectory", "positions", "encoder", "theta", "record", "trace"),
+    "sample_period": ("dt", "ts", "period", "sampletime", "samplingperiod", "controlperiod"),
+    "rig": ("rigname", "setup", "machine", "device"),
+}  # fmt: skip
+#: Unit suffixes a column name may carry (``pulse_ms``): the unit a suggestion maps it with.
+_NAME_UNITS = {"ms": "ms", "us": "us", "s": "s", "sec": "s", "nm": "N·m", "mnm": "mN·m",
+               "counts": "", "cnt": "", "cts": ""}  # fmt: skip
+
+
+@dataclass(frozen=True)
+class _Source:
+    """One input: a file (Parquet or CSV, told apart by its content and name) or a table."""
+
+    name: str
+    path: Path | None = None
+    table: pa.Table | None = None
+
+
+@dataclass(frozen=True)
+class _Mapping:
+    """A column mapping split into the file's column of each canonical name and its unit."""
+
+    sources: dict[str, str]
+    units: dict[str, str]
+
+
+def _split_source(canonical: str, value: str, item: str) -> tuple[str, str | None]:
+    """``SOURCE[:UNIT]`` -> the source column and its unit (None: the schema's), checked."""
+    source, unit = value.strip(), None
+    if ":" in source:
+        source, _, unit = source.rpartition(":")
+        source, unit = source.strip(), unit.strip() or None
+    source = source or canonical  # ``duration=:ms``: the column keeps its name, in ms
+    if unit is not None:
+        allowed = UNITS.get(canonical)
+        if allowed is None:
+            raise UsageError(
+                f"--map {item!r}: column {canonical} takes no unit (a column name holding ':' "
+                f"ends with ':', e.g. {canonical}={value}:)"
+            )
+        if unit not in allowed:
+            raise UsageError(
+                f"--map {item!r}: '{unit}' is not a unit of column {canonical}; allowed: "
+                f"{_ALLOWED[canonical]}"
+            )
+    return source, unit
+
+
+def _resolve(mapping: Mapping[str, str]) -> _Mapping:
+    """A mapping of the library or of :func:`parse_mapping`, checked (UsageError)."""
+    known = {c.name for c in EXPERIMENTS_COLUMNS}
+    sources: dict[str, str] = {}
+    units: dict[str, str] = {}
+    for canonical, value in mapping.items():
+        item = f"{canonical}={value}"
+        if canonical not in known:
+            raise UsageError(
+                f"--map {item!r}: '{canonical}' is not a column of the experiments schema "
+                f"({', '.join(sorted(known))})"
+            )
+        if not isinstance(value, str):
+            raise UsageError(f"--map {canonical}: the column name must be a string, not {value!r}")
+        source, unit = _split_source(canonical, value, item)
+        sources[canonical] = source
+        if unit is not None:
+            units[canonical] = unit
+    return _Mapping(sources, units)
+
+
+def _as_sources(paths: object) -> list[_Source]:
+    """Inputs to read: files, directories of them (recursively, sorted), tables in memory."""
+    single = isinstance(paths, (str, os.PathLike, pd.DataFrame, pa.Table, Mapping))
+    items = [paths] if single else list(paths)  # type: ignore[call-overload]
+    out: list[_Source] = []
+    for p in items:
+        if isinstance(p, pd.DataFrame):
+            try:
+                table = pa.Table.from_pandas(p, preserve_index=False)
+            except (pa.ArrowException, TypeError, ValueError) as err:
+                raise DataError(
+                    f"not a table of experiments ({err})", file=IN_MEMORY_FRAME
+                ) from None
+            out.append(_Source(IN_MEMORY_FRAME, table=table.replace_schema_metadata(None)))
+            continue
+        if isinstance(p, pa.Table):
+            out.append(_Source(IN_MEMORY_TABLE, table=p))
+            continue
+        if not isinstance(p, (str, os.PathLike)):
+            raise UsageError(
+                "experiments are Parquet or CSV files, directories of them, a pandas DataFrame "
+                f"or a pyarrow Table, not {type(p).__name__}"
+            )
         path = Path(p)
         if path.is_dir():
-            files = sorted(f for f in path.rglob("*.parquet") if f.is_file())
+            files = sorted(
+                f
+                for f in path.rglob("*")
+                if f.is_file() and f.suffix.lower() in (".parquet", *_CSV_SUFFIXES)
+            )
             if not files:
-                raise DataError("directory holds no *.parquet files", file=str(path))
-            out.extend(files)
+                raise DataError("directory holds no *.parquet or *.csv files", file=str(path))
+            out.extend(_Source(str(f), path=f) for f in files)
         elif path.exists():
-            out.append(path)
+            out.append(_Source(str(path), path=path))
         else:
             raise MissingFileError(path, "file or directory")
     if not out:
@@ -157,17 +310,49 @@ def _expand(paths: Sequence[str | Path]) -> list[Path]:
 #: The experiment-id column of the contract, read apart from the others (see _read_one).
 _ID_COLUMN = next(c for c in EXPERIMENTS_COLUMNS if c.name == "experiment_id")
 _OTHER_COLUMNS = tuple(c for c in EXPERIMENTS_COLUMNS if c is not _ID_COLUMN)
+_REQUIRED = tuple(c.name for c in EXPERIMENTS_COLUMNS if c.required)
+_STRING_COLUMNS = tuple(c.name for c in EXPERIMENTS_COLUMNS if c.type == pa.string())
 
 
-def _read_one(path: Path, mapping: Mapping[str, str]) -> tuple[pa.Table, Future[pa.Array]]:
-    """One file's columns, conformed, but for the experiment ids, and a future of those.
+def _done(value: pa.Array) -> Future[pa.Array]:
+    future: Future[pa.Array] = Future()
+    future.set_result(value)
+    return future
 
-    The ids (strings: the slowest column to decode, needed only for the duplicate check and for
-    messages) are read and checked on the background worker meanwhile. Their errors come first,
-    as their column does in the contract.
+
+def _read_one(source: _Source, mapping: _Mapping) -> tuple[pa.Table, Future[pa.Array]]:
+    """One input's columns, conformed and in the schema's units, but for the experiment ids,
+    and a future of those.
+
+    The ids of a Parquet file (strings: the slowest column to decode, needed only for the
+    duplicate check and for messages) are read and checked on the background worker meanwhile.
+    Their errors come first, as their column does in the contract.
     """
+    if source.table is not None:
+        return _read_table(source.table, mapping, source.name)
+    path = source.path
+    assert path is not None
     if path.stat().st_size == 0:
-        raise DataError("file is empty", file=str(path))
+        raise DataError("file is empty", file=source.name)
+    with path.open("rb") as f:
+        head = f.read(4096)
+    if head[:4] == b"PAR1":
+        return _read_parquet(path, mapping)
+    if path.suffix.lower() in _CSV_SUFFIXES:
+        return _read_table(_read_csv(path, head), mapping, source.name, from_text=True)
+    other = wrong_stage(path, "ingest", ("experiments", "csv"))  # a controller table, ...
+    if other is not None:
+        raise other
+    hint = ""
+    try:
+        head.decode("utf-8")
+        hint = " (it holds text: a CSV file is read by its name, *.csv)"
+    except UnicodeDecodeError:
+        pass
+    raise DataError(f"not a Parquet or CSV file{hint}", file=source.name)
+
+
+def _read_parquet(path: Path, mapping: _Mapping) -> tuple[pa.Table, Future[pa.Array]]:
     try:
         parquet = pq.ParquetFile(path)
         names = parquet.schema_arrow.names
@@ -175,10 +360,8 @@ def _read_one(path: Path, mapping: Mapping[str, str]) -> tuple[pa.Table, Future[
         raise DataError(f"not a readable Parquet file ({err})", file=str(path)) from None
     if parquet.metadata.num_rows == 0:
         raise DataError("file holds no experiments (0 rows)", file=str(path))
-    rename = _renames(names, mapping, path)
+    rename = _renames(names, mapping, str(path), parquet.schema_arrow)
     canonical = [rename.get(n, n) for n in names]
-    if _ID_COLUMN.name not in canonical:
-        raise DataError("required column is missing", file=str(path), column=_ID_COLUMN.name)
     id_source = names[canonical.index(_ID_COLUMN.name)]
     ids = background.submit(_read_ids, path, id_source)
     try:
@@ -189,7 +372,7 @@ def _read_one(path: Path, mapping: Mapping[str, str]) -> tuple[pa.Table, Future[
         except (pa.ArrowInvalid, OSError) as err:
             raise DataError(f"not a readable Parquet file ({err})", file=str(path)) from None
         table = table.rename_columns([rename.get(n, n) for n in table.column_names])
-        return conform(table, _OTHER_COLUMNS, str(path)), ids
+        return _conform_others(table, mapping, str(path)), ids
     except DataError:
         ids.result()  # an error in the ids comes first, as their column does
         raise
@@ -201,48 +384,316 @@ def _read_ids(path: Path, source: str) -> pa.Array:
         column = pq.ParquetFile(path).read(columns=[source]).column(0)
     except (pa.ArrowInvalid, OSError) as err:
         raise DataError(f"not a readable Parquet file ({err})", file=str(path)) from None
-    ids = _one_array(conform(pa.table({_ID_COLUMN.name: column}), (_ID_COLUMN,), str(path))[0])
+    return _conform_ids(column, str(path))
+
+
+def _conform_ids(column: pa.ChunkedArray, file: str) -> pa.Array:
+    """Experiment ids checked as one string array; integer ids become their decimal strings."""
+    column = _integers_as_strings(column)
+    ids = _one_array(conform(pa.table({_ID_COLUMN.name: column}), (_ID_COLUMN,), file)[0])
     return ids.dictionary_decode() if pa.types.is_dictionary(ids.type) else ids
 
 
-def _renames(names: Sequence[str], mapping: Mapping[str, str], path: Path) -> dict[str, str]:
-    """The file's column name -> canonical name of a ``--map``, checked against the file."""
-    for canonical, source in mapping.items():
+def _integers_as_strings(column: pa.ChunkedArray) -> pa.ChunkedArray:
+    """A label column logged as integers (run numbers) as their decimal strings."""
+    return column.cast(pa.string()) if pa.types.is_integer(column.type) else column
+
+
+def _conform_others(table: pa.Table, mapping: _Mapping, file: str) -> pa.Table:
+    """The columns but the ids, checked and cast to the contract, in the schema's units."""
+    for name in _STRING_COLUMNS:
+        if name in table.column_names and name != _ID_COLUMN.name:
+            i = table.column_names.index(name)
+            table = table.set_column(i, name, _integers_as_strings(table.column(i)))
+    return _to_schema_units(conform(table, _OTHER_COLUMNS, file), mapping)
+
+
+def _read_table(
+    raw: pa.Table, mapping: _Mapping, file: str, *, from_text: bool = False
+) -> tuple[pa.Table, Future[pa.Array]]:
+    """A table read whole (CSV, or given in memory): its columns and its ids (ready)."""
+    if raw.num_rows == 0:
+        raise DataError("file holds no experiments (0 rows)", file=file)
+    names = raw.column_names
+    rename = _renames(names, mapping, file, raw.schema)
+    table = raw.rename_columns([rename.get(n, n) for n in names])
+    ids = _conform_ids(table.column(_ID_COLUMN.name), file)
+    table = table.drop_columns([_ID_COLUMN.name])
+    if from_text:
+        table = _typed(table, file)
+    return _conform_others(table, mapping, file), _done(ids)
+
+
+def _renames(
+    names: Sequence[str], mapping: _Mapping, file: str, schema: pa.Schema
+) -> dict[str, str]:
+    """The file's column name -> canonical name of a ``--map``, checked against the file.
+
+    Every required column the file lacks after the mapping is reported at once, with the file's
+    own columns and the ``--map`` options to add (with a guess where a column's name suggests
+    one: shown, never applied). A file that is another artefact of the pipeline (a response
+    table, a plan) says so instead.
+    """
+    duplicated = sorted({n for n in names if names.count(n) > 1})
+    if duplicated:
+        raise DataError("the file has two columns of this name", file=file, column=duplicated[0])
+    for canonical, source in mapping.sources.items():
         if source not in names:
             raise DataError(
-                f"mapped column not found (--map {canonical}={source})",
-                file=str(path),
+                f"mapped column not found (--map {canonical}={source}); the file has: "
+                f"{_listing(names)}",
+                file=file,
                 column=source,
             )
         if canonical in names and canonical != source:
             raise DataError(
                 f"file has both '{canonical}' and the column mapped to it, '{source}'",
-                file=str(path),
+                file=file,
                 column=canonical,
             )
-    return {source: canonical for canonical, source in mapping.items()}
+    rename = {source: canonical for canonical, source in mapping.sources.items()}
+    present = {rename.get(n, n) for n in names}
+    missing = [c for c in _REQUIRED if c not in present]
+    if missing:
+        in_memory = file in (IN_MEMORY_FRAME, IN_MEMORY_TABLE)
+        kind = table_kind(schema)
+        if kind in ("response", "plan") and not mapping.sources:
+            raise WrongArtefactError(None if in_memory else file, kind, "experiments", "ingest")
+        known = {c.name for c in EXPERIMENTS_COLUMNS}
+        free = [n for n in names if n not in rename and n not in known]
+        guesses = _guesses(missing, free)
+        if in_memory:
+            pairs = ", ".join(f"{c!r}: {guesses.get(c, '<column>')!r}" for c in missing)
+            options = f"mapping={{{pairs}}}"
+        else:
+            options = " ".join(f"--map {c}={guesses.get(c, '<column>')}" for c in missing)
+        if not guesses:
+            guessed = ""
+        elif len(guesses) == len(missing):
+            guessed = " (guessed from the column names: check them)"
+        else:
+            guessed = f" ({', '.join(guesses)} guessed from the column names: check them)"
+        what = "column" if len(missing) == 1 else "columns"
+        raise DataError(
+            f"missing {what}: {', '.join(missing)}; the {'table' if in_memory else 'file'} has: "
+            f"{_listing(names)}; map {'it' if len(missing) == 1 else 'them'} with "
+            f"{options}{guessed}",
+            file=file,
+        )
+    return rename
+
+
+def _listing(names: Sequence[str], most: int = 30) -> str:
+    shown = ", ".join(names[:most])
+    return shown + (f", ... ({len(names) - most} more)" if len(names) > most else "")
+
+
+def _guesses(missing: Sequence[str], free: Sequence[str]) -> dict[str, str]:
+    """``--map`` values a missing column's aliases suggest among the file's unused columns.
+
+    A guess is made only when exactly one column matches and no other missing column claims it;
+    a unit suffix of the name (``pulse_ms``) is carried into the suggestion (``pulse_ms:ms``).
+    """
+    matches: dict[str, list[tuple[str, str]]] = {}
+    for canonical in missing:
+        for name in free:
+            key = "".join(ch for ch in name.lower() if ch.isalnum())
+            parts = [p for p in re.split(r"[^0-9a-zA-Z]+", name.lower()) if p]
+            unit = ""
+            if len(parts) > 1 and parts[-1] in _NAME_UNITS and canonical in UNITS:
+                unit = _NAME_UNITS[parts[-1]]
+                if unit and unit not in UNITS[canonical]:
+                    continue
+                key = "".join(parts[:-1])
+            if key == canonical.replace("_", "") or key in _ALIASES.get(canonical, ()):
+                matches.setdefault(canonical, []).append((name, unit))
+    claimed = [name for found in matches.values() for name, _ in found]
+    out = {}
+    for canonical, found in matches.items():
+        if len(found) == 1 and claimed.count(found[0][0]) == 1:
+            name, unit = found[0]
+            out[canonical] = f"{name}:{unit}" if unit and unit not in ("s", "N·m") else name
+    return out
+
+
+def _read_csv(path: Path, head: bytes) -> pa.Table:
+    """A CSV file, every column as strings: the header names the columns (spaces around a
+    name are dropped), the delimiter is the header's (``,``, ``;`` or tab)."""
+    first = head.split(b"\n", 1)[0].rstrip(b"\r")
+    if len(first) == len(head) and len(head) == 4096:
+        with path.open("rb") as f:
+            first = f.readline().rstrip(b"\r\n")
+    try:
+        line = first.decode("utf-8-sig")
+    except UnicodeDecodeError:
+        raise DataError(
+            "not a readable CSV file (its header is not UTF-8 text)", file=str(path)
+        ) from None
+    if not line.strip():
+        raise DataError("file holds no experiments (no header line)", file=str(path))
+    delimiter = max((",", ";", "\t"), key=lambda d: len(next(csv.reader([line], delimiter=d))))
+    names = [n.strip() for n in next(csv.reader([line], delimiter=delimiter))]
+    duplicated = sorted({n for n in names if names.count(n) > 1})
+    if duplicated:
+        raise DataError(
+            "the file has two columns of this name", file=str(path), column=duplicated[0]
+        )
+    try:
+        return pacsv.read_csv(
+            path,
+            read_options=pacsv.ReadOptions(column_names=names, skip_rows=1),
+            parse_options=pacsv.ParseOptions(delimiter=delimiter),
+            convert_options=pacsv.ConvertOptions(
+                column_types=dict.fromkeys(names, pa.string()),
+                null_values=_CSV_NULLS,
+                strings_can_be_null=True,
+            ),
+        )
+    except pa.ArrowInvalid as err:
+        row = _csv_bad_row(path, delimiter, len(names))
+        text = str(err).removeprefix("CSV parse error: ")
+        raise DataError(f"not a readable CSV file ({text})", file=str(path), row=row) from None
+
+
+def _csv_bad_row(path: Path, delimiter: str, width: int) -> int | None:
+    """The data row (from 0, empty lines skipped) whose number of cells is not the header's."""
+    try:
+        with path.open(encoding="utf-8-sig", newline="") as f:
+            rows = (r for r in csv.reader(f, delimiter=delimiter) if r)
+            next(rows, None)
+            for i, cells in enumerate(rows):
+                if len(cells) != width:
+                    return i
+    except (UnicodeDecodeError, csv.Error):
+        return None
+    return None
+
+
+#: A list cell of a CSV file: numbers separated by spaces, commas or semicolons, in brackets or not.
+_LIST_CELL = "numbers separated by spaces, ',' or ';', e.g. \"0 2 5 7\" or \"[0, 2, 5, 7]\""
+
+
+def _typed(table: pa.Table, file: str) -> pa.Table:
+    """The contract's columns of a table of strings (a CSV file's) as numbers and lists.
+
+    A number that does not parse names its row; integer columns given as ``12.0`` are left to
+    :func:`toolkit.schemas.conform`, which refuses fractions. A list cell holds numbers
+    separated by spaces, commas or semicolons, optionally in brackets (``0 2 5 7``,
+    ``[0, 2, 5, 7]``); an empty cell is null, ``[]`` an empty list.
+    """
+    columns = {c.name: c for c in _OTHER_COLUMNS}
+    for i, name in enumerate(table.column_names):
+        column = columns.get(name)
+        if column is None or column.type == pa.string():
+            continue
+        text = pc.utf8_trim_whitespace(table.column(i).combine_chunks())
+        text = pc.if_else(pc.equal(text, ""), pa.scalar(None, pa.string()), text)
+        if pa.types.is_list(column.type):
+            typed = _parse_lists(text, column, file)
+        else:
+            typed = _parse_numbers(text, column.type, name, file)
+        table = table.set_column(i, name, typed)
+    return table
+
+
+def _parse_numbers(text: pa.Array, type_: pa.DataType, name: str, file: str) -> pa.Array:
+    """Strings as numbers of ``type_`` (an integer column falls back to float, for ``12.0``)."""
+    for target in (type_, pa.float64()):
+        try:
+            return pc.cast(text, target)
+        except pa.ArrowInvalid:
+            continue
+    for row, value in enumerate(text.to_pylist()):
+        try:
+            if value is not None:
+                float(value)
+        except ValueError:
+            raise DataError(
+                f"value {value!r} is not a number", file=file, column=name, row=row
+            ) from None
+    raise DataError("values are not numbers", file=file, column=name)  # pragma: no cover
+
+
+def _parse_lists(text: pa.Array, column: Column, file: str) -> pa.Array:
+    """List cells (see :func:`_typed`) as a list array of the contract's element type."""
+    inner = pc.replace_substring_regex(text, r"^\[(.*)\]$", r"\1")
+    parts = pc.split_pattern_regex(pc.utf8_trim_whitespace(inner), r"[\s,;]+")
+    flat = parts.flatten()
+    parents = pc.list_parent_indices(parts).to_numpy()
+    keep = pc.not_equal(flat, "").to_numpy(zero_copy_only=False)
+    counts = np.bincount(parents[keep], minlength=len(text))
+    offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int32)
+    cells = flat.filter(pa.array(keep))
+    try:
+        values = pc.cast(cells, column.type.value_type)
+    except pa.ArrowInvalid:  # counts written 12.0 are left to conform; anything else is refused
+        values = None
+    try:
+        values = pc.cast(cells, pa.float64()) if values is None else values
+    except pa.ArrowInvalid:
+        for index, value in enumerate(cells.to_pylist()):
+            try:
+                float(value)
+            except ValueError:
+                row = int(parents[np.flatnonzero(keep)[index]])
+                raise DataError(
+                    f"cell {text[row].as_py()!r} is not a list of numbers: write {_LIST_CELL}",
+                    file=file,
+                    column=column.name,
+                    row=row,
+                ) from None
+        raise
+    mask = text.is_null() if text.null_count else None
+    return pa.ListArray.from_arrays(pa.array(offsets), values, mask=mask)
+
+
+def _to_schema_units(table: pa.Table, mapping: _Mapping) -> pa.Table:
+    """Columns mapped with a unit (``duration=pulse_ms:ms``) divided into the schema's unit."""
+    for name, unit in mapping.units.items():
+        divisor = UNITS[name][unit]
+        if divisor == 1.0:
+            continue
+        i = table.column_names.index(name)
+        column = _one_array(table.column(i))
+        if pa.types.is_list(column.type):
+            offsets = pc.subtract(column.offsets, column.offsets[0])
+            values = pc.divide(column.flatten(), divisor)
+            mask = column.is_null() if column.null_count else None
+            converted = pa.ListArray.from_arrays(offsets, values, mask=mask)
+        else:
+            converted = pc.divide(column, divisor)
+        table = table.set_column(i, table.schema.field(i), converted)
+    return table
 
 
 def parse_mapping(items: Sequence[str]) -> dict[str, str]:
-    """Parse ``canonical=source`` column mappings (``final_position=theta_end``).
+    """Parse ``canonical=source[:unit]`` column mappings (``final_position=theta_end``).
 
     Parameters
     ----------
     items : sequence of str
-        The ``--map`` arguments, each ``CANONICAL=SOURCE``: a column of the experiments schema
-        and the name the rig logs it under; spaces around either name are ignored.
+        The ``--map`` arguments, each ``CANONICAL=SOURCE`` or ``CANONICAL=SOURCE:UNIT``: a column
+        of the experiments schema, the name the rig logs it under, and the unit the rig logs it
+        in when that is not the schema's (``duration=pulse_ms:ms``). Units: ``s``, ``ms``, ``us``
+        (``µs``) for ``duration`` and ``sample_period``; ``N·m``, ``mN·m`` (also ``Nm``, ``N*m``,
+        ``N.m``, ``mNm``) for ``amplitude`` and ``torque``; only ``counts`` for the positions.
+        The unit is what follows the last ``:``; a column name that holds a ``:`` ends with one
+        (``rig=lab:A:``). ``duration=:ms`` keeps the column's name. Spaces around names are
+        ignored.
 
     Returns
     -------
     dict of str to str
-        Canonical column name -> the rig's column name (the last one given for a column).
+        Canonical column name -> ``SOURCE`` or ``SOURCE:UNIT`` (the last one given for a
+        column), the form :func:`read_experiments` takes: its values are read and divided into
+        the schema's unit (``{"duration": "pulse_ms:ms"}``; ``{"duration": "pulse"}`` is in s).
 
     Raises
     ------
     UsageError
-        For an item without ``=`` or a name, or a canonical name not in the experiments schema.
+        For an item without ``=`` or a name, a canonical name not in the experiments schema, or
+        a unit its column does not take (naming the column and the units it allows).
     """
-    known = {c.name for c in EXPERIMENTS_COLUMNS}
     mapping: dict[str, str] = {}
     for item in items:
         canonical, sep, source = item.partition("=")
@@ -251,31 +702,43 @@ def parse_mapping(items: Sequence[str]) -> dict[str, str]:
             raise UsageError(
                 f"--map {item!r}: expected CANONICAL=SOURCE, e.g. final_position=theta"
             )
-        if canonical not in known:
-            raise UsageError(
-                f"--map {item!r}: '{canonical}' is not a column of the experiments schema "
-                f"({', '.join(sorted(known))})"
-            )
-        mapping[canonical] = source
+        _resolve({canonical: source})  # the name and its unit, checked
+        name, unit = _split_source(canonical, source, item)
+        mapping[canonical] = f"{name}:{unit}" if unit else (f"{name}:" if ":" in name else name)
     return mapping
 
 
 def read_experiments(
-    paths: str | Path | Sequence[str | Path],
+    paths: str | os.PathLike[str] | pd.DataFrame | pa.Table | Sequence[Any],
     *,
     mapping: Mapping[str, str] | None = None,
     settle_window: float = SETTLE_WINDOW,
     settle_band: int = 0,
     defer: bool = False,
 ) -> Experiments:
-    """Read and validate experiment files, and compute each experiment's steady-state displacement.
+    """Read and validate experiment logs, and compute each experiment's steady-state displacement.
+
+    A file is read as Parquet when it is one (by its content, whatever its name), as CSV when
+    its name ends ``.csv`` (or ``.tsv``); anything else is refused as ``not a Parquet or CSV
+    file``. A CSV file has a header line naming its columns and the delimiter of that line
+    (``,``, ``;`` or a tab); empty cells, ``NA``, ``N/A``, ``null`` and ``None`` are missing
+    values. A list column (``torque``, ``position``) holds a whole list in one cell: numbers
+    separated by spaces, commas or semicolons, in brackets or not (``0 2 5 7``, ``0;2;5;7``,
+    ``"[0, 2, 5, 7]"``, quoted when the delimiter is a comma); ``[]`` is an empty list. Rows are
+    counted from 0 after the header, as in Parquet. Integer experiment ids (run numbers) are
+    read as their decimal strings.
 
     Parameters
     ----------
-    paths : path or sequence of paths
-        Parquet files, or directories holding them (read recursively, in sorted order).
+    paths : path, DataFrame, pyarrow.Table or a sequence of them
+        Parquet or CSV files, directories holding them (read recursively, in sorted order), or
+        tables in memory (a pandas DataFrame or a pyarrow Table, named ``<DataFrame>`` and
+        ``<Arrow table>`` in messages, and hashed as their Arrow IPC stream).
     mapping : mapping, optional
-        Canonical column name -> the name the rig logs (``{"final_position": "theta_end"}``).
+        Canonical column name -> the name the rig logs it under, with the unit after a colon
+        when it is not the schema's (``{"final_position": "theta_end", "duration":
+        "pulse_ms:ms"}``; see :func:`parse_mapping` for the units). Mapped values are divided
+        into the schema's units (s, N·m) on reading.
     settle_window : float
         A logged trajectory is at rest when its samples over the last ``settle_window`` [s] stay
         within ``settle_band``; experiments not at rest are excluded and reported.
@@ -289,26 +752,33 @@ def read_experiments(
     Returns
     -------
     Experiments
+        With notes on what the log lacks for later stages (no sample period, no trajectories)
+        and on the units converted.
 
     Raises
     ------
     MissingFileError
         A path that is neither a file nor a directory.
+    UsageError
+        A mapping to a column the schema does not have, or with a unit its column does not take.
     DataError
-        For the first contract violation, naming the file, the column and the row.
+        For the first contract violation, naming the file, the column and the row: among them
+        every required column missing (all at once, with the ``--map`` options to add), a
+        duration that is no whole number of sample periods (within 1e-6 of the number of
+        periods, relative), and a rectangular pulse longer than its own position record
+        (``(len(position) - 1) * sample_period``).
     """
-    if isinstance(paths, (str, Path)):
-        paths = [paths]
     if settle_window <= 0:
         raise UsageError(f"settle window must be positive, got {settle_window} s")
     if settle_band < 0:
         raise UsageError(f"settle band must be >= 0 counts, got {settle_band}")
-    paths = _expand(paths)
+    resolved = _resolve(mapping or {})
+    sources = _as_sources(paths)
     tables: list[pa.Table] = []
     ids: list[Future[pa.Array]] = []
-    for path in paths:
+    for source in sources:
         try:
-            table, file_ids = _read_one(path, mapping or {})
+            table, file_ids = _read_one(source, resolved)
         except DataError:
             for earlier in ids:  # an earlier file's error comes first
                 earlier.result()
@@ -316,6 +786,8 @@ def read_experiments(
         tables.append(table)
         ids.append(file_ids)
     rows = [t.num_rows for t in tables]
+    if any(not t.schema.equals(tables[0].schema) for t in tables[1:]):
+        tables[:] = [_plain_labels(t) for t in tables]  # e.g. Parquet's encoded rig beside CSV's
     table = _contiguous(tables)
     pa.default_memory_pool().release_unused()  # the reader's buffers, for the arrays that follow
     id_arrays = [f.result() for f in ids]
@@ -326,15 +798,16 @@ def read_experiments(
     starts = np.cumsum([0, *rows[:-1]]).astype(np.int64)
     experiments = Experiments(
         table=table,
-        files=[SourceFile(str(p), n, "") for p, n in zip(paths, rows, strict=True)],
+        files=[SourceFile(s.name, n, "") for s, n in zip(sources, rows, strict=True)],
         starts=starts,
         displacement=np.zeros(table.num_rows, dtype=np.int64),
         settling_time=None,
         settled=np.ones(table.num_rows, dtype=bool),
+        notes=_reading_notes(table, resolved),
     )
-    check_duplicates = _check_rows(experiments)
+    check_duplicates = _check_rows(experiments, resolved)
     # Hashed on the background worker, after the duplicate check, from the page cache.
-    hashes = [background.submit(file_sha256, p) for p in paths]
+    hashes = [background.submit(_source_sha256, s) for s in sources]
     _steady_state(experiments, settle_window, settle_band)
 
     def finish() -> None:
@@ -348,6 +821,35 @@ def read_experiments(
     if not defer:
         finish()
     return experiments
+
+
+def _source_sha256(source: _Source) -> str:
+    """SHA-256 of a file's bytes, or of a table's Arrow IPC stream."""
+    return file_sha256(source.path) if source.table is None else ipc_sha256(source.table)
+
+
+def _plain_labels(table: pa.Table) -> pa.Table:
+    """Dictionary-encoded label columns decoded, so that tables of any source join."""
+    for i, field_ in enumerate(table.schema):
+        if pa.types.is_dictionary(field_.type):
+            decoded = table.column(i).cast(field_.type.value_type)
+            table = table.set_column(i, field_.with_type(field_.type.value_type), decoded)
+    return table
+
+
+def _reading_notes(table: pa.Table, mapping: _Mapping) -> list[str]:
+    """What the reading did (units converted) and what later stages will need (the periods)."""
+    notes = [
+        f"{name} read in {unit} from '{mapping.sources[name]}', converted to "
+        f"{'s' if UNITS[name] is _TIME_UNITS else 'N·m'}"
+        for name, unit in mapping.units.items()
+        if UNITS[name][unit] != 1.0
+    ]
+    if _null(table, "sample_period").all():
+        notes.append("no sample_period: design will need --sample-period")
+    if _null(table, "position").all():
+        notes.append("no trajectories (position): design will need --pulse-period")
+    return notes
 
 
 def _contiguous(tables: list[pa.Table]) -> pa.Table:
@@ -382,7 +884,7 @@ def _null(table: pa.Table, name: str) -> np.ndarray:
     return np.asarray(col.is_null().to_numpy(zero_copy_only=False))
 
 
-def _check_rows(exp: Experiments) -> Callable[[], None]:
+def _check_rows(exp: Experiments, mapping: _Mapping) -> Callable[[], None]:
     """Row rules of the experiments contract beyond column types.
 
     The duplicate-id check runs on a thread meanwhile; the returned callable waits for it and
@@ -408,14 +910,14 @@ def _check_rows(exp: Experiments) -> Callable[[], None]:
         )
 
     try:
-        _check_other_rows(exp)
+        _check_other_rows(exp, mapping)
     except DataError:
         check_duplicates()
         raise
     return check_duplicates
 
 
-def _check_other_rows(exp: Experiments) -> None:
+def _check_other_rows(exp: Experiments, mapping: _Mapping) -> None:
     t = exp.table
     amp_null, dur_null = _null(t, "amplitude"), _null(t, "duration")
     torque_null, pos_null = _null(t, "torque"), _null(t, "position")
@@ -438,6 +940,7 @@ def _check_other_rows(exp: Experiments) -> None:
     _fail(exp, ~pos_null & period_null, "sample_period", "a position record needs a sample_period")
     period = t.column("sample_period").to_numpy()
     _fail(exp, ~period_null & ~(period > 0), "sample_period", "sample_period must be positive")
+    _check_pulse_shape(exp, mapping, duration, period, ~dur_null & ~period_null, ~pos_null)
     _fail(
         exp,
         _null(t, "final_position") & pos_null,
@@ -456,6 +959,77 @@ def _check_other_rows(exp: Experiments) -> None:
     both = ~torque_null & ~amp_null
     if both.any():
         _check_agree(exp, np.flatnonzero(both))
+
+
+#: Rows checked at a time for the pulse shapes: the temporaries stay small on large logs.
+_CHECK_BLOCK = 1 << 16
+#: A duration is a whole number n of sample periods within this fraction of n (at least 1e-6).
+_WHOLE_TOLERANCE = 1e-6
+
+
+def _check_pulse_shape(
+    exp: Experiments,
+    mapping: _Mapping,
+    duration: np.ndarray,
+    period: np.ndarray,
+    known: np.ndarray,
+    recorded: np.ndarray,
+) -> None:
+    """Refuse durations that no sample clock could emit and pulses longer than their record.
+
+    A rectangular pulse of a known sample period lasts a whole number of periods; one with a
+    logged position record lasts no longer than that record, ``(len(position) - 1)`` periods.
+    Either usually means a duration logged in another unit than seconds.
+    """
+    if not known.any():
+        return
+    lengths = None
+    if (known & recorded).any():
+        lengths = pc.list_value_length(exp.table.column("position")).fill_null(0).to_numpy()
+    for start in range(0, len(duration), _CHECK_BLOCK):
+        block = slice(start, start + _CHECK_BLOCK)
+        rows = known[block]
+        if not rows.any():
+            continue
+        with np.errstate(invalid="ignore", divide="ignore"):
+            steps = np.where(rows, duration[block] / period[block], 0.0)
+        off = np.abs(steps - np.rint(steps)) > _WHOLE_TOLERANCE * np.maximum(steps, 1.0)
+        if off.any():
+            r = start + int(np.flatnonzero(off)[0])
+            file, row = exp.where(r)
+            raise DataError(
+                f"duration {duration[r]:g} s is no whole number of sample periods "
+                f"({period[r]:g} s: {steps[r - start]:.6g} periods)"
+                f"{_unit_hint(mapping, 'duration')}",
+                file=file,
+                column="duration",
+                row=row,
+            )
+        if lengths is None:
+            continue
+        with_record = rows & recorded[block]
+        record = np.maximum(lengths[block] - 1, 0) * period[block]
+        long = with_record & (duration[block] > record * (1.0 + _WHOLE_TOLERANCE))
+        if long.any():
+            r = start + int(np.flatnonzero(long)[0])
+            file, row = exp.where(r)
+            samples = int(lengths[r])
+            raise DataError(
+                f"pulse of {duration[r]:g} s is longer than its own position record "
+                f"({samples} samples every {period[r]:g} s: {max(samples - 1, 0) * period[r]:g} s)"
+                f"{_unit_hint(mapping, 'duration')}",
+                file=file,
+                column="duration",
+                row=row,
+            )
+
+
+def _unit_hint(mapping: _Mapping, name: str) -> str:
+    """What to do when the column is in another unit than the schema's."""
+    source = mapping.sources.get(name, name)
+    if name in mapping.units:
+        return f" (read from '{source}' in {mapping.units[name]})"
+    return f"; if '{source}' is not in seconds, give its unit: --map {name}={source}:ms"
 
 
 #: Rows hashed at a time: the block's byte matrix and temporaries stay in cache (and small).

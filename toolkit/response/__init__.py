@@ -32,6 +32,7 @@ import pandas as pd
 import pyarrow as pa
 
 from toolkit._checks import check_fraction
+from toolkit.artefacts import WrongArtefactError, check, table_kind
 from toolkit.errors import DataError, UsageError
 from toolkit.io import ipc_sha256, jsonable, read_parquet_hashed, write_parquet
 from toolkit.response.fits import (
@@ -207,30 +208,150 @@ class Response:
             "metadata": jsonable(self.metadata),
         }
 
-    def summary(self) -> str:
-        """A readable text summary: a table per duration, xi and the initial-position check."""
+    def summary(self, verbose: bool = False) -> str:
+        """A short readable summary: what was read, the shapes by kind, xi, the checks, warnings.
+
+        The files read and their rows, the experiments used and excluded, the pulse shapes by
+        kind (durations, amplitudes and repeats of the rectangular ones; a few blends), xi, the
+        initial-position check, the first warnings and the notes of the reading (what later
+        stages will need). A general shape (a blend) is named by its samples wherever the text
+        names it, ``2 samples: 20, 8 N·m at 1 ms``; its ``shape_id`` is unchanged in the table
+        and in :meth:`to_json`.
+
+        Parameters
+        ----------
+        verbose : bool
+            Add the statistics of every shape, a table per kind and duration, and every warning.
+
+        Returns
+        -------
+        str
+        """
+        import re
+
         t = self.table
         meta = self.metadata or {}
         bounds = meta.get("bounds", {})
-        head = (
-            f"{len(t)} pulse shapes, {int(t['n'].sum())} experiments; centre = "
-            f"{meta.get('centre', {}).get('rule', '?')}"
-        )
+        general = t[t["kind"] == "general"]
+        rect = t[t["kind"] == "rectangular"]
+
+        def label(torque: Sequence[float], period: float) -> str:
+            runs: list[list[Any]] = []
+            for v in torque:
+                if runs and runs[-1][0] == v:
+                    runs[-1][1] += 1
+                else:
+                    runs.append([v, 1])
+            parts = [f"{v:.4g}" if k == 1 else f"{v:.4g} ×{k}" for v, k in runs]
+            if len(parts) > 5:
+                parts = [*parts[:3], "...", parts[-1]]
+            n = len(torque)
+            at = "" if period is None or math.isnan(period) else f" at {period * 1e3:g} ms"
+            return f"{n} sample{'s' if n != 1 else ''}: {', '.join(parts)} N·m{at}"
+
+        labels = {
+            rec.shape_id: label(rec.torque or (), rec.sample_period)
+            for rec in general.itertuples(index=False)
+        }
+
+        def readable(text: str) -> str:
+            if "torque:" not in text:
+                return text
+            return re.sub(r"torque:[0-9a-f]+", lambda m: labels.get(m[0], m[0]), text)
+
+        def span(values: np.ndarray, unit: str, scale: float = 1.0) -> str:
+            values = np.unique(values) * scale
+            if len(values) <= 6:
+                return ", ".join(f"{v:g}" for v in values) + f" {unit}"
+            return f"{values[0]:g} to {values[-1]:g} {unit}"
+
+        def repeats(part: pd.DataFrame) -> str:
+            lo, hi = int(part["n"].min()), int(part["n"].max())
+            return f"{lo} repeats each" if lo == hi else f"{lo} to {hi} repeats"
+
+        lines = []
+        files = meta.get("files") or []
+        if files:
+            shown = [f"{f.get('name')} ({f.get('rows')} rows)" for f in files[:4]]
+            if len(files) > 4:
+                shown = [*shown[:3], f"... and {len(files) - 3} more"]
+                lines.append(f"read {len(files)} files: {', '.join(shown)}")
+            else:
+                lines.append(f"read {', '.join(shown)}")
+        used = int(t["n"].sum())
+        excluded = meta.get("excluded", {})
+        text = f"experiments: {meta.get('experiments', used)} read, {used} used"
+        if excluded.get("count"):
+            records = excluded.get("experiments") or []
+            reasons = sorted({str(r.get("reason")) for r in records})
+            text += f", {excluded['count']} excluded ({'; '.join(reasons)}"
+            if records:
+                first = records[0]
+                text += f"; first {first.get('experiment_id')!r}, {first.get('file')} row "
+                text += f"{first.get('row')}"
+            text += ")"
+        lines.append(text)
+        head = f"{len(t)} pulse shapes; centre = {meta.get('centre', {}).get('rule', '?')}"
         if bounds.get("computed"):
             head += (
                 f"; bounds at {bounds['coverage']:.0%} coverage, {bounds['confidence']:.0%} "
                 f"confidence (window {bounds['window']})"
             )
-        lines = [head]
-        for (kind, duration), part in t.groupby(["kind", "duration"], sort=True):
+        lines.append(head)
+        if len(rect):
+            low, high = float(rect["amplitude"].min()), float(rect["amplitude"].max())
+            amplitudes = f"{low:+g}" if low == high else f"{low:+g} to {high:+g}"
+            count = rect["duration"].nunique()
+            lines.append(
+                f"  rectangular: {len(rect)} shapes at {count} duration{'s' if count > 1 else ''} "
+                f"({span(rect['duration'].to_numpy(), 'ms', 1e3)}), amplitudes {amplitudes} N·m, "
+                f"{repeats(rect)}"
+            )
+        if len(general):
+            sizes = general["torque"].map(lambda v: len(v or ())).to_numpy()
+            example = "" if verbose else ", e.g."
+            lines.append(
+                f"  general (blends): {len(general)} shapes of {span(sizes, 'samples')}, "
+                f"{repeats(general)}{example}"
+            )
+            if not verbose:
+                for rec in general.head(2).itertuples(index=False):
+                    lines.append(f"    {labels[rec.shape_id]} (n = {rec.n})")
+        if verbose:
+            for (kind, duration), part in t.groupby(["kind", "duration"], sort=True):
+                lines.append("")
+                lines.append(f"duration {duration * 1e3:g} ms, {kind} ({len(part)} shapes)")
+                if kind == "rectangular":
+                    lines.append(_format_block(part, kind))
+                    continue
+                names = [labels[s] for s in part["shape_id"]]
+                width = max(len("shape"), *(len(n) for n in names))
+                lines.append(
+                    f"  {'shape':<{width}} {'n':>6} {'centre':>9} {'min':>7} {'max':>7} "
+                    f"{'scatter':>8} {'rel.':>6} {'lower':>9} {'upper':>9}"
+                )
+                for name, rec in zip(names, part.itertuples(index=False), strict=True):
+                    lines.append(
+                        f"  {name:<{width}} {rec.n:>6d} {_fmt(rec.centre, '.1f'):>9} "
+                        f"{rec.min:>7d} {rec.max:>7d} {_fmt(rec.scatter, '.1f'):>8} "
+                        f"{_fmt(rec.relative_scatter, '.3f'):>6} {_fmt(rec.lower, '.1f'):>9} "
+                        f"{_fmt(rec.upper, '.1f'):>9}"
+                    )
             lines.append("")
-            lines.append(f"duration {duration * 1e3:g} ms, {kind} ({len(part)} shapes)")
-            lines.append(_format_block(part, kind))
-        lines.append("")
-        lines.append(_format_xi(meta.get("xi", {})))
+        lines.append(readable(_format_xi(meta.get("xi", {}))))
         lines.append(_format_check(self.position_check))
-        for w in self.warnings:
-            lines.append(f"warning: {w}")
+        shown_warnings = self.warnings if verbose else self.warnings[:5]
+        for w in shown_warnings:
+            lines.append(f"warning: {readable(w)}")
+        if len(self.warnings) > len(shown_warnings):
+            lines.append(
+                f"... and {len(self.warnings) - len(shown_warnings)} more warnings (in the "
+                "metadata, and with verbose)"
+            )
+        for note in meta.get("notes") or []:
+            if excluded.get("count") and str(note).endswith("were excluded"):
+                continue  # said on the experiments line, with the first one
+            lines.append(f"note: {note}")
         return "\n".join(lines)
 
     def plot(self, durations: Sequence[float] | None = None, ax: Axes | None = None) -> Axes:
@@ -524,8 +645,12 @@ def build_response(
         warnings.append(f"xi not estimated: no shape has |centre| >= {xi_min_centre:g} counts")
     elif xi["value"] >= 1.0:
         warnings.append(
-            f"xi = {xi['value']:.3f} >= 1 (at {xi['shape_id']}): the scatter exceeds the "
-            "displacement, outside the paper's model 0 < xi < 1"
+            f"xi = {xi['value']:.3f} >= 1 (at {xi['shape_id']}): that shape's random scatter "
+            "is at least as large as its centre displacement (typically a pulse at breakaway "
+            "that sticks in some repeats and slides in others), outside the paper's model "
+            "0 < xi < 1; information, not a failure: the design does not use xi (condition "
+            "(10) takes the measured bounds of each emitted pulse), such a shape just cannot be "
+            "a node for small d"
         )
     mine: dict[str, Any] = {
         "schema": "response",
@@ -644,13 +769,20 @@ def read_response(path: str | os.PathLike[str]) -> Response:
     ------
     MissingFileError
         The file does not exist.
+    WrongArtefactError
+        The file is another artefact of the pipeline (an experiments log, a plan, a controller
+        table, CSV): the message says which, and what to run (:mod:`toolkit.artefacts`).
     DataError
         If the file is not Parquet, or not a response table (missing columns or types, metadata
         that is not the response's, a newer schema version, an unknown kind), naming the file,
         the column and the row.
     """
     path = Path(path)
-    table, sha = read_parquet_hashed(path)
+    try:
+        table, sha = read_parquet_hashed(path)
+    except DataError:  # not Parquet: a controller table or CSV says so
+        check(path, "response")
+        raise
     return from_arrow(table, file=str(path), sha256=sha, source=path.name)
 
 
@@ -724,11 +856,22 @@ def from_arrow(
     Returns
     -------
     Response
+
+    Raises
+    ------
+    WrongArtefactError
+        The table lacks a response column and is an experiments log or a plan
+        (:func:`toolkit.artefacts.table_kind`).
+    DataError
+        As :func:`read_response`.
     """
     if metadata is None:
         metadata = _schema_metadata(raw.schema, file)
     for column in RESPONSE_COLUMNS:
         if column.required and column.name not in raw.column_names:
+            found = table_kind(raw.schema)
+            if found is not None and found != "response":
+                raise WrongArtefactError(None if file == IN_MEMORY else file, found, "response")
             raise DataError(
                 "not a response table: required column is missing", file=file, column=column.name
             )

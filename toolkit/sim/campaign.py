@@ -265,8 +265,8 @@ def campaign_shapes(
 ) -> list[PulseShape]:
     """The pulse shapes of a grid name (``paper``, ``fine``) or a Parquet plan, or those given.
 
-    A ``str`` that names a grid is the grid; any other ``str`` and every ``Path`` is a plan.
-    ``durations`` [s] selects from a grid; given with a plan, it is refused.
+    A ``str`` that names a grid is the grid, one that names an existing file a plan; every
+    ``Path`` is a plan. ``durations`` [s] selects from a grid; given with a plan, it is refused.
 
     Parameters
     ----------
@@ -279,13 +279,20 @@ def campaign_shapes(
     Raises
     ------
     UsageError
-        For ``durations`` given with a plan or with the ``paper`` grid (its durations are
-        fixed).
+        For a ``str`` that is neither a grid nor an existing file (``unknown grid 'coarse'
+        (paper, fine), or a plan file``), or ``durations`` given with a plan or with the
+        ``paper`` grid (its durations are fixed).
+    MissingFileError
+        For a ``Path`` that does not exist.
+    WrongArtefactError
+        For a file that is another artefact than a plan (:func:`toolkit.plans.read_plan`).
     """
     if not isinstance(shapes, (str, Path)):
         return list(shapes)
     if isinstance(shapes, str) and shapes in GRIDS:
         return grid_shapes(shapes, durations=durations)
+    if isinstance(shapes, str) and not Path(shapes).is_file():
+        raise UsageError(f"unknown grid '{shapes}' ({', '.join(GRIDS)}), or a plan file")
     if durations is not None:
         raise UsageError("durations select from a grid, not from a plan")
     return read_plan(shapes)
