@@ -596,3 +596,11 @@ def test_a_range_beyond_the_rigs_reach_has_no_design(toy) -> None:
     with pytest.raises(InfeasibleDesign, match="beyond what any measured pulse reaches") as err:
         design(toy, alpha=0.5, range=400)
     assert err.value.exit_code == 1 and "a range of at most" in str(err.value)
+
+
+def test_a_node_pulse_longer_than_the_pulse_period_is_refused(toy) -> None:
+    d = design(toy, alpha=0.5, range=128)
+    longest = float(d.nodes["duration"].max())
+    with pytest.raises(UsageError, match="does not fit in the pulse period"):
+        design(toy, alpha=0.5, range=128, pulse_period=longest / 2)
+    assert design(toy, alpha=0.5, range=128, pulse_period=longest).table.pulse_period == longest

@@ -705,6 +705,13 @@ def _assemble(
         }
     )
     pp, rule = _pulse_period(model, pulse_period, general_rows)
+    longest = max(int(g.samples[n]) for g, n in chain) * period
+    if longest > pp + 1e-12:
+        raise UsageError(
+            f"the longest node pulse, {longest:g} s, does not fit in the pulse period {pp:g} s "
+            "(the time between pulses): give a longer --pulse-period, or check the unit of the "
+            "durations (--map duration=COLUMN:ms at ingest)"
+        )
     certificate = {
         "statistics": model.statistics,
         "between": model.between,
