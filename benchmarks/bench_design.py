@@ -1,15 +1,17 @@
 """Benchmark: the design over more than 1,000 candidate nodes against the same node selection as a
 mixed-integer programme in cvxpy with HiGHS.
 
-Ours: ``toolkit.design.design`` end to end (response table in memory -> candidates, (10) for every
-segment and integer d, smallest deadzone, the exact dynamic programme, the certificate and its
-re-check through the reference runtime). Baseline: what a user would write with a MILP solver:
-the same segment table (our vectorised graph, timed here too), then one MILP per design with a
-binary per valid segment, flow conservation from the zero node to the range in each direction and
-a bottleneck variable, minimising node count + 0.5 x the largest left-hand side of (10)
-(lexicographic, as the node count is an integer and the bottleneck below 1). Same optimum
-asserted: node count and bottleneck. The response is the toy rig of the tests (durations 1..10 ms,
-amplitudes −20..20 N·m in 0.25 steps, displacement ~ (|A| − breakaway)^1.5 τ, scatter 12 % + 0.8).
+Ours: ``toolkit.design.design(..., objective="fewest")`` (the objective the MILP below states; the
+default ``reserve`` objective is a budgeted bottleneck search of the same graph) end to end
+(response table in memory -> candidates, (10) for every segment and integer d, smallest deadzone,
+the exact dynamic programme, the certificate and its re-check through the reference runtime).
+Baseline: what a user would write with a MILP solver: the same segment table (our vectorised graph,
+timed here too), then one MILP per design with a binary per valid segment, flow conservation from
+the zero node to the range in each direction and a bottleneck variable, minimising node count + 0.5
+x the largest left-hand side of (10) (lexicographic, as the node count is an integer and the
+bottleneck below 1). Same optimum asserted: node count and bottleneck. The response is the toy rig
+of the tests (durations 1..10 ms, amplitudes −20..20 N·m in 0.25 steps, displacement ~ (|A| −
+breakaway)^1.5 τ, scatter 12 % + 0.8).
 
 Run: ``.venv/bin/python benchmarks/bench_design.py``. The last line is JSON.
 """
@@ -79,11 +81,11 @@ def milp_selection(graphs: dict, deadzone: int) -> tuple[int, float, float]:
 
 def main() -> None:
     resp = synthetic_response()
-    design(resp, alpha=ALPHA, range=RANGE)  # warm-up (imports, caches)
+    design(resp, alpha=ALPHA, range=RANGE, objective="fewest")  # warm-up (imports, caches)
     runs = []
     for _ in range(3):
         start = time.perf_counter()
-        d = design(resp, alpha=ALPHA, range=RANGE)
+        d = design(resp, alpha=ALPHA, range=RANGE, objective="fewest")
         runs.append(time.perf_counter() - start)
     seconds = min(runs)
     ours_count = sum(p.count for p in d.paths.values())
