@@ -47,7 +47,7 @@ def build(tmp_path_factory) -> Build:
     """A wheel built from a copy of the sources (the build writes into its source tree), with the
     build backend's output (``pip -v``: its warnings included)."""
     src = tmp_path_factory.mktemp("src")
-    for name in ("pyproject.toml", "README.md"):
+    for name in ("pyproject.toml", "README.md", "LICENSE"):
         shutil.copy(ROOT / name, src / name)
     shutil.copytree(PACKAGE, src / "toolkit", ignore=shutil.ignore_patterns("__pycache__"))
     out = tmp_path_factory.mktemp("wheel")
@@ -100,8 +100,8 @@ def test_installed_wheel_reads_its_own_schemas_and_rigs(wheel, tmp_path):
 
 def _warnings(log: str, context: int = 12) -> list[str]:
     """Each warning of a build log with the lines after it (setuptools warns over many lines)."""
-    lines = log.splitlines()
-    return [
+    lines = [line for line in log.splitlines() if not line.lstrip().startswith("adding '")]
+    return [  # the files the wheel adds (its LICENSE among them) are no part of any warning
         "\n".join(lines[i : i + context])
         for i, line in enumerate(lines)
         if re.search(r"warn", line, re.IGNORECASE)
@@ -129,3 +129,12 @@ def test_the_venv_setuptools_meets_the_build_requirement():
     minimum = int(re.fullmatch(r"setuptools>=(\d+)(\.\d+)*", pin).group(1))
     assert minimum >= 77
     assert int(version("setuptools").split(".")[0]) >= minimum, version("setuptools")
+
+
+def test_the_wheel_ships_the_license_text(build) -> None:
+    import zipfile
+
+    with zipfile.ZipFile(build.wheel) as wheel:
+        names = [n for n in wheel.namelist() if n.endswith("LICENSE")]
+        assert names, wheel.namelist()
+        assert "BSD 3-Clause License" in wheel.read(names[0]).decode()
