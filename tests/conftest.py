@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+import importlib
+import math
 import os
 import shutil
+from fractions import Fraction
 from pathlib import Path
+from types import ModuleType
 
 import numpy as np
 import pyarrow as pa
@@ -18,6 +22,49 @@ IN_CI = os.environ.get("CI", "").lower() == "true"
 needs_gcc = pytest.mark.skipif(
     shutil.which("gcc") is None and not IN_CI, reason="gcc is not installed (apt-get install gcc)"
 )
+
+
+def import_or_skip(module: str, reason: str) -> ModuleType:
+    """Import ``module``; outside CI a test skips with ``reason`` when it cannot be imported, under
+    CI=true (where every test extra is installed) the import error fails the test instead."""
+    if IN_CI:
+        return importlib.import_module(module)
+    return pytest.importorskip(module, reason=reason)
+
+
+def corollary_2_1(alpha: float, deadzone: int, range: int) -> int:
+    """n_o of Corollary 2.1 by hand, Integer[(ln Δo − ln Θ*)/ln α] + 1 with Δo = max(deadzone, 1).
+
+    Where α^k · Θ* = Δo for a whole k the quotient is k (α 0.5, Θ* 128, Δo 4: exactly 5, so
+    n_o = 6) but floating-point logarithms give 4.999999999999999; there the strict inequality
+    of the corollary's proof, α^n_o · Θ* < Δo, decides between k and k + 1, in exact rational
+    arithmetic on the binary value of α. The result is checked against the inequality that
+    defines n_o, α^n_o · Θ* < Δo <= α^(n_o − 1) · Θ*.
+
+    Parameters
+    ----------
+    alpha : float
+        Convergence rate α of condition (10) [-].
+    deadzone : int
+        Δo [counts] (0 is read as 1: the errors are integers).
+    range : int
+        Θ*, the largest initial error [counts].
+
+    Returns
+    -------
+    int
+        n_o [pulses].
+    """
+    dz = max(int(deadzone), 1)
+    a = Fraction(alpha)
+    x = (math.log(dz) - math.log(range)) / math.log(alpha)
+    k = round(x)
+    if abs(x - k) < 1e-9:  # a tie: α^k · Θ* is Δo up to the rounding of α
+        n = k if a**k * range < dz else k + 1
+    else:
+        n = math.floor(x) + 1
+    assert a**n * range < dz <= a ** (n - 1) * range, (alpha, deadzone, range, n)
+    return n
 
 
 def synthetic_experiments(

@@ -12,9 +12,9 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
+from tests.conftest import corollary_2_1
 from tests.toy import PERIOD, stats_row, synthetic_response, toy_measure
 from toolkit.certify import certify, plan_validation
-from toolkit.condition import max_pulses
 from toolkit.controller import SCHEMA_FILE, as_controller, load_controller
 from toolkit.design import design
 from toolkit.errors import DataError, InfeasibleDesign, UsageError
@@ -79,7 +79,7 @@ def test_out_of_sample_certificate(toy_design, validation, tmp_path: Path) -> No
     oos = table.out_of_sample
     assert oos["design_deadzone"] == toy_design.deadzone == cert.design_deadzone
     assert table.deadzone == oos["deadzone"] >= toy_design.deadzone
-    assert table.max_pulses == max_pulses(0.5, table.deadzone, 128)
+    assert table.max_pulses == corollary_2_1(0.5, table.deadzone, 128)
     # independent recomputation from the draws: max(max − d, d − min)/|d| for the emitted pulse
     by_d = {d: x for x, ds in zip(draws, plan.metadata["desired"], strict=True) for d in ds}
     broken = []
@@ -144,13 +144,37 @@ def test_deterministic(toy_design, validation, tmp_path: Path) -> None:
     assert a.read_bytes() == b.read_bytes()
 
 
-def test_tight_fresh_data_keeps_the_deadzone(toy_design, validation) -> None:
+@pytest.mark.parametrize("miss", [0, 1])
+def test_tight_fresh_data_keeps_the_deadzone(toy_design, validation, miss) -> None:
+    """Fresh data that moves exactly the d each pulse serves, or one count more: the deadzone
+    stays, and the worst left-hand side is the one recomputed here."""
     plan, _ = validation
-    # each pulse moves the middle of the d it serves (exactly d, but for the shared end pulses)
-    exact = [np.full(20, round((min(d) + max(d)) / 2)) for d in plan.metadata["desired"]]
+    desired = plan.metadata["desired"]
+    assert all(len(ds) == 1 for ds in desired)  # this design emits a pulse of its own for every d
+    exact = [np.full(20, ds[0] + miss) for ds in desired]
     cert = certify(toy_design.table, _response(plan, exact))
     assert cert.deadzone == toy_design.deadzone and cert.broken == []
-    assert cert.worst == 0.0 or cert.worst < 0.5
+    # Every repeat of the pulse for d moved x, so the raw extremes certify uses are x and x, and
+    # (10) is max(upper - d, d - lower) / |d| = |x - d| / |d|.
+    dz = toy_design.deadzone
+    lhs = {d: abs(int(x[0]) - d) / abs(d) for x, ds in zip(exact, desired, strict=True) for d in ds}
+    assert set(lhs) == {d for d in range(-128, 129) if abs(d) > dz}
+    oos = cert.table.out_of_sample
+    for d, lo, hi, value in zip(
+        oos["displacement"], oos["lower"], oos["upper"], oos["lhs"], strict=True
+    ):
+        if abs(d) <= dz:
+            assert value is None
+            continue
+        assert lo == hi == d + miss  # the pulse planned for d alone moved d + miss every time
+        assert max(hi - d, d - lo) / abs(d) == pytest.approx(lhs[d], rel=1e-12)
+        assert value == pytest.approx(lhs[d], rel=1e-12)
+    worst = max(lhs.values())
+    # the one count of miss, relative to the smallest |d| outside the deadzone
+    assert worst == pytest.approx(miss / (dz + 1), rel=1e-12)
+    assert cert.worst == pytest.approx(worst, rel=1e-12)
+    assert oos["worst"] == pytest.approx(worst, rel=1e-12)
+    assert lhs[oos["worst_displacement"]] == worst
 
 
 def test_missing_pulses_and_breaks(toy_design, validation) -> None:
@@ -295,7 +319,7 @@ def test_only_the_range_ends_break_keep_range_shrinks_it(
     assert cert.broken == broken
     assert cert.range == r == cert.table.range and cert.design_range == 128
     assert cert.deadzone == dz0 == cert.design_deadzone
-    assert cert.max_pulses == max_pulses(0.5, dz0, r) == cert.table.max_pulses
+    assert cert.max_pulses == corollary_2_1(0.5, dz0, r) == cert.table.max_pulses
     assert cert.kept == "range"
     choices = [
         {"keep": "deadzone", "deadzone": 128, "range": 128, "max_pulses": None, "feasible": False},
@@ -303,7 +327,7 @@ def test_only_the_range_ends_break_keep_range_shrinks_it(
             "keep": "range",
             "deadzone": dz0,
             "range": r,
-            "max_pulses": max_pulses(0.5, dz0, r),
+            "max_pulses": corollary_2_1(0.5, dz0, r),
             "feasible": True,
         },
     ]
@@ -328,8 +352,17 @@ def test_only_the_range_ends_break_keep_range_shrinks_it(
     assert oos["displacement"] == kept
     for key in ("lhs", "lower", "upper", "n", "shape_id"):
         assert len(oos[key]) == 2 * r + 1
-    fresh = [v for v, d in zip(oos["lhs"], kept, strict=True) if abs(d) > dz0]
-    assert fresh and max(fresh) < 0.5 and oos["worst"] == max(fresh) == cert.worst
+    # (10) recomputed from the fresh bounds the certificate lists: max(upper - d, d - lower)/|d|
+    fresh = {
+        d: max(hi - d, d - lo) / abs(d)
+        for d, lo, hi in zip(kept, oos["lower"], oos["upper"], strict=True)
+        if abs(d) > dz0
+    }
+    for d, value in zip(kept, oos["lhs"], strict=True):
+        assert value is None if abs(d) <= dz0 else value == pytest.approx(fresh[d], rel=1e-12)
+    assert max(fresh.values()) < 0.5
+    assert oos["worst"] == pytest.approx(max(fresh.values()), rel=1e-12)
+    assert oos["worst"] == cert.worst
     assert oos["lhs"][oos["displacement"].index(oos["worst_displacement"])] == oos["worst"]
     assert oos["broken"] == broken and oos["choices"] == choices and oos["kept"] == "range"
     assert oos["deadzone"] == oos["design_deadzone"] == dz0
@@ -363,8 +396,8 @@ def test_both_choices_feasible(toy_design, validation) -> None:
     low, high = min(desired[i]), max(desired[i])
     assert (by_deadzone.deadzone, by_deadzone.range) == (high, 128)
     assert (by_range.deadzone, by_range.range) == (dz0, low - 1)
-    assert by_deadzone.max_pulses == max_pulses(0.5, high, 128)
-    assert by_range.max_pulses == max_pulses(0.5, dz0, low - 1)
+    assert by_deadzone.max_pulses == corollary_2_1(0.5, high, 128)
+    assert by_range.max_pulses == corollary_2_1(0.5, dz0, low - 1)
     assert by_deadzone.choices == by_range.choices
     assert [c["feasible"] for c in by_range.choices] == [True, True]
     text = (
@@ -424,7 +457,7 @@ def test_nothing_broken_lists_the_one_table(toy_design, validation) -> None:
             "keep": keep,
             "deadzone": dz0,
             "range": 128,
-            "max_pulses": max_pulses(0.5, dz0, 128),
+            "max_pulses": corollary_2_1(0.5, dz0, 128),
             "feasible": True,
         }
         assert cert.choices == [one] == cert.table.out_of_sample["choices"]

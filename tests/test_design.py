@@ -14,6 +14,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
+from tests.conftest import corollary_2_1
 from tests.toy import (
     PERIOD,
     bounds_from_table,
@@ -22,7 +23,6 @@ from tests.toy import (
     reference_pulse,
     synthetic_response,
 )
-from toolkit.condition import max_pulses
 from toolkit.controller import SCHEMA_FILE, load_controller
 from toolkit.design import design, recheck
 from toolkit.design.graph import build_graph
@@ -31,6 +31,24 @@ from toolkit.design.paths import bottleneck_by_count, flow_path, shortest_path, 
 from toolkit.errors import DataError, InfeasibleDesign, UsageError
 from toolkit.response import as_response
 from toolkit.schemas import RESPONSE_COLUMNS
+
+
+def lhs_from_table(resp: pd.DataFrame, d, lo_col: str = "lower", hi_col: str = "upper") -> dict:
+    """The left-hand side of (10) for every d with deadzone < |d| <= range, recomputed from the
+    response table: the bounds of the pulse the runtime emits (plain Python), straight from the
+    table's rows; each is held to the design's certificate on the way."""
+    doc = d.table.to_dict()
+    nodes = [(n["displacement"], n["torque"]) for n in doc["nodes"]]
+    cert = d.certificate.set_index("displacement")
+    out = {}
+    for e in range(-doc["range"], doc["range"] + 1):
+        if abs(e) <= d.deadzone:
+            continue
+        lo, hi = bounds_from_table(resp, reference_pulse(nodes, d.deadzone, e), lo_col, hi_col)
+        out[e] = max(hi - e, e - lo) / abs(e)  # (|Δθmax − Δθctr| + |Δθctr − e|) / |e|
+        assert out[e] == pytest.approx(cert.loc[e, "lhs"], rel=1e-9, abs=1e-12), e
+    assert len(out) == 2 * (doc["range"] - d.deadzone)
+    return out
 
 
 def fewest(*args, **kwargs):
@@ -82,7 +100,7 @@ def test_hand_checked_minimal_chain_and_margin() -> None:
     tight = fewest(_hand_response(), alpha=0.2, range=16, deadzone=0, statistics="raw")
     assert list(tight.nodes["displacement"]) == [-16, -8, -4, 0, 4, 8, 16]
     assert tight.worst == 0.0
-    assert tight.max_pulses == max_pulses(0.2, 1, 16)
+    assert tight.max_pulses == corollary_2_1(0.2, 0, 16) == 2  # (ln 1 − ln 16) / ln 0.2 = 1.72
 
 
 def test_hand_checked_hull_and_deadzone() -> None:
@@ -293,7 +311,7 @@ def test_realistic_design_figures(toy: pd.DataFrame) -> None:
     d = design(toy, alpha=0.5, range=128)
     assert d.candidates >= 1000
     assert d.deadzone <= 4 and d.max_pulses <= 6 + 1 and len(d.nodes) <= 11
-    assert d.max_pulses == max_pulses(0.5, d.deadzone, 128)
+    assert d.max_pulses == corollary_2_1(0.5, d.deadzone, 128)
     assert d.statistics == "inflated"
     assert 0 in set(d.nodes["displacement"])
     text = d.table_text()
@@ -328,7 +346,12 @@ def test_infeasible_design_is_diagnosed(toy: pd.DataFrame) -> None:
     assert "alpha" in text and "what would help" in text and "toolkit plan" in text
     # a design exists just above the smallest alpha reported
     a_min = max(diag.alpha_min.values())
-    assert fewest(toy, alpha=min(a_min * 1.001 + 1e-9, 0.99), range=128, deadzone=3)
+    alpha = min(a_min * 1.001 + 1e-9, 0.99)
+    near = fewest(toy, alpha=alpha, range=128, deadzone=3)
+    worst = max(lhs_from_table(toy, near).values())
+    assert near.deadzone == 3 and near.worst == pytest.approx(worst, rel=1e-9)
+    # a_min is the smallest alpha with a design: this one's worst lies between the two
+    assert a_min <= worst < alpha
 
 
 def test_infeasible_with_inflated_bounds_suggests_more_repeats() -> None:
@@ -450,11 +473,20 @@ def test_file_input_hash_and_metadata(toy: pd.DataFrame, tmp_path: Path) -> None
     assert d.table.pulse_period == 0.1
 
 
-def test_plot_and_save_plot(toy_design, tmp_path: Path) -> None:
+def test_plot_and_save_plot(toy, toy_design, tmp_path: Path) -> None:
     ax = toy_design.plot()
     assert ax.get_xlabel().startswith("desired displacement")
-    ys = ax.lines[0].get_ydata()
-    assert np.nanmax(ys) < 0.5
+    # the margin curve shows (10) as recomputed from the response table, one line per side
+    lhs = lhs_from_table(toy, toy_design)
+    negative, positive = ax.lines[:2]
+    for line, side in ((negative, range(-128, 0)), (positive, range(1, 129))):
+        np.testing.assert_array_equal(line.get_xdata(), list(side))
+        expected = [lhs.get(d, math.nan) for d in side]
+        np.testing.assert_allclose(line.get_ydata(), expected, rtol=1e-9, equal_nan=True)
+    at = max(lhs, key=lambda e: (lhs[e], e))  # the worst d (the larger d of a tie)
+    (marker,) = [line for line in ax.lines if line.get_marker() == "x"]
+    np.testing.assert_allclose(marker.get_xydata(), [[at, lhs[at]]], rtol=1e-9)
+    assert lhs[at] < 0.5
     out = tmp_path / "margin.png"
     toy_design.save_plot(out)
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
@@ -527,9 +559,14 @@ def test_with_the_ingest_stage(tmp_path: Path) -> None:
     pq.write_table(synthetic_experiments(), path)
     resp = tmp_path / "response.parquet"
     ingest(path).write(resp)
-    for statistics in ("inflated", "raw", "fitted"):
+    frame = pd.read_parquet(resp)
+    columns = {"inflated": ("lower", "upper"), "raw": ("min", "max")}
+    columns["fitted"] = ("fit_lower", "fit_upper")
+    for statistics, (lo, hi) in columns.items():
         d = design(resp, alpha=0.5, range=128, statistics=statistics, pulse_period=0.1)
-        assert d.worst < 0.5 and d.deadzone <= 4
+        worst = max(lhs_from_table(frame, d, lo, hi).values())
+        assert d.worst == pytest.approx(worst, rel=1e-9)
+        assert worst < 0.5 and d.deadzone <= 4
 
 
 # ---------------------------------------------------------------------------------------------
@@ -573,7 +610,10 @@ def test_reserve_objective_covers_the_range_ends_with_nodes(toy) -> None:
 def test_a_larger_reserve_gives_more_margin(toy) -> None:
     small = design(toy, alpha=0.5, range=128, reserve=0.0, deadzone=8)
     large = design(toy, alpha=0.5, range=128, reserve=0.3, deadzone=8)
-    assert large.worst < 0.35 <= 0.5
+    for d, design_alpha in ((small, 0.5), (large, 0.5 * (1 - 0.3))):
+        worst = max(lhs_from_table(toy, d).values())
+        assert d.worst == pytest.approx(worst, rel=1e-9)
+        assert worst < design_alpha
     assert large.worst <= small.worst
 
 

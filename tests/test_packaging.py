@@ -16,11 +16,15 @@ from pathlib import Path
 
 import pytest
 
+from tests.conftest import IN_CI
+
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "toolkit"
 
+#: Building the wheel needs the test extras; outside CI the tests skip without them, under CI=true
+#: (which installs them) they run, and fail if the build cannot.
 needs_wheel = pytest.mark.skipif(
-    importlib.util.find_spec("wheel") is None,
+    importlib.util.find_spec("wheel") is None and not IN_CI,
     reason="building a wheel needs the 'wheel' package (pip install -e '.[test]')",
 )
 

@@ -11,7 +11,6 @@ deadzones, Corollary 2.1 by hand, condition (10) from the bounds and from the ra
 from __future__ import annotations
 
 import json
-import math
 from pathlib import Path
 
 import numpy as np
@@ -19,6 +18,7 @@ import pyarrow.parquet as pq
 import pytest
 from typer.testing import CliRunner
 
+from tests.conftest import corollary_2_1
 from toolkit.cli import app
 from toolkit.controller import load_controller, pulse
 from toolkit.design import design
@@ -81,8 +81,7 @@ def test_deadzone_auto_is_the_smallest_that_has_a_design(pipeline: dict[str, Pat
     assert [n["displacement"] for n in fixed.table.to_dict()["nodes"]] == [
         n["displacement"] for n in doc["nodes"]
     ]
-    n_o = math.floor((math.log(max(dz, 1)) - math.log(128)) / math.log(0.5)) + 1
-    assert doc["max_pulses"] == n_o
+    assert doc["max_pulses"] == corollary_2_1(0.5, dz, 128)
     cert = doc["certificate"]
     for d, lhs, lo, hi in zip(
         cert["displacement"], cert["lhs"], cert["lower"], cert["upper"], strict=True

@@ -4,17 +4,23 @@ from __future__ import annotations
 
 import copy
 import json
+import math
 import re
+from collections import Counter
 from html.parser import HTMLParser
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
+from matplotlib.patches import Polygon
+from matplotlib.path import Path as MplPath
 
+from tests.conftest import corollary_2_1
 from tests.test_verify import certified_table, paper_verification
-from toolkit import plots, report
+from toolkit import plots
 from toolkit.errors import UsageError
-from toolkit.report import FIGURES, html_page, write_report
+from toolkit.report import FIGURES, KINDS, html_page, write_report
 from toolkit.verify import verify
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
@@ -78,20 +84,129 @@ def test_perturbed_report_lists_the_rigs() -> None:
     assert page.count("paper~0.1#") == 2
 
 
+def _lines(ax) -> dict[str, Any]:
+    """The labelled lines of an axes, by label."""
+    return {line.get_label(): line for line in ax.get_lines() if line.get_label()[0] != "_"}
+
+
+def _held(line, values, ts: float) -> None:
+    """A zero-order-hold staircase of ``values`` at ``ts``: the samples it shows, then the last one
+    held to the end."""
+    x, y = line.get_xdata(), line.get_ydata()
+    shown = len(y) - 1
+    assert 1 <= shown <= len(values) and y[-1] == y[-2]
+    np.testing.assert_array_equal(y[:-1], np.asarray(values, dtype=np.float64)[:shown])
+    np.testing.assert_allclose(x[:-1], np.arange(shown) * ts)
+
+
+def _bounds_lhs(cert: dict[str, Any]) -> dict[int, float]:
+    """(10) recomputed from a certificate's bounds, max(upper − d, d − lower) / |d|, wherever it
+    lists them (outside the design's deadzone), NaN elsewhere."""
+    measured_from = cert.get("design_deadzone", cert["deadzone"])
+    out = {}
+    for d, lo, hi in zip(cert["displacement"], cert["lower"], cert["upper"], strict=True):
+        assert (lo is not None) == (hi is not None) == (abs(d) > measured_from), d
+        out[d] = math.nan if lo is None else max(hi - d, d - lo) / abs(d)
+    return out
+
+
 def test_plots_by_name() -> None:
+    """Each figure shows the data it names, recomputed here from the verification."""
+    assert KINDS == ("episodes", "pulses", "final_error", "contraction", "margin")  # all below
     v = paper_verification()
-    for kind in report.KINDS:
-        out = v.plot(kind)
-        fig = out if kind == "episodes" else out.figure
-        assert fig.axes
-    fig = report.episodes_figure(v)
-    assert len(fig.axes) == 2 * len(v.traces) == 4
+    run, table = v.runs[v.primary], v.table
+    dz, alpha = table.deadzone, table.alpha
+    n_o = corollary_2_1(alpha, dz, table.range)
+    assert table.max_pulses == n_o
+
+    # episodes: per traced episode, torque above and displacement from the start below, the pulse
+    # controller and the PID on the same start and target
+    fig = v.plot("episodes")
+    cols = len(v.traces)
+    assert cols == 2 and len(fig.axes) == 2 * cols
+    for c, tr in enumerate(v.traces):
+        top, bottom = _lines(fig.axes[c]), _lines(fig.axes[cols + c])
+        d = tr.target - tr.start
+        ts = tr.sample_period
+        _held(top["pulses"], tr.pulse_torque, ts)
+        _held(bottom["pulses"], tr.pulse_position - tr.start, ts)
+        assert len(bottom["pulses"].get_ydata()) == tr.pulse_position.size + 1  # all of it
+        _held(top["PID"], tr.pid_torque, ts)
+        _held(bottom["PID"], tr.pid_position - tr.start, ts)
+        assert list(bottom[f"target {d:+d}"].get_ydata()) == [d, d]
+        # the traced episode is the run's: it ends d − final error from its start
+        assert tr.pulse_position[-1] - tr.start == d - run.final_errors[tr.episode]
+        (band,) = fig.axes[cols + c].patches
+        assert band.get_y() == pytest.approx(d - dz - 0.5) and band.get_height() == 2 * dz + 1
+
+    # pulses: episodes per number of pulses to reach the deadzone, and n_o of Corollary 2.1
+    ax = v.plot("pulses")
+    reach = Counter(
+        next(i for i, e in enumerate(seq) if abs(e) <= dz) for seq in run.errors
+    )  # every episode of this run reaches the deadzone
+    (bars,) = ax.containers
+    heights = [int(b.get_height()) for b in bars]
+    assert len(heights) > max(max(reach), n_o)
+    assert heights == [reach.get(i, 0) for i in range(len(heights))]
+    assert sum(heights) == len(run.errors) == 200
+    (limit,) = [line for line in ax.get_lines() if "Corollary 2.1" in line.get_label()]
+    assert list(limit.get_xdata()) == [n_o + 0.5] * 2
+
+    # final errors: one bar per count, for the pulse controller and for the PID
+    ax = v.plot("final_error")
+    shapes = {p.get_label(): p for p in ax.patches if isinstance(p, Polygon)}
+    assert set(shapes) == {f"pulse controller ({run.name})", "PID baseline"}
+    for label, finals in (
+        (f"pulse controller ({run.name})", run.final_errors),
+        ("PID baseline", v.pid.final_errors),
+    ):
+        outline = MplPath(shapes[label].get_xy())
+        counts = Counter(int(e) for e in finals)
+        assert sum(counts.values()) == 200
+        for k in range(min(counts) - 1, max(counts) + 2):
+            h = counts.get(k, 0)
+            assert outline.contains_point((k, h + 0.25)) is False, (label, k, h)
+            if h:
+                assert outline.contains_point((k, h - 0.25)), (label, k, h)
+    assert max(abs(e) for e in run.final_errors) <= dz
+
+    # contraction: |e(n+1)| against |e(n)| for every pulse, split at α|e(n)|
+    ax = v.plot("contraction")
+    pairs = [
+        (abs(seq[i]), abs(seq[i + 1]))
+        for seq, p in zip(run.errors, run.pulses, strict=True)
+        for i in range(int(p))
+    ]
+    lines = _lines(ax)
+    for label, keep in (("contracting", True), ("not contracting", False)):
+        shown = sorted(zip(lines[label].get_xdata(), lines[label].get_ydata(), strict=True))
+        assert shown == sorted((x, y) for x, y in pairs if (y < alpha * x) is keep)
+    assert len(pairs) > 150
+    (rate,) = [line for name, line in lines.items() if name.startswith("α|e(n)|")]
+    np.testing.assert_allclose(rate.get_ydata(), alpha * np.asarray(rate.get_xdata()))
+
+    # margin: (10) against d, both sides, for the design and for the fresh data, as recomputed
+    # from the bounds each certificate lists
+    doc = table.to_dict()
+    ax = v.plot("margin")
+    sides = [line for line in ax.get_lines() if len(line.get_xdata()) == table.range]
+    assert len(sides) == 4
+    for cert, (negative, positive) in zip(
+        (doc["certificate"], doc["out_of_sample"]), (sides[:2], sides[2:]), strict=True
+    ):
+        lhs = _bounds_lhs(cert)
+        for line, ds in ((negative, range(-table.range, 0)), (positive, range(1, table.range + 1))):
+            np.testing.assert_array_equal(line.get_xdata(), list(ds))
+            expected = [lhs[d] for d in ds]
+            np.testing.assert_allclose(line.get_ydata(), expected, rtol=1e-12, equal_nan=True)
+        assert max(value for d, value in lhs.items() if abs(d) > dz) < alpha  # (10) holds
+    (level,) = [line for line in ax.get_lines() if line.get_label() == f"α = {alpha:g}"]
+    assert list(level.get_ydata()) == [alpha, alpha]
+
     ax = plots.new_figure().add_subplot(1, 1, 1)
     assert v.plot("final_error", ax=ax) is ax
     labels = [t.get_text() for t in ax.get_legend().get_texts()]
     assert any("PID" in s for s in labels) and any("pulse" in s for s in labels)
-    ax = plots.margin_curve(certified_table())
-    assert len(ax.get_lines()) >= 5  # design and out-of-sample, both sides, alpha
     with pytest.raises(UsageError, match="unknown figure"):
         v.plot("bode")
     with pytest.raises(UsageError, match="without ax"):

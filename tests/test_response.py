@@ -415,15 +415,51 @@ def linear_campaign(dependence, seed):
     )
 
 
+#: Seeds of the independent campaigns; false alarms a binomial at the stated rate allows at 1e-3.
+QUIET_SEEDS = range(20)
+
+
 def test_position_check_quiet_on_independent_data():
-    shapes, samples, _ = linear_campaign(None, seed=21)
-    r = R.build_response(shapes, samples, fit=False)
-    check = r.position_check
-    assert len(check) == 3 and check["tested"].all()
-    assert not check["warn"].any()
-    assert check["p_value"].min() > 0.01 / 3
-    assert (check["epsilon_squared"] < 0.01).all()
-    assert not any("initial position" in w for w in r.warnings)
+    """On campaigns whose displacement does not depend on the start, the check stays quiet.
+
+    The initial positions are drawn independently of everything else, so under this null the
+    ranks of the residuals are exchangeable with respect to them: Spearman's p and the
+    Kruskal–Wallis p (H against chi2 with k − 1 degrees of freedom) are valid p-values. Per
+    campaign the check warns when some duration has 2 min(p_S, p_KW) < 0.01 / 3, a family-wise
+    false-alarm rate of at most 1 % (POSITION_ALPHA); the effect size ε² = (H − k + 1) / (n − k)
+    is held below its own null quantile, (chi2_{1 − 0.01/3}(k − 1) − k + 1) / (n − k), at most 1 %
+    over the three durations. A campaign is a false alarm when either fires: at most 2 %. Over 20
+    independent campaigns the test allows the false alarms (3) that a binomial(20, 0.02) exceeds
+    with probability below 1e-3, and holds the pooled Spearman and Kruskal–Wallis p-values (60
+    each) to the uniform distribution they have under the null (Kolmogorov–Smirnov at 1e-4 each),
+    so that a check which stopped looking (p = 1 everywhere) fails too. The test fails on a
+    correct check with probability below 1.2e-3.
+    """
+    rate = P.POSITION_ALPHA + 0.01
+    allowed = int(stats.binom.isf(1e-3, len(QUIET_SEEDS), rate))  # 3
+    assert stats.binom.sf(allowed, len(QUIET_SEEDS), rate) <= 1e-3
+    alarms, p_spearman, p_kruskal = [], [], []
+    for seed in QUIET_SEEDS:
+        shapes, samples, _ = linear_campaign(None, seed=seed)
+        r = R.build_response(shapes, samples, fit=False)
+        check = r.position_check
+        # 30 amplitudes x 20 repeats per duration, ten bins of 60: the shape of the null
+        assert len(check) == 3 and check["tested"].all()
+        assert (check["rows_used"] == 600).all() and (check["kruskal_bins"] == 10).all()
+        assert check.attrs["threshold"] == pytest.approx(P.POSITION_ALPHA / 3)
+        n, k = check["rows_used"], check["kruskal_bins"]
+        limit = (stats.chi2.isf(0.01 / 3, k - 1) - (k - 1)) / (n - k)
+        warned = bool(check["warn"].any())
+        # the table's verdict is its p-value against the threshold, and the report says so
+        assert warned == bool((check["p_value"] < check.attrs["threshold"]).any())
+        assert warned == any("initial position" in w for w in r.warnings)
+        if warned or (check["epsilon_squared"] >= limit).any():
+            alarms.append(seed)
+        p_spearman += check["spearman_p"].tolist()
+        p_kruskal += check["kruskal_p"].tolist()
+    assert len(alarms) <= allowed, f"false alarms on seeds {alarms} (at most {allowed} expected)"
+    for p_values in (p_spearman, p_kruskal):
+        assert stats.kstest(p_values, "uniform").pvalue > 1e-4
 
 
 def test_position_check_catches_linear_dependence():

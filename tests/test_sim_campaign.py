@@ -252,7 +252,9 @@ def test_bad_reps_and_seed_are_usage_errors() -> None:
 
 
 def test_the_campaign_file_ingests_cleanly(tmp_path: Path, paper_campaign: pa.Table) -> None:
-    ingest = pytest.importorskip("toolkit.ingest")
+    from tests.conftest import import_or_skip  # under CI=true an import error fails, not skips
+
+    ingest = import_or_skip("toolkit.ingest", "toolkit.ingest needs cvxpy (pip install -e .)")
     path = tmp_path / "experiments.parquet"
     write_parquet(paper_campaign, path)
     experiments = ingest.read_experiments([path])

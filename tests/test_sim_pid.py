@@ -8,6 +8,7 @@ import math
 
 import numpy as np
 import pytest
+from scipy import stats
 
 from toolkit.errors import UsageError
 from toolkit.sim import Plant, load_rig, run_episodes
@@ -49,26 +50,72 @@ def test_tuning_rule_on_the_paper_rig() -> None:
         tune(rig, bandwidth=-1.0)
 
 
+#: Seeds of the episode sets of the statistical test, 48 episodes each.
+SEEDS = range(20)
+EPISODES = 48
+#: Stated bounds of the PID's behaviour per episode, and the false-alarm rate of each check.
+NEAR_TARGET = 0.3  # the chance of ending within the pulse deadzone (4 counts) is at most this
+MEAN_ERROR = 8.0  # the mean final |error| is at least this [counts]
+STILL_MOVING = 0.1  # the chance of not having stalled for good after 0.3 s is at most this
+RATE = 0.01  # false-alarm rate of each of the three checks per seed
+
+
+@functools.lru_cache(maxsize=1)
+def seeded_runs() -> PidResult:
+    """The episode sets of seeds 0..19 (starts and targets of ``_episodes``), in one lockstep run:
+    the sub-count start positions and friction drifts are drawn independently per episode."""
+    pairs = [_episodes(EPISODES, seed=s) for s in SEEDS]
+    starts = np.concatenate([a for a, _ in pairs])
+    targets = np.concatenate([b for _, b in pairs])
+    return run_pid(load_rig("paper"), starts, targets, duration=0.3, seed=2)
+
+
 def test_pid_stalls_tens_of_counts_short() -> None:
-    r = paper_run()
+    """Where the PID stops, episode by episode (physics) and per seed (statistics).
+
+    Per seed of 48 episodes, three checks each at a false-alarm rate of at most 1 % while the
+    PID is as stated: the episodes ending within the deadzone of 4 counts exceed the 99 %
+    quantile of binomial(48, 0.3); the mean final |error| is below 8 counts by more than the
+    one-sided 99 % t bound, 8 − t(0.99, 47) s / √48; the episodes not stalled for good within
+    0.3 s exceed the 99 % quantile of binomial(48, 0.1). A seed is a false alarm when any fires,
+    at most 3 %; over 20 seeds the test allows the false alarms that a binomial(20, 0.03) exceeds
+    with probability below 1e-3.
+    """
+    r = seeded_runs()
     rig = r.rig
     band = r.gains.stall_band(rig)
     initial = np.abs(r.targets - r.starts)
     final = np.abs(r.final_errors)
-    far = initial > band + 5
-    assert far.sum() > 20
     # Episodes that start beyond the stall band move towards the target and stall in it ...
+    far = initial > band + 5
+    assert far.sum() > 300  # about 70 % of the 960 episodes (|d| uniform on 0..100)
     assert np.all(final[far] < initial[far])
-    assert np.all(final[far] <= band + 5)
-    # ... but not at the target: tens of counts short, far outside a pulse deadzone of 4.
-    assert final.mean() > 8
-    assert 10 <= final.max() <= 40
-    assert (final <= 4).mean() < 0.3
-    # Episodes that start inside it cannot break static friction and do not move.
+    assert np.all(final <= band + 5)
+    assert np.all(final[~far] <= initial[~far])
+    # ... and those well inside it cannot break static friction: presliding alone, the bristles
+    # deflected at most by the highest friction level over their stiffness, under one count.
+    fs = max(rig.static_friction_positive, rig.static_friction_negative)
+    presliding = (1 + rig.roughness) * (1 + rig.drift) * fs / rig.bristle_stiffness
+    assert presliding / rig.count_angle < 1.0
     near = initial < 0.5 * band
-    assert near.any()
-    assert np.array_equal(final[near], initial[near])
-    assert np.isfinite(r.rest_time).mean() > 0.9
+    moved = initial[near] - final[near]
+    assert near.sum() > 50  # about 12 % of them
+    assert np.all((moved == 0) | (moved == 1))
+    # Per seed: not at the target, tens of counts short, and stalled.
+    inside = stats.binom.isf(RATE, EPISODES, NEAR_TARGET)
+    moving = stats.binom.isf(RATE, EPISODES, STILL_MOVING)
+    t = stats.t.isf(RATE, EPISODES - 1)
+    alarms = []
+    for k, seed in enumerate(SEEDS):
+        f = final[k * EPISODES : (k + 1) * EPISODES]
+        rest = r.rest_time[k * EPISODES : (k + 1) * EPISODES]
+        low_mean = f.mean() < MEAN_ERROR - t * f.std(ddof=1) / math.sqrt(EPISODES)
+        if (f <= 4).sum() > inside or low_mean or np.isnan(rest).sum() > moving:
+            alarms.append(seed)
+    per_seed = 3 * RATE
+    allowed = int(stats.binom.isf(1e-3, len(SEEDS), per_seed))
+    assert stats.binom.sf(allowed, len(SEEDS), per_seed) <= 1e-3
+    assert len(alarms) <= allowed, f"seeds {alarms} (at most {allowed} false alarms expected)"
 
 
 def test_traces_and_limits() -> None:
