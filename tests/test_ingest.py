@@ -2,19 +2,37 @@
 
 from __future__ import annotations
 
+import ast
 import json
+import math
+import re
+from collections.abc import Callable
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
+import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 from typer.testing import CliRunner
 
+import toolkit.ingest.experiments as experiments_module
+import toolkit.schemas as schemas_module
 from tests.conftest import synthetic_experiments
+from toolkit.artefacts import WrongArtefactError
 from toolkit.cli import app
 from toolkit.errors import DataError, UsageError
-from toolkit.ingest import ingest, match_shapes, parse_mapping, read_experiments
+from toolkit.ingest import (
+    IN_MEMORY_FRAME,
+    IN_MEMORY_TABLE,
+    ingest,
+    match_shapes,
+    parse_mapping,
+    read_experiments,
+)
+from toolkit.io import jsonable
+from toolkit.schemas import RESPONSE_COLUMNS, RESPONSE_VERSION
 
 runner = CliRunner()
 
@@ -200,9 +218,31 @@ def test_cli_ingest_writes_a_valid_deterministic_response(experiments_file, tmp_
     assert len(frame) == 25 * 6
     assert (frame["n"] == 10).all()
     result = runner.invoke(app, ["ingest", str(experiments_file), "--out", str(out1), "--json"])
-    assert result.exit_code == 0
-    summary = json.loads(result.output)
-    assert isinstance(summary, dict) and summary
+    assert result.exit_code == 0, result.output
+    summary = json.loads(result.stdout)  # nothing but the JSON on stdout
+    assert out1.read_bytes() == out2.read_bytes()  # --json writes the same response
+    assert (summary["schema"], summary["schema_version"]) == ("response", RESPONSE_VERSION)
+    # One shape per row of the response table, in its order, with every column (NaN as null).
+    assert len(summary["shapes"]) == len(frame)
+    for shape, row in zip(summary["shapes"], frame.to_dict(orient="records"), strict=True):
+        assert sorted(shape) == sorted(c.name for c in RESPONSE_COLUMNS)
+        for name, value in row.items():
+            if name == "torque":
+                assert shape[name] == (None if value is None else list(value)), name
+            elif isinstance(value, float) and math.isnan(value):
+                assert shape[name] is None, name
+            else:
+                assert shape[name] == value, (name, shape["shape_id"])
+    assert sum(s["n"] for s in summary["shapes"]) == 25 * 6 * 10
+    # The metadata, xi, the position check and the warnings are the table's.
+    meta = response.metadata
+    assert summary["metadata"] == json.loads(json.dumps(meta))
+    assert summary["metadata"]["experiments"] == 25 * 6 * 10
+    assert summary["xi"] == meta["xi"] and summary["xi"]["value"] == pytest.approx(response.xi)
+    assert summary["warnings"] == response.warnings == meta["warnings"]
+    check = response.position_check.to_dict(orient="records")
+    assert [c["duration"] for c in summary["position_check"]] == [c["duration"] for c in check]
+    assert summary["position_check"] == json.loads(json.dumps(jsonable(check)))
 
 
 def test_library_ingest_reports_exclusions(tmp_path):
@@ -215,128 +255,512 @@ def test_library_ingest_reports_exclusions(tmp_path):
     assert int(response.to_frame()["n"].sum()) == table.num_rows - 1
 
 
-# --- bad input: one clear line naming file, column, row; exit 2; nothing written ----------------
+# --- the rules of the contract: one row per rule, broken just past its boundary ---------------
+#
+# Every rule the reader enforces (each DataError raise site of toolkit/ingest/experiments.py, and
+# of the conform step in toolkit/schemas.py that it calls) is a row of RULES: how a good log is
+# broken just past the rule's boundary, and the column, row and exact message expected (the file
+# is the input given, the last one of several). Where the rule has a boundary, `inside` builds
+# the log just inside it, which is accepted. test_every_raise_site_is_a_rule fails for a raise
+# site that no row of the table reaches, so a new rule needs its row.
+
+#: In an expected message: any text (Arrow's own words about a file it cannot read).
+ANY = "{*}"
+_GOOD = _small()  # 24 rows: A = -9, 0, 9 N·m x tau = 1, 2 ms x 4, sample period 1 ms
+_LAST = _GOOD.num_rows - 1  # row 23: A = 9 N·m, tau = 2 ms
+_START = _GOOD.column("initial_position")[_LAST].as_py()
+_TRAJ = _small(trajectories=True)  # the same with position records, no final_position
+_OTHER = _small(seed=1)  # another file of the campaign: its ids are syn-1-...
+_COLUMNS = ", ".join(_GOOD.column_names)
 
 
-def _bad_cases(tmp_path: Path) -> dict[str, tuple[Path, str]]:
-    good = _small()
-    cases: dict[str, tuple[Path, str]] = {}
-
-    def case(name: str, table: pa.Table, expect: str) -> None:
-        cases[name] = (_write(table, tmp_path / f"{name}.parquet"), expect)
-
-    not_parquet = tmp_path / "not_parquet.parquet"
-    not_parquet.write_text("experiment_id,amplitude\n")
-    cases["not_parquet"] = (not_parquet, "not a Parquet or CSV file")
-    truncated = tmp_path / "truncated.parquet"
-    _write(good, tmp_path / "whole.parquet")
-    truncated.write_bytes((tmp_path / "whole.parquet").read_bytes()[:200])
-    cases["truncated_parquet"] = (truncated, "not a readable Parquet file")
-    empty = tmp_path / "empty.parquet"
-    empty.write_bytes(b"")
-    cases["empty"] = (empty, "file is empty")
-    case("no_rows", good.slice(0, 0), "0 rows")
-    case(
-        "missing_column",
-        good.drop_columns(["initial_position"]),
-        "missing column: initial_position; the file has: experiment_id, amplitude, duration, "
-        "final_position, torque, position, sample_period, rig; "
-        "map it with --map initial_position=<column>",
-    )
-    fractional = good.column("final_position").to_numpy().astype(float)
-    fractional[3] += 0.5
-    case(
-        "fractional_position",
-        _replace(good, "final_position", fractional),
-        "column 'final_position', row 3: value",
-    )
-    strings = [str(v) for v in good.column("amplitude").to_pylist()]
-    case(
-        "string_amplitude",
-        _replace(good, "amplitude", strings),
-        "column 'amplitude': type string is not a number",
-    )
-    nan = good.column("duration").to_numpy().copy()
-    nan[4] = np.nan
-    case("nan_duration", _replace(good, "duration", nan), "column 'duration', row 4: value nan")
-    inf = good.column("amplitude").to_numpy().copy()
-    inf[2] = np.inf
-    case("inf_amplitude", _replace(good, "amplitude", inf), "column 'amplitude', row 2: value inf")
-    ids = good.column("experiment_id").to_pylist()
-    ids[7] = ids[1]
-    case(
-        "duplicate_id",
-        _replace(good, "experiment_id", ids),
-        "column 'experiment_id', row 7: duplicate experiment_id",
-    )
-    torque = [None] * good.num_rows
-    torque[6] = [9.0, 9.0]  # row 6 is A = 0: disagrees
-    case(
-        "torque_disagrees",
-        _replace(good, "torque", pa.array(torque, pa.list_(pa.float64()))),
-        "column 'torque', row 6: torque samples disagree",
-    )
-    no_period = _replace(good, "sample_period", pa.nulls(good.num_rows, pa.float64()))
-    torque = [None] * good.num_rows
-    torque[0] = [-9.0]
-    amp = good.column("amplitude").to_pylist()
-    dur = good.column("duration").to_pylist()
-    amp[0] = dur[0] = None
-    no_period = _replace(no_period, "torque", pa.array(torque, pa.list_(pa.float64())))
-    no_period = _replace(no_period, "amplitude", pa.array(amp, pa.float64()))
-    no_period = _replace(no_period, "duration", pa.array(dur, pa.float64()))
-    case(
-        "torque_without_period",
-        no_period,
-        "column 'sample_period', row 0: torque samples need a sample_period",
-    )
-    positions = _small(trajectories=True)
-    positions = _replace(positions, "sample_period", pa.nulls(good.num_rows, pa.float64()))
-    case(
-        "position_without_period",
-        positions,
-        "column 'sample_period', row 0: a position record needs a sample_period",
-    )
-    negative = good.column("duration").to_numpy().copy()
-    negative[9] = -0.001
-    case(
-        "negative_duration",
-        _replace(good, "duration", negative),
-        "column 'duration', row 9: negative duration",
-    )
-    return cases
+def _edit(table: pa.Table, name: str, cells: dict[int, object], type_=None) -> pa.Table:
+    """The table with some cells of a column replaced (the column cast to ``type_``)."""
+    values = table.column(name).to_pylist()
+    for row, value in cells.items():
+        values[row] = value
+    return _replace(table, name, pa.array(values, type_ or table.schema.field(name).type))
 
 
-CASES = [
-    "not_parquet",
-    "truncated_parquet",
-    "empty",
-    "no_rows",
-    "missing_column",
-    "fractional_position",
-    "string_amplitude",
-    "nan_duration",
-    "inf_amplitude",
-    "duplicate_id",
-    "torque_disagrees",
-    "torque_without_period",
-    "position_without_period",
-    "negative_duration",
-]
+def _general(table: pa.Table, row: int, torque: list[float]) -> pa.Table:
+    """Row ``row`` as a general pulse: torque samples, no amplitude or duration."""
+    table = _edit(table, "torque", {row: torque})
+    return _edit(_edit(table, "amplitude", {row: None}), "duration", {row: None})
 
 
-@pytest.mark.parametrize("name", CASES)
-def test_bad_input_is_one_clear_line_exit_2_and_nothing_written(tmp_path, name):
-    path, expected = _bad_cases(tmp_path)[name]
+def _record(table: pa.Table, row: int, samples: int, shift: int = 0) -> pa.Table:
+    """Row ``row`` with a position record of ``samples`` samples at rest, from initial + shift."""
+    start = table.column("initial_position")[row].as_py() + shift
+    return _edit(table, "position", {row: [start] * samples})
+
+
+def _parquet(table: pa.Table, name: str = "log.parquet") -> Callable[[Path], Path]:
+    return lambda tmp: _write(table, tmp / name)
+
+
+def _csv_lines(table: pa.Table) -> list[str]:
+    """A table as a rig's logger writes it to CSV (lists as numbers separated by spaces)."""
+    frame = table.to_pandas()
+    for f in table.schema:
+        if pa.types.is_list(f.type):
+            frame[f.name] = [None if v is None else " ".join(map(str, v)) for v in frame[f.name]]
+    return frame.to_csv(index=False).splitlines()
+
+
+def _csv_cell(table: pa.Table, row: int, column: str, text: str) -> list[str]:
+    lines = _csv_lines(table)
+    cells = lines[row + 1].split(",")
+    cells[table.column_names.index(column)] = text
+    lines[row + 1] = ",".join(cells)
+    return lines
+
+
+def _csv_extra(name: str) -> list[str]:
+    """The good log as CSV with one more column, ``name``, of 9.0 in every row."""
+    header, *rows = _csv_lines(_GOOD)
+    return [f"{header},{name}", *(f"{row},9.0" for row in rows)]
+
+
+def _text(content: str | bytes | list[str], name: str = "log.csv") -> Callable[[Path], Path]:
+    """A file of that content (lines joined, each ended by a newline)."""
+
+    def make(tmp: Path) -> Path:
+        path = tmp / name
+        if isinstance(content, list):
+            path.write_text("".join(f"{line}\n" for line in content), encoding="utf-8")
+        elif isinstance(content, bytes):
+            path.write_bytes(content)
+        else:
+            path.write_text(content, encoding="utf-8")
+        return path
+
+    return make
+
+
+def _files(*tables: pa.Table) -> Callable[[Path], list[Path]]:
+    return lambda tmp: [_write(t, tmp / f"part{i}.parquet") for i, t in enumerate(tables)]
+
+
+def _corrupt_page(column: str) -> Callable[[Path], Path]:
+    """A Parquet file whose footer reads but whose first data page of ``column`` does not."""
+
+    def make(tmp: Path) -> Path:
+        path = tmp / f"bad_{column}.parquet"
+        pq.write_table(_GOOD, path, use_dictionary=False, compression="NONE")
+        group = pq.ParquetFile(path).metadata.row_group(0)
+        offset = group.column(_GOOD.column_names.index(column)).data_page_offset
+        data = bytearray(path.read_bytes())
+        data[offset : offset + 8] = b"\xff" * 8  # the page header: not a thrift struct
+        path.write_bytes(bytes(data))
+        return path
+
+    return make
+
+
+def _directory(*names: str) -> Callable[[Path], Path]:
+    def make(tmp: Path) -> Path:
+        folder = tmp / "logs"
+        folder.mkdir()
+        (folder / "notes.txt").write_text("not a log\n")
+        for name in names:
+            _write(_GOOD, folder / name)
+        return folder
+
+    return make
+
+
+def _response_file(tmp: Path) -> Path:
+    path = tmp / "response.parquet"
+    ingest(_GOOD, fit=False).write(path)
+    return path
+
+
+def _duplicate_names(tmp: Path) -> Path:
+    names = [*_GOOD.column_names, "amplitude"]
+    table = pa.Table.from_arrays([*_GOOD.columns, _GOOD.column("amplitude")], names=names)
+    return _write(table, tmp / "log.parquet")
+
+
+def _truncated(tmp: Path) -> Path:
+    whole = _write(_GOOD, tmp / "whole.parquet").read_bytes()
+    path = tmp / "log.parquet"
+    path.write_bytes(whole[:200])
+    return path
+
+
+class Rule(NamedTuple):
+    """One rule of the experiments contract, broken just past its boundary."""
+
+    name: str
+    bad: Callable[[Path], object]  # the folder to write in -> what read_experiments is given
+    column: str | None
+    row: int | None
+    message: str  # exact; {file}: the file named, {first}: the first file given, ANY: any text
+    inside: Callable[[Path], object] | None = None  # just inside the boundary: accepted
+    mapping: dict[str, str] | None = None
+    error: type[Exception] = DataError
+
+
+_NON_FINITE = [
+    *(
+        Rule(f"{column}-{label}", _parquet(_edit(_GOOD, column, {_LAST: value})), column, _LAST,
+             f"value {label} is not finite")
+        for column in ("amplitude", "duration", "sample_period")
+        for label, value in (("nan", math.nan), ("inf", math.inf), ("-inf", -math.inf))
+    ),
+    *(
+        Rule(f"torque-{label}", _parquet(_edit(_GOOD, "torque", {0: [1.0], _LAST: [9.0, value]})),
+             "torque", _LAST, f"value {label} is not finite")
+        for label, value in (("nan", math.nan), ("inf", math.inf))
+    ),
+    *(
+        Rule(f"{column}-{label}", _parquet(_edit(_GOOD, column, {_LAST: value}, pa.float64())),
+             column, _LAST, f"value {label} is not a finite integer count")
+        for column in ("initial_position", "final_position")
+        for label, value in (("nan", math.nan), ("inf", math.inf))
+    ),
+    Rule("position-nan",
+         _parquet(_edit(_record(_GOOD, 0, 3), "position", {_LAST: [_START, math.nan]},
+                        pa.list_(pa.float64()))),
+         "position", _LAST, "value nan is not a finite integer count"),
+]  # fmt: skip
+
+RULES: list[Rule] = [
+    # --- the inputs --------------------------------------------------------------------------
+    Rule("dataframe-not-a-table",
+         lambda tmp: pd.DataFrame({"experiment_id": [1, "a"], "amplitude": [9.0, 9.0]}),
+         None, None, f"not a table of experiments ({ANY})",
+         inside=lambda tmp: _GOOD.to_pandas()),
+    Rule("directory-without-logs", _directory(), None, None,
+         "directory holds no *.parquet or *.csv files", inside=_directory("log.parquet")),
+    Rule("file-empty", _text(b"", "log.parquet"), None, None, "file is empty"),
+    Rule("file-binary", _text(bytes(range(256)), "log.dat"), None, None,
+         "not a Parquet or CSV file"),
+    Rule("file-text-not-named-csv", _text(_csv_lines(_GOOD), "log.txt"), None, None,
+         "not a Parquet or CSV file (it holds text: a CSV file is read by its name, *.csv)",
+         inside=_text(_csv_lines(_GOOD), "log.csv")),
+    Rule("file-a-controller-table", _text('{"nodes": [], "certificate": {}}', "c.json"), None,
+         None, "{file} is a controller table (JSON); ingest expects an experiments log (Parquet) "
+         "or a CSV file: toolkit simulate (or a rig's logger) writes one",
+         error=WrongArtefactError),
+    Rule("parquet-truncated", _truncated, None, None, f"not a readable Parquet file ({ANY})"),
+    Rule("parquet-page-unreadable", _corrupt_page("amplitude"), None, None,
+         f"not a readable Parquet file ({ANY})"),
+    Rule("parquet-id-page-unreadable", _corrupt_page("experiment_id"), None, None,
+         f"not a readable Parquet file ({ANY})"),
+    Rule("parquet-no-rows", _parquet(_GOOD.slice(0, 0)), None, None,
+         "file holds no experiments (0 rows)", inside=_parquet(_GOOD.slice(_LAST))),
+    Rule("csv-no-rows", _text(_csv_lines(_GOOD)[:1]), None, None,
+         "file holds no experiments (0 rows)", inside=_text(_csv_lines(_GOOD)[:2])),
+    Rule("csv-header-not-utf8", _text(b"experiment_id,amplitude\xff\n1,2\n"), None, None,
+         "not a readable CSV file (its header is not UTF-8 text)"),
+    Rule("csv-no-header-line", _text(b" \r\nsyn-0,9.0\n"), None, None,
+         "file holds no experiments (no header line)"),
+    Rule("csv-ragged-row",
+         _text([*_csv_lines(_GOOD)[:-1], _csv_lines(_GOOD)[-1].rpartition(",")[0]]),
+         None, _LAST, f"not a readable CSV file ({ANY})"),
+    # --- the columns -------------------------------------------------------------------------
+    Rule("columns-duplicated", _duplicate_names, "amplitude", None,
+         "the file has two columns of this name"),
+    Rule("csv-columns-duplicated",  # names are stripped: " amplitude" is "amplitude"
+         _text(_csv_extra(" amplitude")), "amplitude", None,
+         "the file has two columns of this name", inside=_text(_csv_extra(" amplitude_2"))),
+    Rule("mapped-column-not-found", _parquet(_GOOD), "Final_Position", None,
+         f"mapped column not found (--map final_position=Final_Position); the file has: "
+         f"{_COLUMNS}", mapping={"final_position": "Final_Position"}),
+    Rule("mapped-column-and-canonical-column",
+         _parquet(_GOOD.append_column("theta_end", _GOOD.column("final_position"))),
+         "final_position", None,
+         "file has both 'final_position' and the column mapped to it, 'theta_end'",
+         inside=_parquet(_GOOD.rename_columns([*_GOOD.column_names[:4], "theta_end",
+                                               *_GOOD.column_names[5:]])),
+         mapping={"final_position": "theta_end"}),
+    Rule("column-missing", _parquet(_GOOD.drop_columns(["final_position"])), None, None,
+         "missing column: final_position; the file has: experiment_id, amplitude, duration, "
+         "initial_position, torque, position, sample_period, rig; map it with "
+         "--map final_position=<column>",
+         inside=_parquet(_GOOD.drop_columns(["torque", "position", "sample_period", "rig"]))),
+    Rule("columns-missing-some-guessed",
+         _parquet(_GOOD.select(["experiment_id", "amplitude", "duration", "initial_position"])
+                  .rename_columns(["run", "a", "width_ms", "c4"])),
+         None, None,
+         "missing columns: experiment_id, amplitude, duration, initial_position, final_position; "
+         "the file has: run, a, width_ms, c4; map them with --map experiment_id=run "
+         "--map amplitude=a --map duration=width_ms:ms --map initial_position=<column> "
+         "--map final_position=<column> (experiment_id, amplitude, duration guessed from the "
+         "column names: check them)"),
+    Rule("file-a-response-table", _response_file, None, None,
+         "{file} is a response table (Parquet); ingest expects an experiments log (Parquet): "
+         "it is ingested already: give it to toolkit design",
+         error=WrongArtefactError),
+    # --- the types of the columns (toolkit.schemas.conform) ----------------------------------
+    Rule("id-missing", _parquet(_edit(_GOOD, "experiment_id", {_LAST: None})), "experiment_id",
+         _LAST, "value is missing (null)"),
+    Rule("id-not-a-string", _parquet(_replace(_GOOD, "experiment_id", np.arange(24) + 0.5)),
+         "experiment_id", None, "type float64 is not a string",
+         inside=_parquet(_replace(_GOOD, "experiment_id", np.arange(24)))),
+    Rule("rig-not-a-string", _parquet(_replace(_GOOD, "rig", np.full(24, 1.0))), "rig", None,
+         "type float64 is not a string",
+         inside=_parquet(_replace(_GOOD, "rig", np.full(24, 1)))),
+    Rule("amplitude-not-a-number", _parquet(_replace(_GOOD, "amplitude", ["9.0"] * 24)),
+         "amplitude", None, "type string is not a number"),
+    Rule("initial-position-not-an-integer-type",
+         _parquet(_replace(_GOOD, "initial_position", ["0"] * 24)), "initial_position", None,
+         "type string is not an integer count"),
+    Rule("initial-position-missing", _parquet(_edit(_GOOD, "initial_position", {_LAST: None})),
+         "initial_position", _LAST, "value is missing (null)"),
+    Rule("initial-position-fraction",
+         _parquet(_edit(_GOOD, "initial_position", {_LAST: _START + 1e-6}, pa.float64())),
+         "initial_position", _LAST,
+         f"value {ANY} has a fraction; positions are integer encoder counts",
+         inside=_parquet(_edit(_GOOD, "initial_position", {_LAST: float(_START)}, pa.float64()))),
+    Rule("position-fraction",
+         _parquet(_edit(_record(_GOOD, 0, 3), "position", {_LAST: [_START, _START + 0.5]},
+                        pa.list_(pa.float64()))),
+         "position", _LAST, f"value {ANY} has a fraction; positions are integer encoder counts"),
+    Rule("torque-not-a-list", _parquet(_replace(_GOOD, "torque", np.full(24, 9.0))), "torque",
+         None, "type float64 is not a list"),
+    *_NON_FINITE,
+    Rule("csv-nan-is-a-number-and-not-finite", _text(_csv_cell(_GOOD, _LAST, "amplitude", "nan")),
+         "amplitude", _LAST, "value nan is not finite",
+         inside=_text(_csv_cell(_GOOD, _LAST, "amplitude", " 9 "))),
+    # --- the cells of a CSV file -------------------------------------------------------------
+    Rule("csv-not-a-number", _text(_csv_cell(_GOOD, _LAST, "amplitude", "9 N·m")), "amplitude",
+         _LAST, "value '9 N·m' is not a number",
+         inside=_text(_csv_cell(_GOOD, _LAST, "amplitude", "9e0"))),
+    Rule("csv-python-number-not-arrow", _text(_csv_cell(_GOOD, 0, "initial_position", "1_000")),
+         "initial_position", 0, "value '1_000' is not a number",
+         inside=_text(_csv_cell(_GOOD, 0, "initial_position", "1000.0"))),
+    Rule("csv-not-a-list", _text(_csv_cell(_TRAJ, _LAST, "position", f"{_START} 1_000")),
+         "position", _LAST, f"cell '{_START} 1_000' is not a list of numbers: write numbers "
+         "separated by spaces, ',' or ';', e.g. \"0 2 5 7\" or \"[0, 2, 5, 7]\"",
+         inside=_text(_csv_cell(_TRAJ, _LAST, "position", f"[{_START}; {_START};{_START}]"))),
+    # --- the rows ----------------------------------------------------------------------------
+    Rule("duplicate-id", _parquet(_edit(_GOOD, "experiment_id", {_LAST: "syn-0-000000"})),
+         "experiment_id", _LAST,
+         "duplicate experiment_id 'syn-0-000000' (first seen in {file} row 0)",
+         inside=_parquet(_edit(_GOOD, "experiment_id", {_LAST: "syn-0-00000"}))),
+    Rule("duplicate-id-across-files",
+         _files(_GOOD, _edit(_OTHER, "experiment_id", {0: "syn-0-000023"})),
+         "experiment_id", 0,
+         "duplicate experiment_id 'syn-0-000023' (first seen in {first} row 23)",
+         inside=_files(_GOOD, _OTHER)),
+    Rule("duration-negative", _parquet(_edit(_GOOD, "duration", {_LAST: -1e-9})), "duration",
+         _LAST, "negative duration", inside=_parquet(_edit(_GOOD, "duration", {_LAST: 0.0}))),
+    Rule("duration-negative-subnormal", _parquet(_edit(_GOOD, "duration", {0: -5e-324})),
+         "duration", 0, "negative duration",
+         inside=_parquet(_edit(_GOOD, "duration", {0: -0.0}))),
+    Rule("duration-negative-the-first-of-two",
+         _parquet(_edit(_GOOD, "duration", {7: -1e-9, _LAST: -1.0})), "duration", 7,
+         "negative duration"),
+    Rule("duration-negative-in-the-second-file",
+         _files(_GOOD, _edit(_OTHER, "duration", {0: -1e-9})), "duration", 0,
+         "negative duration"),
+    Rule("amplitude-without-duration", _parquet(_edit(_GOOD, "duration", {5: None})),
+         "duration", 5, "a rectangular pulse needs both amplitude and duration",
+         inside=_parquet(_general(_GOOD, 5, [-9.0, -9.0]))),
+    Rule("duration-without-amplitude", _parquet(_edit(_GOOD, "amplitude", {5: None})),
+         "amplitude", 5, "a rectangular pulse needs both amplitude and duration",
+         inside=_parquet(_general(_GOOD, 5, [-9.0, -9.0]))),
+    Rule("amplitude-without-duration-after-a-general-pulse",
+         _parquet(_edit(_general(_GOOD, 0, [-9.0]), "duration", {5: None})),
+         "duration", 5, "a rectangular pulse needs both amplitude and duration"),
+    Rule("no-pulse", _parquet(_edit(_general(_GOOD, _LAST, [9.0]), "torque", {_LAST: None})),
+         "amplitude", _LAST, "no pulse: give amplitude and duration, or torque samples",
+         inside=_parquet(_general(_GOOD, _LAST, [9.0]))),
+    Rule("torque-without-period",
+         _parquet(_edit(_general(_GOOD, _LAST, [9.0]), "sample_period", {_LAST: None})),
+         "sample_period", _LAST, "torque samples need a sample_period",
+         inside=_parquet(_edit(_GOOD, "sample_period", {_LAST: None}))),
+    Rule("position-without-period",
+         _parquet(_edit(_record(_GOOD, _LAST, 3), "sample_period", {_LAST: None})),
+         "sample_period", _LAST, "a position record needs a sample_period",
+         inside=_parquet(_record(_GOOD, _LAST, 3))),
+    Rule("period-zero", _parquet(_edit(_GOOD, "sample_period", {_LAST: 0.0})), "sample_period",
+         _LAST, "sample_period must be positive",
+         inside=_parquet(_edit(_GOOD, "sample_period", {_LAST: 1e-12}))),
+    Rule("period-negative", _parquet(_edit(_GOOD, "sample_period", {_LAST: -1e-12})),
+         "sample_period", _LAST, "sample_period must be positive"),
+    Rule("final-position-missing-and-no-record",
+         _parquet(_edit(_GOOD, "final_position", {_LAST: None})), "final_position", _LAST,
+         "final_position is missing and no position record to compute it from",
+         inside=_parquet(_record(_edit(_GOOD, "final_position", {_LAST: None}), _LAST, 30))),
+    Rule("record-starts-above-initial", _parquet(_record(_TRAJ, _LAST, 100, shift=1)),
+         "position", _LAST, "position record does not start at initial_position",
+         inside=_parquet(_record(_TRAJ, _LAST, 100))),
+    Rule("record-starts-below-initial", _parquet(_record(_TRAJ, 0, 100, shift=-1)),
+         "position", 0, "position record does not start at initial_position"),
+    Rule("duration-not-whole-periods",
+         _parquet(_edit(_GOOD, "duration", {_LAST: 0.002 * (1 + 1.1e-6)})), "duration", _LAST,
+         "duration 0.0020000022 s is no whole number of sample periods (0.001 s: 2.0000022 "
+         "periods); if 'duration' is not in seconds, give its unit: --map duration=duration:ms",
+         inside=_parquet(_edit(_GOOD, "duration", {_LAST: 0.002 * (1 + 0.9e-6)}))),
+    Rule("pulse-longer-than-record", _parquet(_record(_GOOD, _LAST, 2)), "duration", _LAST,
+         "pulse of 0.002 s is longer than its own position record (2 samples every 0.001 s: "
+         "0.001 s); if 'duration' is not in seconds, give its unit: --map duration=duration:ms",
+         inside=_parquet(_record(_GOOD, _LAST, 3))),
+    Rule("torque-off-the-amplitude",
+         _parquet(_edit(_GOOD, "torque", {_LAST: [9.0, 9.0 + 1.1e-6]})), "torque", _LAST,
+         "torque samples disagree with the rectangular pulse A=9.0 N·m, duration=0.002 s at "
+         "sample_period=0.001 s",
+         inside=_parquet(_edit(_GOOD, "torque", {_LAST: [9.0, 9.0 - 0.9e-6]}))),
+    Rule("torque-a-sample-short", _parquet(_edit(_GOOD, "torque", {_LAST: [9.0]})), "torque",
+         _LAST, "torque samples disagree with the rectangular pulse A=9.0 N·m, duration=0.002 s "
+         "at sample_period=0.001 s",
+         inside=_parquet(_edit(_GOOD, "torque", {_LAST: [9.0, 9.0, 0.0]}))),
+    Rule("torque-a-sample-long",
+         _parquet(_edit(_GOOD, "torque", {_LAST: [9.0, 9.0, 9.0]})), "torque", _LAST,
+         "torque samples disagree with the rectangular pulse A=9.0 N·m, duration=0.002 s at "
+         "sample_period=0.001 s",
+         inside=_parquet(_edit(_edit(_GOOD, "duration", {_LAST: 0.002 * (1 + 9e-7)}), "torque",
+                               {_LAST: [9.0, 9.0]}))),
+]  # fmt: skip
+
+
+def _named(given: object) -> str:
+    """The file a message names for an input: the last of several, a table by its kind."""
+    last = given[-1] if isinstance(given, list) else given
+    if isinstance(last, pd.DataFrame):
+        return IN_MEMORY_FRAME
+    if isinstance(last, pa.Table):
+        return IN_MEMORY_TABLE
+    return str(last)
+
+
+def _pattern(rule: Rule, given: object) -> re.Pattern[str]:
+    first = str(given[0]) if isinstance(given, list) else _named(given)
+    text = rule.message.replace("{file}", _named(given)).replace("{first}", first)
+    return re.compile(re.escape(text).replace(re.escape(ANY), ".+"), re.DOTALL)
+
+
+@pytest.mark.parametrize("rule", RULES, ids=[r.name for r in RULES])
+def test_a_rule_broken_at_its_boundary_names_the_file_column_and_row(tmp_path, rule):
+    given = rule.bad(tmp_path)
+    with pytest.raises(rule.error) as err:
+        read_experiments(given, mapping=rule.mapping)
+    file, expected = _named(given), _pattern(rule, given)
+    if rule.error is DataError:
+        assert (err.value.file, err.value.column, err.value.row) == (file, rule.column, rule.row)
+        assert expected.fullmatch(err.value.message), err.value.message
+        where = [file, *([f"column '{rule.column}'"] if rule.column else [])]
+        where += [f"row {rule.row}"] if rule.row is not None else []
+        assert str(err.value) == f"{', '.join(where)}: {err.value.message}"
+    else:
+        assert expected.fullmatch(str(err.value)), str(err.value)
+    if isinstance(given, (pd.DataFrame, pa.Table)):
+        return
+    # The command: the same error as one line on stderr, exit 2, nothing written.
+    paths = [str(p) for p in (given if isinstance(given, list) else [given])]
+    maps = [arg for k, v in (rule.mapping or {}).items() for arg in ("--map", f"{k}={v}")]
     out = tmp_path / "out" / "response.parquet"
-    result = runner.invoke(app, ["ingest", str(path), "--out", str(out)])
+    result = runner.invoke(app, ["ingest", *paths, *maps, "--out", str(out)])
     assert result.exit_code == 2, result.output
-    lines = result.stderr.strip().splitlines()
-    assert len(lines) == 1, lines
-    assert lines[0].startswith(f"error: {path}")
-    assert expected in lines[0]
-    assert not out.exists()
-    assert not any(out.parent.glob("*")) if out.parent.exists() else True
+    assert result.stderr.splitlines() == [f"error: {err.value}"]
+    assert not out.exists() and not (out.parent.exists() and any(out.parent.iterdir()))
+
+
+INSIDE = [r for r in RULES if r.inside is not None]
+
+
+@pytest.mark.parametrize("rule", INSIDE, ids=[r.name for r in INSIDE])
+def test_a_log_just_inside_a_rule_is_accepted(tmp_path, rule):
+    exp = read_experiments(rule.inside(tmp_path), mapping=rule.mapping)
+    assert exp.table.num_rows > 0 and len(exp.displacement) == exp.table.num_rows
+
+
+def test_a_fraction_is_named_by_its_number(tmp_path):
+    table = _edit(_GOOD, "final_position", {3: 12.5}, pa.float64())
+    with pytest.raises(DataError) as err:
+        read_experiments(table)
+    assert err.value.message == "value 12.5 has a fraction; positions are integer encoder counts"
+
+
+#: Raise sites no log can reach, each with the reason (checked to exist, so none goes stale).
+UNREACHABLE = {
+    "values are not numbers": "a value Arrow cannot read as a number is found first, by its row",
+    "required column is missing": "the reader names every missing column before conform runs",
+}
+#: The conform step of toolkit/schemas.py that the reader runs: its raise sites are rules too.
+_CONFORM = {"conform", "_cast_integral", "_cast_float", "_cast_list", "_cast_string"}
+
+
+def _calls(module: object, names: set[str], functions: set[str] | None = None):
+    """(where, call) of every call of one of ``names`` in the module's functions.
+
+    In a copy mutated by mutmut, a function comes as itself, its mutants (``x_name__mutmut_3``)
+    and its original (``x_name__mutmut_orig``): the mutants are skipped, and of the function
+    and its original the one that holds the calls is kept (mutmut 3.8 keeps both bodies; a
+    trampoline holds none), so the test holds in a mutated copy too.
+    """
+    path = Path(module.__file__)  # type: ignore[attr-defined]
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    found: dict[str, list[tuple[str, ast.Call]]] = {}
+    for fn in tree.body:
+        if not isinstance(fn, ast.FunctionDef) or re.search(r"__mutmut_\d+$", fn.name):
+            continue
+        name = re.sub(r"^x_(.+)__mutmut_orig$", r"\1", fn.name)
+        if functions is not None and name not in functions:
+            continue
+        calls = [
+            (f"{path.name}:{node.lineno}", node)
+            for node in ast.walk(fn)
+            if isinstance(node, ast.Call)
+            and isinstance(node.func, ast.Name)
+            and node.func.id in names
+        ]
+        if len(calls) > len(found.get(name, [])):
+            found[name] = calls
+    return [call for calls in found.values() for call in calls]
+
+
+def _raise_sites(module: object, functions: set[str] | None = None) -> list[tuple[str, str]]:
+    """(where, regular expression of the message) of every DataError a module raises:
+    ``DataError(message, ...)`` and ``_fail(exp, mask, column, message)``. A message that is
+    not a literal is another site's, passed on."""
+    sites = []
+    for where, call in _calls(module, {"DataError", "_fail"}, functions):
+        message = call.args[0] if call.func.id == "DataError" else call.args[3]
+        if isinstance(message, ast.Constant) and isinstance(message.value, str):
+            sites.append((where, re.escape(message.value)))
+        elif isinstance(message, ast.JoinedStr):
+            parts = message.values
+            regex = "".join(
+                re.escape(p.value) if isinstance(p, ast.Constant) else ".*" for p in parts
+            )
+            sites.append((where, regex))
+    return sites
+
+
+def test_every_raise_site_is_a_rule():
+    """Each DataError raise site is reached by a row of RULES of its own (a matching of sites
+    to rows whose messages it can produce), or is listed as unreachable with its reason."""
+    sites = _raise_sites(experiments_module) + _raise_sites(schemas_module, _CONFORM)
+    for text in UNREACHABLE:
+        assert any(re.fullmatch(regex, text) for _, regex in sites), f"stale: {text!r}"
+    sites = [s for s in sites if not any(re.fullmatch(s[1], t) for t in UNREACHABLE)]
+    messages = [r.message for r in RULES if r.error is DataError]
+    for message in messages:  # no row without its site
+        assert any(re.fullmatch(regex, message, re.DOTALL) for _, regex in sites), message
+    options = [
+        [i for i, m in enumerate(messages) if re.fullmatch(regex, m, re.DOTALL)]
+        for _, regex in sites
+    ]
+    owner: dict[int, int] = {}  # row of RULES -> the site it is matched to
+
+    def assign(site: int, seen: set[int]) -> bool:  # an augmenting path (Kuhn's algorithm)
+        for rule in options[site]:
+            if rule not in seen:
+                seen.add(rule)
+                if rule not in owner or assign(owner[rule], seen):
+                    owner[rule] = site
+                    return True
+        return False
+
+    missing = [where for k, (where, _) in enumerate(sites) if not assign(k, set())]
+    assert not missing, f"raise sites without a row in RULES: {missing}"
+    # A wrong artefact is a UsageError: a row for each place the reader tells one.
+    told = list(_calls(experiments_module, {"wrong_stage", "WrongArtefactError"}))
+    assert sum(r.error is WrongArtefactError for r in RULES) >= len(told) > 0
 
 
 def test_duplicate_id_is_reported_before_a_later_row_error(tmp_path):

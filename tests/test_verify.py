@@ -7,6 +7,7 @@ import functools
 import json
 import re
 import tempfile
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -19,7 +20,7 @@ from toolkit.design import design
 from toolkit.errors import DataError, UsageError
 from toolkit.export import export, export_kind
 from toolkit.ingest import ingest
-from toolkit.sim import load_rig, read_plan, simulate_campaign
+from toolkit.sim import load_rig, read_plan, run_episodes, simulate_campaign
 from toolkit.verify import (
     RUNTIMES,
     Verification,
@@ -318,3 +319,86 @@ def test_episode_figures_from_error_sequences() -> None:
     assert f["contraction"]["contracting"] == 4
     assert f["corollary_exceeded"] == 2
     assert f["final_error"]["histogram"] == {"0": 3, str(dz): 1, str(big): 1}
+
+
+@dataclass(frozen=True)
+class _Guarantee:
+    """What episode_figures reads of a controller table: a small, hand-set guarantee."""
+
+    deadzone: int = 2
+    alpha: float = 0.5
+    range: int = 128
+    max_pulses: int = 4
+
+
+GUARANTEE = _Guarantee()
+
+
+def _figures(*errors: tuple[int, ...]) -> dict:
+    """episode_figures of hand-made error sequences against GUARANTEE, a pulse every 0.1 s."""
+    return episode_figures(errors, GUARANTEE, pulse_period=0.1)  # type: ignore[arg-type]
+
+
+def _needing(pulses: int, last: int = 0, start: int = 100) -> tuple[int, ...]:
+    """An error sequence outside the deadzone until pulse ``pulses`` brings it to ``last``."""
+    return (*(start - 10 * k for k in range(pulses)), last)
+
+
+def test_success_is_inside_the_deadzone_within_max_pulses_exactly() -> None:
+    """Corollary 2.1: n_o pulses are a success, n_o + 1 are not; |e| = deadzone is inside."""
+    n_o, dz = GUARANTEE.max_pulses, GUARANTEE.deadzone
+    cases = {
+        "n_o pulses": (_needing(n_o), 1, 0),
+        "n_o + 1 pulses": (_needing(n_o + 1), 0, 1),
+        "n_o - 1 pulses": (_needing(n_o - 1), 1, 0),
+        "n_o pulses, at +deadzone": (_needing(n_o, last=dz), 1, 0),
+        "n_o pulses, at -deadzone": (_needing(n_o, last=-dz), 1, 0),
+        "n_o pulses, just outside": (_needing(n_o, last=dz + 1), 0, 1),
+        "n_o pulses, just outside below": (_needing(n_o, last=-dz - 1), 0, 1),
+    }
+    for name, (errors, success, over) in cases.items():
+        f = _figures(errors)
+        assert (f["success"], f["over_max_pulses"]) == (success, over), name
+        assert f["success_rate"] == success, name
+    both = _figures(_needing(n_o), _needing(n_o + 1))
+    assert both["success"] == 1 and both["success_rate"] == 0.5 and both["over_max_pulses"] == 1
+    assert both["reached_rate"] == 1.0
+    assert both["pulses"] == {"mean": n_o + 0.5, "p95": n_o + 1, "max": n_o + 1}
+    assert both["time_to_position"]["max"] == pytest.approx((n_o + 1) * 0.1)
+    # The first entry into the deadzone counts, not a later one.
+    entered = (*_needing(n_o), 50, 0)
+    f = _figures(entered)
+    assert f["success"] == 1 and f["pulses"]["max"] == n_o
+
+
+def test_reached_is_inside_the_deadzone_within_the_episode_limit() -> None:
+    """An episode stops after the episode limit's pulses: reaching on the last one counts."""
+    n_o, dz = GUARANTEE.max_pulses, GUARANTEE.deadzone
+    limit = n_o + 3  # the episode limit (verify's max_episode_pulses), past max_pulses
+    on_the_last = _needing(limit)  # reached with the limit's last pulse
+    never = _needing(limit, last=dz + 1)  # the limit's pulses, still outside
+    f = _figures(on_the_last, never)
+    assert f["reached_rate"] == 0.5 and f["success"] == 0
+    assert f["over_max_pulses"] == 2  # one reached late, one never
+    assert f["pulses"]["max"] == limit  # of the episodes that reached
+    assert f["final_error"]["histogram"] == {"0": 1, str(dz + 1): 1}
+    assert f["final_error"]["within_deadzone"] == 0.5
+    f = _figures(never)
+    assert f["reached_rate"] == 0.0 and f["pulses"] == {"mean": None, "p95": None, "max": None}
+    started_inside = _figures((dz,), (-dz,))
+    assert started_inside["reached_rate"] == 1.0 and started_inside["success"] == 2
+    assert started_inside["initial_inside"] == 2 and started_inside["pulses"]["max"] == 0
+
+
+def test_an_episode_stops_after_exactly_the_episode_limit() -> None:
+    """run_episodes stops an episode still outside after the limit's pulses: limit + 1 errors."""
+    rig = load_rig("paper")
+    limit = 3
+
+    def push(errors: np.ndarray) -> list[np.ndarray]:  # a pulse too weak to move the joint
+        return [np.full(1, 1e-6) for _ in errors]
+
+    result = run_episodes(rig, [0, 0], [500, -500], push, max_pulses=limit)
+    for episode in result.episodes:
+        assert episode.pulses == limit and len(episode.errors) == limit + 1
+        assert not episode.converged

@@ -205,7 +205,8 @@ def _cast_integral(col: pa.ChunkedArray, name: str, file: str) -> pa.ChunkedArra
         if frac.any():
             row = _first_row(frac)
             raise DataError(
-                f"value {values[row]!r} has a fraction; positions are integer encoder counts",
+                f"value {float(values[row])!r} has a fraction; positions are integer encoder "
+                "counts",
                 file=file,
                 column=name,
                 row=row,

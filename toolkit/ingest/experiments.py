@@ -276,7 +276,7 @@ def _as_sources(paths: object) -> list[_Source]:
                 table = pa.Table.from_pandas(p, preserve_index=False)
             except (pa.ArrowException, TypeError, ValueError) as err:
                 raise DataError(
-                    f"not a table of experiments ({err})", file=IN_MEMORY_FRAME
+                    f"not a table of experiments ({_one_line(err)})", file=IN_MEMORY_FRAME
                 ) from None
             out.append(_Source(IN_MEMORY_FRAME, table=table.replace_schema_metadata(None)))
             continue
@@ -352,12 +352,17 @@ def _read_one(source: _Source, mapping: _Mapping) -> tuple[pa.Table, Future[pa.A
     raise DataError(f"not a Parquet or CSV file{hint}", file=source.name)
 
 
+def _one_line(err: Exception) -> str:
+    """An Arrow error's text on one line (Arrow ends some with a newline, or splits them)."""
+    return " ".join(str(err).split())
+
+
 def _read_parquet(path: Path, mapping: _Mapping) -> tuple[pa.Table, Future[pa.Array]]:
     try:
         parquet = pq.ParquetFile(path)
         names = parquet.schema_arrow.names
     except (pa.ArrowInvalid, OSError) as err:
-        raise DataError(f"not a readable Parquet file ({err})", file=str(path)) from None
+        raise DataError(f"not a readable Parquet file ({_one_line(err)})", file=str(path)) from None
     if parquet.metadata.num_rows == 0:
         raise DataError("file holds no experiments (0 rows)", file=str(path))
     rename = _renames(names, mapping, str(path), parquet.schema_arrow)
@@ -370,7 +375,9 @@ def _read_parquet(path: Path, mapping: _Mapping) -> tuple[pa.Table, Future[pa.Ar
         try:
             table = pq.ParquetFile(path, read_dictionary=labels).read(columns=others)
         except (pa.ArrowInvalid, OSError) as err:
-            raise DataError(f"not a readable Parquet file ({err})", file=str(path)) from None
+            raise DataError(
+                f"not a readable Parquet file ({_one_line(err)})", file=str(path)
+            ) from None
         table = table.rename_columns([rename.get(n, n) for n in table.column_names])
         return _conform_others(table, mapping, str(path)), ids
     except DataError:
@@ -383,7 +390,7 @@ def _read_ids(path: Path, source: str) -> pa.Array:
     try:
         column = pq.ParquetFile(path).read(columns=[source]).column(0)
     except (pa.ArrowInvalid, OSError) as err:
-        raise DataError(f"not a readable Parquet file ({err})", file=str(path)) from None
+        raise DataError(f"not a readable Parquet file ({_one_line(err)})", file=str(path)) from None
     return _conform_ids(column, str(path))
 
 
@@ -551,7 +558,7 @@ def _read_csv(path: Path, head: bytes) -> pa.Table:
         )
     except pa.ArrowInvalid as err:
         row = _csv_bad_row(path, delimiter, len(names))
-        text = str(err).removeprefix("CSV parse error: ")
+        text = _one_line(err).removeprefix("CSV parse error: ")
         raise DataError(f"not a readable CSV file ({text})", file=str(path), row=row) from None
 
 
@@ -604,14 +611,18 @@ def _parse_numbers(text: pa.Array, type_: pa.DataType, name: str, file: str) -> 
         except pa.ArrowInvalid:
             continue
     for row, value in enumerate(text.to_pylist()):
-        try:
-            if value is not None:
-                float(value)
-        except ValueError:
-            raise DataError(
-                f"value {value!r} is not a number", file=file, column=name, row=row
-            ) from None
+        if value is not None and not _is_number(value):
+            raise DataError(f"value {value!r} is not a number", file=file, column=name, row=row)
     raise DataError("values are not numbers", file=file, column=name)  # pragma: no cover
+
+
+def _is_number(text: str) -> bool:
+    """Whether Arrow reads the text as a number (Python's ``float`` also takes ``1_000``)."""
+    try:
+        pc.cast(pa.array([text], pa.string()), pa.float64())
+    except pa.ArrowInvalid:
+        return False
+    return True
 
 
 def _parse_lists(text: pa.Array, column: Column, file: str) -> pa.Array:
@@ -632,9 +643,7 @@ def _parse_lists(text: pa.Array, column: Column, file: str) -> pa.Array:
         values = pc.cast(cells, pa.float64()) if values is None else values
     except pa.ArrowInvalid:
         for index, value in enumerate(cells.to_pylist()):
-            try:
-                float(value)
-            except ValueError:
+            if not _is_number(value):
                 row = int(parents[np.flatnonzero(keep)[index]])
                 raise DataError(
                     f"cell {text[row].as_py()!r} is not a list of numbers: write {_LIST_CELL}",
@@ -924,10 +933,11 @@ def _check_other_rows(exp: Experiments, mapping: _Mapping) -> None:
     period_null = _null(t, "sample_period")
     duration = t.column("duration").to_numpy()
     _fail(exp, ~dur_null & (duration < 0), "duration", "negative duration")
+    half = amp_null != dur_null  # the column named is the one missing in the first such row
     _fail(
         exp,
-        amp_null != dur_null,
-        "amplitude" if amp_null.any() else "duration",
+        half,
+        "amplitude" if half.any() and amp_null[np.flatnonzero(half)[0]] else "duration",
         "a rectangular pulse needs both amplitude and duration",
     )
     _fail(
@@ -998,8 +1008,8 @@ def _check_pulse_shape(
             r = start + int(np.flatnonzero(off)[0])
             file, row = exp.where(r)
             raise DataError(
-                f"duration {duration[r]:g} s is no whole number of sample periods "
-                f"({period[r]:g} s: {steps[r - start]:.6g} periods)"
+                f"duration {duration[r]:.10g} s is no whole number of sample periods "
+                f"({period[r]:g} s: {steps[r - start]:.10g} periods)"
                 f"{_unit_hint(mapping, 'duration')}",
                 file=file,
                 column="duration",
@@ -1124,7 +1134,8 @@ def _check_agree(exp: Experiments, rows: np.ndarray) -> None:
         expected[:k] = amplitude[r]
         got = np.zeros(len(expected))
         got[: len(samples)] = samples
-        if abs(steps - k) > 1e-6 or not np.allclose(got, expected, rtol=0, atol=tol):
+        # k is the whole number of periods _check_pulse_shape found, within its tolerance
+        if not np.allclose(got, expected, rtol=0, atol=tol):
             file, row = exp.where(int(r))
             raise DataError(
                 f"torque samples disagree with the rectangular pulse A={amplitude[r]} N·m, "
