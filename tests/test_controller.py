@@ -238,3 +238,241 @@ def test_documents_are_copied(hand: ControllerTable) -> None:
     cert["lhs"].append(1)
     assert len(hand.certificate["lhs"]) == 25
     assert copy.deepcopy(hand.provenance) == hand.provenance
+
+
+# --- tests written against surviving mutants (make mutate; docs/mutants.md) ----------------------
+
+
+def test_an_error_at_the_first_node_is_padded_to_its_bracket() -> None:
+    """e = d_1 lies in the first bracket (weight 0): node 1's samples padded to the bracket's
+    length, not node 1 alone (the rule for e < d_1)."""
+    table = ControllerTable(make_doc([(-10, [-3.0]), (-4, [-2.0, -2.0]), (0, []), (10, [3.0])]))
+    assert pulse(table, -10).tolist() == [-3.0, 0.0]
+    assert pulse(table, -11).tolist() == [-3.0]
+
+
+def test_no_fused_multiply_add() -> None:
+    """torque = Q_j + round32(w * round32(Q_j+1 - Q_j)): the product is rounded before the sum.
+
+    Random samples make the fused (one rounding) result differ on many of them; the reference
+    must give the three-rounding bits on every one.
+    """
+    rng = np.random.default_rng(13)
+    q0 = [float(v) for v in rng.uniform(-20, 20, 64).astype(np.float32)]
+    q1 = [float(v) for v in rng.uniform(-20, 20, 64).astype(np.float32)]
+    table = ControllerTable(make_doc([(1, q0), (41, q1)], deadzone=0, range_=40))
+    fused_differs = 0
+    for e in range(1, 41):
+        got = pulse(table, e)
+        want = np.asarray(_reference_by_hand([(1, q0), (41, q1)], 0, e), dtype=np.float32)
+        assert np.array_equal(got.view(np.uint32), want.view(np.uint32)), e
+        w = np.float64(_f32(_f32(e - 1) / _f32(40)))
+        diff = (np.float32(q1) - np.float32(q0)).astype(np.float64)
+        fused = (np.float64(q0) + w * diff).astype(np.float32)
+        fused_differs += int(np.sum(fused != want))
+    assert fused_differs > 0
+
+
+def test_pulses_and_trailing_zeros(hand: ControllerTable) -> None:
+    from toolkit.controller import pulses, strip_trailing_zeros
+
+    got = pulses(hand, [0, 7, -7, np.int64(4)])
+    assert [p.tolist() for p in got] == [[], [2.5, 1.5], [-2.5, -1.5], [2.0, 0.0]]
+    assert pulses(hand, []) == []
+    assert strip_trailing_zeros(np.array([2.0, 0.0])).tolist() == [2.0]
+    assert strip_trailing_zeros(np.array([0.0, 1.0, 0.0, 2.0, 0.0, 0.0])).tolist() == [
+        0.0, 1.0, 0.0, 2.0,
+    ]  # fmt: skip
+    assert strip_trailing_zeros(np.array([1.0, 2.0])).tolist() == [1.0, 2.0]
+    assert strip_trailing_zeros(np.zeros(3)).tolist() == []
+    assert strip_trailing_zeros(np.zeros(0)).tolist() == []
+
+
+def test_float32_helpers() -> None:
+    from toolkit.controller import float32_list, is_float32
+
+    out = float32_list([0.1, -2.5, 3])
+    assert out == [float(np.float32(0.1)), -2.5, 3.0]
+    assert all(type(v) is float for v in out)
+    assert float32_list(np.array([], dtype=np.float64)) == []
+    assert is_float32(0.5) and is_float32(-3.0) and is_float32(float(np.float32(0.1)))
+    assert not is_float32(0.1)
+    assert not is_float32(float("inf")) and not is_float32(float("nan"))
+    with np.errstate(over="ignore"):  # the cast of 1e39 to float32 overflows to inf
+        assert not is_float32(1e39)
+
+
+def test_canonical_json_and_its_hash(hand: ControllerTable, tmp_path: Path) -> None:
+    import hashlib
+
+    from toolkit.controller import TableDocument, canonical_json, table_sha256
+
+    path = tmp_path / "controller.json"
+    hand.write(path)
+    assert canonical_json(hand) == path.read_bytes()
+    assert canonical_json(hand).endswith(b"}\n")
+    assert table_sha256(hand) == hashlib.sha256(path.read_bytes()).hexdigest()
+    assert table_sha256(load_controller(path)) == table_sha256(hand)
+
+    class Result(TableDocument):
+        def __init__(self, table: ControllerTable) -> None:
+            self.table = table
+
+    result = Result(hand)
+    assert result.to_dict() == hand.to_dict()
+    assert result.to_json().encode() == canonical_json(hand)
+    result.write(tmp_path / "again.json")
+    assert (tmp_path / "again.json").read_bytes() == path.read_bytes()
+
+
+def test_the_table_owns_its_data() -> None:
+    doc = make_doc(HAND)
+    table = ControllerTable(doc, file="here.json")
+    assert table.file == "here.json"
+    doc["nodes"][0]["torque"][0] = 99.0  # the caller's document changes afterwards
+    doc["certificate"]["lhs"][0] = 1.0
+    assert table.to_dict()["nodes"][0]["torque"][0] == -3.0
+    assert table.certificate["lhs"][0] is None
+    with pytest.raises(ValueError, match="read-only"):
+        table.torques[0][0] = 1.0
+    assert table.displacements.dtype == np.int64
+    assert table.capacity == 2
+    assert ControllerTable(make_doc([(-4, [-1.0]), (4, [1.0, 1.0, 1.0])])).capacity == 3
+
+
+def test_nodes_frame_columns() -> None:
+    doc = make_doc(HAND)
+    doc["nodes"][3].update(amplitude=2.0, duration=0.001)
+    frame = ControllerTable(doc).nodes_frame()
+    assert list(frame.columns) == ["node", "displacement", "amplitude", "duration", "samples"]
+    assert frame["node"].tolist() == [1, 2, 3, 4, 5]
+    assert frame["displacement"].tolist() == [-10, -4, 0, 4, 10]
+    assert frame["samples"].tolist() == [2, 1, 0, 1, 2]
+    assert frame["amplitude"].iloc[3] == 2.0 and frame["duration"].iloc[3] == 0.001
+    assert frame["amplitude"].isna().sum() == 4 and frame["duration"].isna().sum() == 4
+
+
+def _out_of_sample(doc: dict) -> dict:
+    """A schema-valid out-of-sample certificate of a :func:`make_doc` document."""
+    n = len(doc["certificate"]["displacement"])
+    return {
+        "statistics": "raw",
+        "design_deadzone": doc["deadzone"],
+        "deadzone": doc["deadzone"],
+        "displacement": list(doc["certificate"]["displacement"]),
+        "lhs": [None] * n,
+        "lower": [None] * n,
+        "upper": [None] * n,
+        "n": [None] * n,
+        "shape_id": [None] * n,
+        "worst": None,
+        "worst_displacement": None,
+        "broken": [],
+        "input_sha256": "0" * 64,
+    }
+
+
+def _doc_with(mutate) -> dict:
+    doc = make_doc(HAND)
+    mutate(doc)
+    return doc
+
+
+@pytest.mark.parametrize(
+    "mutate",
+    [
+        lambda d: d["nodes"][3].update(amplitude=2.0, duration=0.001),  # rectangular, 1 sample
+        lambda d: d["nodes"][4].update(amplitude=3.0, duration=0.002),
+        lambda d: d["nodes"][2].update(amplitude=0.0, duration=0.003),  # zero pulse, no samples
+        lambda d: d["nodes"][2].update(amplitude=7.0, duration=0.0),
+        lambda d: d["nodes"][2].update(torque=[0.0, 0.0], amplitude=0.0, duration=0.002),
+        lambda d: d["nodes"][3].update(torque=[0.1], amplitude=0.1, duration=0.001),  # float32
+        lambda d: d["nodes"][3].update(amplitude=2.0, duration=None),  # half-described: no check
+        lambda d: d["nodes"][3].update(amplitude=None, duration=0.001),
+        # a duration within the tolerance (1e-6 sample periods, inclusive) of a whole sample count
+        lambda d: d["nodes"][2].update(amplitude=5.0, duration=1e-6 * PERIOD),
+        lambda d: d["nodes"][0].update(torque=[float(np.finfo(np.float32).max), -3.0]),
+        lambda d: d.update(out_of_sample=_out_of_sample(d)),
+    ],
+)
+def test_valid_tables(mutate) -> None:
+    ControllerTable(_doc_with(mutate))
+
+
+@pytest.mark.parametrize(
+    "mutate, where, message",
+    [
+        (lambda d: d["nodes"][2].update(amplitude=0.0, duration=0.001, torque=[1.0]),
+         "nodes/2/torque", "torque samples do not describe the rectangular pulse amplitude x "
+         "duration"),
+        (lambda d: d["nodes"][3].update(amplitude=2.0, duration=0.002), "nodes/3/torque",
+         "torque samples do not describe the rectangular pulse amplitude x duration"),
+        (lambda d: d["nodes"][3].update(amplitude=2.0, duration=0.0), "nodes/3/torque",
+         "torque samples do not describe the rectangular pulse amplitude x duration"),
+        (lambda d: d["nodes"][1].update(displacement=-10), "nodes/1/displacement",
+         "node displacements must increase strictly (-10 then -10)"),
+        (lambda d: d["nodes"][1].update(displacement=-20), "nodes/1/displacement",
+         "node displacements must increase strictly (-10 then -20)"),
+        (lambda d: d["nodes"][2].update(displacement=-7), "nodes/2/displacement",
+         "node displacements must increase strictly (-4 then -7)"),
+        (lambda d: d["nodes"][1].update(torque=[float("nan")]), "nodes/1/torque",
+         "torque samples must be finite"),
+        (lambda d: d["nodes"][1].update(torque=[1e39]), "nodes/1/torque",
+         "torque beyond float32 range"),
+        (lambda d: d["nodes"][4].update(torque=[10**39]), "nodes/4/torque",
+         "torque beyond float32 range"),  # an integer too large for float32
+        (lambda d: d.update(out_of_sample={**_out_of_sample(d), "displacement": [0]}),
+         "out_of_sample/displacement",
+         "certificate must list every integer displacement in [-12, 12]"),
+        (lambda d: d.update(schema_version=2, alpha=1.5), "alpha",  # the first error by path
+         "schema violation: 1.5 is greater than or equal to the maximum of 1"),
+    ],
+)  # fmt: skip
+def test_invalid_tables_say_what_and_where(mutate, where: str, message: str) -> None:
+    with pytest.raises(DataError) as err:
+        ControllerTable(_doc_with(mutate), file="t.json")
+    assert err.value.column == where
+    assert err.value.file == "t.json"
+    assert err.value.message == message
+
+
+def test_files_that_are_not_controller_tables(tmp_path: Path, experiments_file: Path) -> None:
+    from toolkit.artefacts import WrongArtefactError
+
+    with pytest.raises(DataError) as err:
+        load_controller(tmp_path)
+    assert err.value.message == "a folder, not a controller table (JSON)"
+    assert err.value.file == str(tmp_path)
+    binary = tmp_path / "controller.json"
+    binary.write_bytes(b"\xff\xfe\x00garbage")
+    with pytest.raises(DataError) as err:
+        load_controller(binary)
+    assert err.value.message == "not JSON (not UTF-8 text)" and err.value.file == str(binary)
+    binary.write_text("{not json")
+    with pytest.raises(DataError) as err:
+        load_controller(binary)
+    assert err.value.message.startswith("not JSON (") and err.value.file == str(binary)
+    binary.write_text("[1, 2]")
+    with pytest.raises(DataError) as err:
+        load_controller(binary)
+    assert err.value.message == "not a controller document (expected a JSON object)"
+    assert err.value.file == str(binary)
+    with pytest.raises(WrongArtefactError, match="experiments log") as wrong:
+        load_controller(experiments_file)  # Parquet: not UTF-8
+    assert wrong.value.exit_code == 2 and str(experiments_file) in str(wrong.value)
+    csv = tmp_path / "log.csv"
+    csv.write_text("amplitude,duration\n1.0,0.001\n")
+    with pytest.raises(WrongArtefactError, match="CSV file") as wrong:
+        load_controller(csv)  # UTF-8, not JSON
+    assert str(csv) in str(wrong.value)
+
+
+def test_usage_errors_name_the_type(hand: ControllerTable) -> None:
+    with pytest.raises(UsageError, match="error_counts must be an integer, not float"):
+        pulse(hand, 1.5)
+    with pytest.raises(UsageError, match="error_counts must be an integer, not bool"):
+        pulse(hand, True)
+    with pytest.raises(UsageError, match="a JSON path, not float"):
+        as_controller(1.5)
+    with pytest.raises(UsageError, match="not list"):
+        as_controller([1, 2])
