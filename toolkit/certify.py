@@ -34,7 +34,7 @@ from toolkit._checks import check_choice, check_count
 from toolkit._stage import callable_as
 from toolkit._version import __version__
 from toolkit.artefacts import wrong_stage
-from toolkit.condition import lhs_bounds, max_pulses
+from toolkit.condition import lhs_bounds, max_pulses, worst
 from toolkit.controller import (
     ControllerTable,
     TableDocument,
@@ -370,9 +370,7 @@ def _cut_certificate(cert: dict[str, Any], rng: int) -> dict[str, Any]:
     out = dict(cert)
     for key in ("displacement", "lhs", "lower", "upper", "amplitude", "duration", "evidence"):
         out[key] = [v for v, k in zip(cert[key], keep, strict=True) if k]
-    finite = [(v, d) for v, d in zip(out["lhs"], out["displacement"], strict=True) if v is not None]
-    worst, worst_d = max(finite) if finite else (None, None)
-    out["worst"] = worst
+    out["worst"], worst_d = worst(out["lhs"], out["displacement"])
     out["worst_displacement"] = None if worst_d is None else int(worst_d)
     return out
 

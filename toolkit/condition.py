@@ -25,6 +25,7 @@ __all__ = [
     "margin",
     "max_pulses",
     "round_half_away",
+    "worst",
 ]
 
 DEFAULT_RESERVE = 0.1
@@ -144,3 +145,23 @@ def round_half_away(x: np.ndarray) -> np.ndarray:
     """
     x = np.asarray(x, dtype=np.float64)
     return np.where(x >= 0, np.floor(x + 0.5), -np.floor(-x + 0.5)).astype(np.int64)
+
+
+def worst(lhs: list[float | None], displacement: list[int]) -> tuple[float | None, int | None]:
+    """The largest left-hand side of (10) of a certificate and the d where it is reached.
+
+    Parameters
+    ----------
+    lhs : list of float or None
+        Left-hand side of (10) per d; None inside the deadzone [-].
+    displacement : list of int
+        The d of each entry [counts].
+
+    Returns
+    -------
+    (float or None, int or None)
+        The worst value and its d (the largest d among equal values); (None, None) when every
+        entry is None.
+    """
+    finite = [(v, d) for v, d in zip(lhs, displacement, strict=True) if v is not None]
+    return max(finite) if finite else (None, None)

@@ -52,7 +52,7 @@ from toolkit._checks import (
 )
 from toolkit._stage import callable_as
 from toolkit._version import __version__
-from toolkit.condition import design_alpha, lhs_bounds, max_pulses
+from toolkit.condition import design_alpha, lhs_bounds, max_pulses, worst
 from toolkit.controller import SCHEMA_VERSION, ControllerTable, TableDocument, float32_list
 from toolkit.design.diagnosis import Diagnosis, diagnose
 from toolkit.design.graph import BLEND, RECT, TERMINAL, NodeGraph, _rect_pairs, build_graph
@@ -692,8 +692,7 @@ def _assemble(
         amps.append(_none_if_nan(item[3]))
         durs.append(round(float(item[4]), 12))
         ev.append(model.shape_ids[item[5]] if item[5] is not None else None)
-    finite = [(v, d) for v, d in zip(lhs, d_all, strict=True) if v is not None]
-    worst, worst_d = max(finite) if finite else (None, None)
+    worst_lhs, worst_d = worst(lhs, d_all)
     general_rows = sorted(
         {
             int(model.gen_row[r])
@@ -724,7 +723,7 @@ def _assemble(
         "amplitude": amps,
         "duration": durs,
         "evidence": ev,
-        "worst": worst,
+        "worst": worst_lhs,
         "worst_displacement": None if worst_d is None else int(worst_d),
         "objective": objective,
     }
