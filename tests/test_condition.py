@@ -152,3 +152,10 @@ def test_round_half_away_from_zero() -> None:
     # float32 input is rounded in float64: its largest value below 1/2 rounds to 0, not to 1
     half_minus = np.nextafter(np.float32(0.5), np.float32(0.0))
     assert round_half_away(np.array([half_minus, -half_minus])).tolist() == [0, 0]
+    # the largest binary64 below 1/2, where floor(x + 0.5) gives 1 (x + 0.5 rounds up to 1.0)
+    below = np.nextafter(0.5, 0.0)
+    assert round_half_away(np.array([below, -below])).tolist() == [0, 0]
+    # just below and at the halves of large values, where x + 0.5 is not exact either
+    big = float(2**52 - 1) + 0.5
+    assert round_half_away(np.array([big, -big])).tolist() == [2**52, -(2**52)]
+    assert round_half_away(np.array([np.nextafter(2.5, 0.0), 2.5])).tolist() == [2, 3]

@@ -295,3 +295,12 @@ def test_trajectory_rest_window_by_hand() -> None:
     np.testing.assert_allclose(
         settling, np.array([0, 6, 4, 3, 0, 0, 1, 2, 2, 4]) * period, rtol=0, atol=1e-15
     )
+    # a slice of a longer list array (its offsets start inside the parent's values) gives the
+    # same answer for its rows as the rows on their own
+    sliced = _trajectory_rest(positions[3:8], period[3:8], 0.003, 1)
+    alone = _trajectory_rest(
+        pa.array([r for r, _ in rows[3:8]], type=pa.list_(pa.int64())), period[3:8], 0.003, 1
+    )
+    for got, want in zip(sliced, alone, strict=True):
+        np.testing.assert_array_equal(got, want)
+    assert sliced[0].tolist() == [10, 10, 0, 10, 10]

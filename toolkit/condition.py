@@ -144,7 +144,12 @@ def round_half_away(x: np.ndarray) -> np.ndarray:
         The nearest whole counts [counts].
     """
     x = np.asarray(x, dtype=np.float64)
-    return np.where(x >= 0, np.floor(x + 0.5), -np.floor(-x + 0.5)).astype(np.int64)
+    # floor(|x| + 0.5) would round 0.49999999999999994 up (the sum rounds to 1.0); |x| - floor(|x|)
+    # is exact in binary64, so comparing it with one half rounds every value correctly
+    size = np.abs(x)
+    whole = np.floor(size)
+    rounded = whole + (size - whole >= 0.5)
+    return np.where(x >= 0, rounded, -rounded).astype(np.int64)
 
 
 def worst(lhs: list[float | None], displacement: list[int]) -> tuple[float | None, int | None]:

@@ -1191,9 +1191,10 @@ def _trajectory_rest(
     settling : ndarray of float64
         Time of the first sample after the last movement [s].
     """
+    # a sliced list array keeps its parent's values and offsets: take this slice's samples only
     offsets = positions.offsets.to_numpy().astype(np.int64)
+    flat = positions.values.to_numpy()[offsets[0] : offsets[-1]]
     offsets = offsets - offsets[0]
-    flat = positions.values.to_numpy()
     lengths = np.diff(offsets)
     ends = offsets[1:]
     n = len(lengths)
