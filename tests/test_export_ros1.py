@@ -37,7 +37,7 @@ from tests.test_export_ros2 import compile_python, load_package_module, validate
 from toolkit.controller import ControllerTable, pulse
 from toolkit.design import design
 from toolkit.errors import UsageError
-from toolkit.export import export
+from toolkit.export import export, ros1
 from toolkit.export.common import template_text
 from toolkit.ingest import ingest
 from toolkit.sim import grid_shapes, load_rig, simulate_campaign
@@ -117,13 +117,25 @@ def test_package_layout_manifest_and_provenance(toy_package: Path, tmp_path: Pat
         "package.xml",
         "scripts/pulse_controller_node",
         "setup.py",
+        "src/c/pulse_controller.c",
+        "src/c/pulse_controller.h",
+        "src/c/pulse_table.c",
+        "src/c/pulse_table.h",
+        "src/c/test_vectors/pulse.txt",
+        "src/c/tests/test_pulse_controller.c",
         "src/pulse_controller/__init__.py",
         "src/pulse_controller/pulse_controller.py",
         "src/pulse_controller/pulse_loop.py",
+        "src/pulse_controller_node.cpp",
     ]
+    # the C runtime is the C export's, byte for byte
+    export(toy_table(), target="c", out=tmp_path / "c")
+    for f in ros1.C_RUNTIME_FILES:
+        assert (toy_package / "src/c" / f).read_bytes() == (tmp_path / "c" / f).read_bytes(), f
     pkg = validate_package_xml(toy_package / "package.xml")
     assert pkg.name == "pulse_controller" and pkg.package_format == 3
-    assert {d.name for d in pkg.exec_depends} == {"rospy", "std_msgs", "sensor_msgs"}
+    assert {d.name for d in pkg.exec_depends} == {"roscpp", "rospy", "std_msgs", "sensor_msgs"}
+    assert {d.name for d in pkg.build_depends} == {"roscpp", "std_msgs", "sensor_msgs"}
     assert {d.name for d in pkg.buildtool_depends} >= {"catkin"}
     assert pkg.get_build_type() == "catkin"
     sha = load_package_module(toy_package / "src/pulse_controller/pulse_controller.py").TABLE_SHA256
@@ -150,10 +162,14 @@ def test_package_layout_manifest_and_provenance(toy_package: Path, tmp_path: Pat
     launch = ET.parse(toy_package / "launch/pulse_controller.launch").getroot()
     assert launch.tag == "launch"
     (node_el,) = launch.findall("node")
-    assert node_el.get("type") == "pulse_controller_node"
+    # the type is picked by impl:=py|cpp (roslaunch resolves it: test_catkin_make_builds_...)
+    assert "'py': 'pulse_controller_node', 'cpp': 'pulse_controller_cpp_node'" in node_el.get(
+        "type"
+    )
     assert node_el.find("rosparam").get("command") == "load"
     cmake = (toy_package / "CMakeLists.txt").read_text()
     assert "catkin_install_python(PROGRAMS scripts/pulse_controller_node" in cmake
+    assert "add_executable(pulse_controller_cpp_node src/pulse_controller_node.cpp)" in cmake
 
 
 def test_rosparam_yaml_holds_the_table_exactly(toy_package: Path) -> None:
@@ -288,6 +304,75 @@ def test_loop_emits_the_reference_pulse_then_zero_and_waits_for_fresh_states(
         loop_mod.PulseLoop(controller, 0)
 
 
+def test_loop_never_emits_a_sample_beyond_the_table_torque(toy_package: Path) -> None:
+    """A pulse with a sample beyond the largest node torque (or not finite) is cut: only its
+    closing zero goes out, and the loop records what it cut."""
+    _, loop_mod = _loop_modules(toy_package)
+
+    class Controller:  # a runtime gone wrong: its pulse leaves the table's torques
+        deadzone = 2
+        torques = ((3.0, -5.0), (4.5,))
+
+        def __init__(self, pulse: list[float]) -> None:
+            self._pulse = pulse
+
+        def pulse(self, error: int) -> list[float]:
+            return self._pulse
+
+    for bad, first in (
+        ([1.0, -5.0000005], -5.0000005),
+        ([math.nan, 1.0], math.nan),
+        ([2.0, math.inf], math.inf),
+    ):
+        loop = loop_mod.PulseLoop(Controller(bad), 4096)
+        assert loop.torque_limit == 5.0
+        loop.on_target(100)
+        loop.on_joint_state(["j"], [0.0], 1.0)
+        assert loop.on_pulse_period(2.0) is None
+        ((error, sample),) = loop.cut
+        assert error == 100 and (sample == first or (math.isnan(sample) and math.isnan(first)))
+        assert loop.emitting and loop.pulses == 0 and loop.last_error == 100
+        assert loop.next_sample(2.001) == 0.0 and loop.next_sample(2.002) is None
+        assert not loop.emitting and loop.pulse_end == 2.001
+    # at the limit exactly, and of either sign, the pulse goes out
+    loop = loop_mod.PulseLoop(Controller([-5.0, 5.0]), 4096)
+    loop.on_target(100)
+    loop.on_joint_state(["j"], [0.0], 1.0)
+    assert loop.on_pulse_period(2.0) == [-5.0, 5.0] and not loop.cut
+
+
+def test_timing_verdict_by_hand(toy_package: Path) -> None:
+    """Refused when the median lateness exceeds half a sample period; a warning when the p99
+    does; quantiles by the lower nearest rank (sorted[floor(q (n - 1))])."""
+    _, loop_mod = _loop_modules(toy_package)
+    period = 0.001
+    assert loop_mod.quantile([3.0, 1.0, 2.0], 0.5) == 2.0
+    assert loop_mod.quantile([4.0, 1.0, 3.0, 2.0], 0.5) == 2.0  # floor(1.5) = 1
+    assert loop_mod.quantile(list(range(200)), 0.99) == 197
+    assert loop_mod.timing_verdict([1e-4] * 200, period) == (
+        "info",
+        "sample period 0.001 s: lateness over 200 deadlines p50 0.0001 s, p99 0.0001 s, "
+        "max 0.0001 s",
+    )
+    # 2 late of 200 stay above the p99 rank (197): no warning; 3 late reach it
+    level, says = loop_mod.timing_verdict([1e-4] * 198 + [6e-4] * 2, period)
+    assert level == "info" and says.endswith("p99 0.0001 s, max 0.0006 s")
+    level, says = loop_mod.timing_verdict([1e-4] * 197 + [6e-4] * 3, period)
+    assert level == "warning"
+    assert says.endswith(
+        "p99 0.0006 s, max 0.0006 s (1 % of the samples more than half a period late)"
+    )
+    # exactly half a period is held; just above it, from the median on, is refused
+    assert loop_mod.timing_verdict([5e-4] * 200, period)[0] == "info"
+    level, says = loop_mod.timing_verdict([1e-4] * 99 + [5.01e-4] * 101, period)
+    assert level == "fatal"
+    assert says.startswith("this machine cannot hold the sample period 0.001 s: lateness")
+    assert says.endswith(
+        "(the median exceeds half a sample period: every pulse would be stretched)"
+    )
+    assert loop_mod.timing_verdict([1e-4] * 101 + [5.01e-4] * 99, period)[0] == "warning"
+
+
 def test_loop_and_rig_bridge_close_the_loop_without_ros(
     paper_table: ControllerTable, tmp_path: Path
 ) -> None:
@@ -375,6 +460,66 @@ def test_catkin_make_builds_and_installs_the_package(toy_package: Path, tmp_path
     )
     assert (install / "share/pulse_controller/config/pulse_controller.yaml").exists()
     assert (install / "share/pulse_controller/launch/pulse_controller.launch").exists()
+    cpp_node = install / "lib/pulse_controller/pulse_controller_cpp_node"
+    assert cpp_node.exists() and os.access(cpp_node, os.X_OK)
+    # the C runtime as built into the package against its shipped test vectors
+    vectors = subprocess.run(
+        [
+            str(ws / "devel/lib/pulse_controller/pulse_controller_vectors"),
+            str(toy_package / "src/c/test_vectors"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
+    assert vectors.returncode == 0, vectors.stdout + vectors.stderr
+    assert " 0 failures" in vectors.stdout and "errors checked" in vectors.stdout
+    # roslaunch picks the node by impl:=py|cpp, and refuses anything else by name
+    launch_env = {
+        **env,
+        "CMAKE_PREFIX_PATH": str(ws / "devel"),
+        "ROS_PACKAGE_PATH": str(ws / "src"),
+    }
+    for impl, executable in (
+        ("py", "pulse_controller_node"),
+        ("cpp", "pulse_controller_cpp_node"),
+    ):
+        args = subprocess.run(
+            [
+                "roslaunch",
+                "--args",
+                "/pulse_controller",
+                "pulse_controller",
+                "pulse_controller.launch",
+                f"impl:={impl}",
+            ],
+            env=launch_env,
+            capture_output=True,
+            text=True,
+            timeout=60,
+            check=False,
+        )
+        assert args.returncode == 0, args.stderr
+        command = [w for w in args.stdout.split() if "=" not in w]  # no environment, remaps
+        assert command == [str(ws / "devel/lib/pulse_controller" / executable)], args.stdout
+    bogus = subprocess.run(
+        [
+            "roslaunch",
+            "--args",
+            "/pulse_controller",
+            "pulse_controller",
+            "pulse_controller.launch",
+            "impl:=java",
+        ],
+        env=launch_env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
+    assert bogus.returncode != 0
+    assert "impl_must_be_py_or_cpp" in bogus.stdout + bogus.stderr
 
 
 # ---------------------------------------------------------------------------------------------
@@ -488,27 +633,65 @@ def _records(path: Path) -> list[dict]:
     return [json.loads(line) for line in lines if line.strip() and '"pulse"' in line]
 
 
-def test_node_positions_the_simulated_joint_end_to_end(
-    paper_table: ControllerTable, tmp_path: Path
-) -> None:
-    require(_ros1_missing())
+def _catkin_missing() -> str | None:
+    """Why the roscpp node cannot be built here, or None."""
+    if not Path("/usr/bin/catkin_make").exists():
+        return "catkin_make is not installed (Debian: apt-get install catkin)"
+    for header, package in (
+        ("/usr/include/ros/ros.h", "libroscpp-dev"),
+        ("/usr/include/std_msgs/Float64.h", "libstd-msgs-dev"),
+        ("/usr/include/sensor_msgs/JointState.h", "libsensor-msgs-dev"),
+    ):
+        if not Path(header).exists():
+            return f"{header} is missing (Debian: apt-get install {package})"
+    return None
+
+
+def catkin_build(package: Path, ws: Path) -> Path:
+    """Copy an exported package into a fresh workspace ``ws`` and ``catkin_make`` it; the
+    workspace's devel/lib folder of the package."""
+    (ws / "src").mkdir(parents=True)
+    subprocess.run(["cp", "-r", str(package), str(ws / "src" / package.name)], check=True)
+    env = {"PATH": SYSTEM_PATH, "HOME": str(ws), "ROS_HOME": str(ws / "ros")}
+    result = subprocess.run(
+        ["catkin_make"], cwd=ws, env=env, capture_output=True, text=True, timeout=600, check=False
+    )
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    return ws / "devel" / "lib" / package.name
+
+
+@pytest.fixture(scope="module")
+def paper_build(
+    paper_table: ControllerTable, tmp_path_factory: pytest.TempPathFactory
+) -> tuple[Path, Path]:
+    """The paper table's package (joint j1) and the devel/lib folder of its catkin build."""
+    require(_catkin_missing())
+    root = tmp_path_factory.mktemp("paper_ws")
+    package = root / "pulse_controller"
     rig = load_rig("paper")
-    package = tmp_path / "pulse_controller"
     export(
         paper_table, target="ros1", out=package, counts_per_rev=rig.counts_per_rev, joint_name="j1"
     )
+    return package, catkin_build(package, root / "ws")
+
+
+def _position_targets(
+    table: ControllerTable, package: Path, node_cmd: list[str], home: Path
+) -> tuple[list[dict], str]:
+    """The node of ``node_cmd`` positions the simulated joint (seed 4, start 400000) to five
+    targets under a real roscore; the rig's pulse records and the node's log. Every pulse is
+    checked against the reference pulse for its error, bit for bit."""
     start = 400_000
-    targets = [start + 100, start + 100 - 70, start + 30 + 45]
-    rig_log = tmp_path / "rig.jsonl"
-    home = tmp_path / "home"
+    targets = [start + d for d in (100, 30, 75, -45, 80)]  # moves +100, -70, +45, -120, +125
+    rig_log = home / "rig.jsonl"
     home.mkdir()
-    period = paper_table.pulse_period
+    period = table.pulse_period
     with ros_session(home) as ros:
         ros.run(
             ["rosparam", "load", str(package / "config/pulse_controller.yaml"), "/pulse_controller"]
         )
         assert ros.run(["rosparam", "get", "/pulse_controller/deadzone"]).strip() == str(
-            paper_table.deadzone
+            table.deadzone
         )
         rig_env = {**ros.env, "PATH": f"{Path(sys.executable).parent}:{SYSTEM_PATH}"}
         rig_proc = ros.spawn(
@@ -530,7 +713,7 @@ def test_node_positions_the_simulated_joint_end_to_end(
             ],
             env=rig_env,
         )
-        node = ros.spawn("node", [SYSTEM_PYTHON, str(package / "scripts/pulse_controller_node")])
+        node = ros.spawn("node", node_cmd)
         done = 0  # records of earlier targets
         for target in targets:
             pub = ros.spawn(
@@ -543,7 +726,7 @@ def test_node_positions_the_simulated_joint_end_to_end(
                 assert rig_proc.poll() is None, ros.log("rig")
                 records = _records(rig_log)
                 at = records[-1]["reading_after"] if records else start
-                if len(records) > done and abs(target - at) <= paper_table.deadzone:
+                if len(records) > done and abs(target - at) <= table.deadzone:
                     settled_since = settled_since or (time.monotonic(), len(records))
                     if time.monotonic() - settled_since[0] > 6 * period:
                         break
@@ -558,16 +741,104 @@ def test_node_positions_the_simulated_joint_end_to_end(
             previous = records[done - 1]["reading_after"] if done else start
             for rec in mine:
                 assert rec["reading_before"] == previous
-                want = [float(v) for v in pulse(paper_table, target - rec["reading_before"])]
+                want = [float(v) for v in pulse(table, target - rec["reading_before"])]
                 assert rec["samples"] == want, rec
                 previous = rec["reading_after"]
-            assert abs(target - previous) <= paper_table.deadzone
-            assert 1 <= len(mine) <= 3 * paper_table.max_pulses
+            assert abs(target - previous) <= table.deadzone
+            assert 1 <= len(mine) <= 3 * table.max_pulses
             done = len(records)
             ros.stop(pub)
             assert pub.poll() is not None
         error = ros.run(["rostopic", "echo", "-n", "1", "/pulse_controller/error"])
-        assert abs(int(yaml.safe_load(error.split("---")[0])["data"])) <= paper_table.deadzone
+        assert abs(int(yaml.safe_load(error.split("---")[0])["data"])) <= table.deadzone
     for name, proc in ros.processes:
         assert proc.poll() is not None, f"{name} still running"
-    assert "within the deadzone" in ros.log("node")
+    return _records(rig_log), ros.log("node")
+
+
+def test_both_nodes_position_the_simulated_joint_end_to_end(
+    paper_table: ControllerTable, paper_build: tuple[Path, Path], tmp_path: Path
+) -> None:
+    """The rospy node and the roscpp node, each with a real roscore against the simulated joint
+    on the same seeds: every pulse the reference pulse bit for bit (float32 values through
+    std_msgs/Float64), every target reached, and the same pulse sequence from both."""
+    require(_ros1_missing())
+    package, devel = paper_build
+    runs = {
+        "py": _position_targets(
+            paper_table,
+            package,
+            [SYSTEM_PYTHON, str(package / "scripts/pulse_controller_node")],
+            tmp_path / "py",
+        ),
+        "cpp": _position_targets(
+            paper_table, package, [str(devel / "pulse_controller_cpp_node")], tmp_path / "cpp"
+        ),
+    }
+    for impl, (_, log) in runs.items():
+        assert "within the deadzone" in log, (impl, log)
+        assert "sample period 0.001 s: lateness over 200 deadlines" in log, (impl, log)
+    assert "C runtime, table sha256" in runs["cpp"][1]
+    assert runs["py"][0] == runs["cpp"][0]
+
+
+def _refused(ros: Ros, name: str, cmd: list[str]) -> str:
+    """Run a node that must refuse to start: its exit status 1 and its log."""
+    proc = ros.spawn(name, cmd)
+    try:
+        proc.wait(timeout=60)
+    except subprocess.TimeoutExpired:
+        raise AssertionError(f"{name} did not refuse to start: {ros.log(name)}") from None
+    assert proc.returncode == 1, (proc.returncode, ros.log(name))
+    return ros.log(name)
+
+
+def test_cpp_node_refuses_parameters_of_another_table(
+    paper_build: tuple[Path, Path], toy_package: Path, tmp_path: Path
+) -> None:
+    require(_ros1_missing())
+    _, devel = paper_build
+    node = [str(devel / "pulse_controller_cpp_node")]
+    with ros_session(tmp_path) as ros:
+        log = _refused(ros, "bare", node)
+        assert "parameter ~counts_per_rev missing" in log
+        ros.run(
+            [
+                "rosparam",
+                "load",
+                str(toy_package / "config/pulse_controller.yaml"),
+                "/pulse_controller",
+            ]
+        )
+        log = _refused(ros, "toy", node)
+        assert "the parameters describe another table than the one compiled into this node" in log
+        assert "re-export, then rebuild" in log
+
+
+def test_both_nodes_refuse_a_sample_period_this_machine_cannot_hold(
+    tmp_path: Path,
+) -> None:
+    """A table of 1 µs samples: no sleep on a general-purpose kernel wakes within half a
+    microsecond of its deadline, so both nodes measure, refuse and say what they measured."""
+    require(_ros1_missing())
+    require(_catkin_missing())
+    doc = toy_table().to_dict()
+    doc["sample_period"] = 1e-6
+    for node in doc["nodes"]:  # the same samples, each a microsecond long
+        node["duration"] = len(node["torque"]) * 1e-6
+    package = tmp_path / "pulse_controller"
+    export(ControllerTable(doc), target="ros1", out=package, counts_per_rev=4096)
+    devel = catkin_build(package, tmp_path / "ws")
+    home = tmp_path / "home"
+    home.mkdir()
+    with ros_session(home) as ros:
+        ros.run(
+            ["rosparam", "load", str(package / "config/pulse_controller.yaml"), "/pulse_controller"]
+        )
+        for name, cmd in (
+            ("py", [SYSTEM_PYTHON, str(package / "scripts/pulse_controller_node")]),
+            ("cpp", [str(devel / "pulse_controller_cpp_node")]),
+        ):
+            log = _refused(ros, name, cmd)
+            assert "this machine cannot hold the sample period 1e-06 s" in log, (name, log)
+            assert "lateness over 200 deadlines p50" in log, (name, log)

@@ -1,18 +1,21 @@
-"""Export target ``ros1``: a catkin package whose rospy node runs the standalone Python runtime.
+"""Export target ``ros1``: a catkin package with two nodes, rospy and roscpp, of one controller.
 
 Layout (``NAME`` is the package name, default ``pulse_controller``)::
 
-    NAME/package.xml               format 3, build type catkin, exec_depend rospy, msgs
-    NAME/CMakeLists.txt, setup.py  catkin_python_setup, catkin_install_python
+    NAME/package.xml               format 3, build type catkin, roscpp, rospy, msgs
+    NAME/CMakeLists.txt, setup.py  catkin_python_setup, the C runtime, the roscpp node
     NAME/config/NAME.yaml          the table as rosparam parameters (nested arrays are fine)
-    NAME/launch/NAME.launch        the node with its parameters and topic remappings
+    NAME/launch/NAME.launch        the node (impl:=py|cpp) with its parameters and remappings
     NAME/scripts/NAME_node         the rospy node
     NAME/src/NAME/                 pulse_controller.py (the standalone runtime), pulse_loop.py
+    NAME/src/NAME_node.cpp         the roscpp node, executable NAME_cpp_node
+    NAME/src/c/                    the C runtime and its test, as ``--target c`` writes them
 
-The node reads the table from the parameter server, takes ``sensor_msgs/JointState`` (position
-[rad] -> counts with ``counts_per_rev``) and a ``std_msgs/Int64`` target [counts], and publishes
-``std_msgs/Float64`` effort [N·m] sample by sample, one pulse per pulse period, until the error
-is within the deadzone. It needs neither numpy nor the toolkit.
+Both nodes read the table from the parameter server (the roscpp node checks it against the table
+compiled into it), take ``sensor_msgs/JointState`` (position [rad] -> counts with
+``counts_per_rev``) and a ``std_msgs/Int64`` target [counts], and publish ``std_msgs/Float64``
+effort [N·m] sample by sample, one pulse per pulse period, until the error is within the
+deadzone. Neither needs numpy nor the toolkit.
 
 :class:`Ros1Runtime` runs an export back, its parameter file through its own node core without
 rospy, for ``toolkit verify``.
@@ -29,6 +32,7 @@ import numpy as np
 
 from toolkit.controller import ControllerTable
 from toolkit.errors import DataError, UsageError
+from toolkit.export import c
 from toolkit.export.common import (
     ROS_OPTIONS,
     Bundle,
@@ -51,11 +55,28 @@ from toolkit.export.python import module_source
 if TYPE_CHECKING:
     from toolkit.sim.rig import Rig
 
-__all__ = ["DEFAULT_NAME", "OPTIONS", "Ros1Runtime", "build", "package_values", "params_yaml"]
+__all__ = [
+    "C_RUNTIME_FILES",
+    "DEFAULT_NAME",
+    "OPTIONS",
+    "Ros1Runtime",
+    "build",
+    "package_values",
+    "params_yaml",
+]
 
 DEFAULT_NAME = "pulse_controller"
 OPTIONS: dict[str, str] = dict(ROS_OPTIONS)
 """Target options: option name -> description."""
+C_RUNTIME_FILES = (
+    "pulse_controller.h",
+    "pulse_controller.c",
+    "pulse_table.c",
+    "pulse_table.h",
+    "tests/test_pulse_controller.c",
+    "test_vectors/pulse.txt",
+)
+"""The files of ``toolkit export --target c`` the package ships under ``src/c/``, unchanged."""
 
 
 def params_yaml(table: ControllerTable, opts: RosOptions, prov: Provenance, template: str) -> str:
@@ -189,11 +210,27 @@ def build(table: ControllerTable, *, name: str | None = None, **options: Any) ->
         f"src/{pkg}/pulse_controller.py", module_source(table, module=f"{pkg}.pulse_controller")
     )
     bundle.add(f"src/{pkg}/pulse_loop.py", template_text("common/pulse_loop.py"))
+    runtime = c.build(table)
+    for relpath in C_RUNTIME_FILES:
+        bundle.add(f"src/c/{relpath}", runtime.files[relpath][0])
+    bundle.add(
+        f"src/{pkg}_node.cpp",
+        render(
+            "ros1/src/node.cpp.in",
+            {
+                **values,
+                "provenance": prov.comment("// "),
+                "symbol": c.DEFAULT_NAME,
+                "capacity_macro": f"{c.DEFAULT_NAME}_CAPACITY",
+            },
+        ),
+    )
     bundle.add(
         "README.md", render("ros1/README.md.in", {**values, "provenance": prov.comment("    ")})
     )
     bundle.summary = (
-        f"ROS 1 catkin package {pkg}: rospy node {pkg}_node, {len(table.torques)} nodes, "
+        f"ROS 1 catkin package {pkg}: rospy node {pkg}_node and roscpp node {pkg}_cpp_node "
+        f"(C runtime), {len(table.torques)} nodes, "
         f"deadzone {table.deadzone} counts, {opts.counts_per_rev} counts/rev, joint "
         f"{opts.joint_name or '(first)'}; table sha256 {prov.table_sha256}"
     )

@@ -8,7 +8,11 @@ error ``target - position`` [counts] is computed from the latest joint state mea
 previous pulse ended; outside the deadzone the controller's pulse for that error is emitted sample
 by sample, one sample per sample period, then one zero sample (the amplifier holds its last
 command, so every pulse ends with zero torque). Inside the deadzone nothing is emitted. Pulses
-start at most once per pulse period and never while one is being emitted.
+start at most once per pulse period and never while one is being emitted. A sample beyond the
+table's largest torque (or not finite) is never emitted: the pulse is replaced by its closing zero.
+
+:func:`timing_verdict` is the start-up rule of both ROS 1 nodes (rospy and roscpp): a sample
+period the machine cannot hold is refused before the first pulse.
 """
 
 from __future__ import annotations
@@ -50,6 +54,15 @@ class PulseLoop:
         """Pulses emitted so far."""
         self.last_error: int | None = None
         """Error at the latest pulse period with a fresh joint state [counts]."""
+        torques = getattr(controller, "torques", None)
+        self.torque_limit = (
+            max((abs(float(v)) for q in torques for v in q), default=0.0)
+            if torques is not None
+            else math.inf
+        )
+        """The table's largest torque [N·m]: no blend of two nodes exceeds it."""
+        self.cut: list[tuple[int, float]] = []
+        """(error [counts], sample [N·m]) of each pulse cut for a sample beyond the limit."""
         self._pending: list[float] = []
         self._emitting = False
 
@@ -124,13 +137,21 @@ class PulseLoop:
         list of float or None
             The samples of the pulse started [N·m]; an empty list when the error is inside the
             deadzone; None when no pulse can be decided (no target, no joint state measured
-            after the last pulse, or a pulse still being emitted).
+            after the last pulse, or a pulse still being emitted) and when the pulse was cut
+            (a sample beyond :attr:`torque_limit`: only its closing zero is emitted, the error
+            and the sample are appended to :attr:`cut`).
         """
         if self._emitting or self.target is None or not self.fresh():
             return None
         error = self.target - int(self.position)  # type: ignore[arg-type]
         self.last_error = error
         samples = [float(s) for s in self.controller.pulse(error)]
+        beyond = [s for s in samples if not abs(s) <= self.torque_limit]
+        if beyond:  # never emitted: only the closing zero goes out
+            self.cut.append((error, beyond[0]))
+            self._pending = [0.0]
+            self._emitting = True
+            return None
         if samples:
             self._pending = [*samples, 0.0]
             self._emitting = True
@@ -163,3 +184,57 @@ class PulseLoop:
             and not self._emitting
             and abs(self.last_error) <= self.controller.deadzone
         )
+
+
+def quantile(values: Sequence[float], q: float) -> float:
+    """The q-quantile of values by the lower nearest rank: sorted(values)[floor(q (n - 1))].
+
+    Parameters
+    ----------
+    values : sequence of float
+        At least one value.
+    q : float
+        Between 0 and 1.
+    """
+    ordered = sorted(values)
+    return ordered[math.floor(q * (len(ordered) - 1))]
+
+
+def timing_verdict(lateness: Sequence[float], sample_period: float) -> tuple[str, str]:
+    """Whether a node holds its sample period, from the lateness of deadlines it slept to.
+
+    The rule of both ROS 1 nodes at start: the node sleeps to deadlines one sample period apart,
+    as when it emits a pulse, and measures how late it woke for each. A median lateness above
+    half a sample period means most samples of every pulse would land in the next period: every
+    pulse would be stretched, its impulse and displacement larger than the table's, and the
+    convergence guarantee void. That is refused. A p99 above half a period is reported as a
+    warning (a few late samples per hundred).
+
+    Parameters
+    ----------
+    lateness : sequence of float
+        Wake-up time minus deadline of each deadline [s]; at least one.
+    sample_period : float
+        The table's sample period [s].
+
+    Returns
+    -------
+    level : str
+        ``"fatal"`` when the median lateness exceeds half a sample period, ``"warning"`` when
+        the p99 does, ``"info"`` otherwise: the level to log the message at.
+    message : str
+        What was measured: the p50, p99 and max lateness [s], and the verdict.
+    """
+    p50, p99 = quantile(lateness, 0.5), quantile(lateness, 0.99)
+    says = (
+        f"sample period {sample_period:g} s: lateness over {len(lateness)} deadlines "
+        f"p50 {p50:.3g} s, p99 {p99:.3g} s, max {max(lateness):.3g} s"
+    )
+    if p50 > 0.5 * sample_period:
+        return "fatal", (
+            f"this machine cannot hold the {says} (the median exceeds half a sample period: "
+            "every pulse would be stretched)"
+        )
+    if p99 > 0.5 * sample_period:
+        return "warning", f"{says} (1 % of the samples more than half a period late)"
+    return "info", says

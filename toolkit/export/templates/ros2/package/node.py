@@ -117,6 +117,14 @@ class PulseControllerNode(Node):
 
     def on_pulse_period(self) -> None:
         samples = self.loop.on_pulse_period(self.now())
+        if self.loop.cut:  # a sample beyond the table's largest torque: only the closing zero
+            cut_error, cut_sample = self.loop.cut.pop()
+            self.get_logger().error(
+                f"a sample of the pulse for error {cut_error} is {cut_sample:g} N*m, beyond the "
+                f"table's {self.loop.torque_limit:g} N*m: pulse cut"
+            )
+            self.on_sample()
+            return
         if samples is None:
             return
         error = Int64()
