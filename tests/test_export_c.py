@@ -181,6 +181,7 @@ class Runtime:
 def test_layout_provenance_and_no_main_beside_the_runtime(toy_c: Path) -> None:
     files = sorted(p.relative_to(toy_c).as_posix() for p in toy_c.rglob("*") if p.is_file())
     assert files == [
+        ".toolkit-manifest.json",
         "CMakeLists.txt",
         "Makefile",
         "README.md",

@@ -213,9 +213,14 @@ def test_existing_output_needs_force(tmp_path: Path) -> None:
         export(awkward_table(3), target="python", out=out)
     assert (out / "pulse_controller.py").read_bytes() == before
     assert (out / "notes.txt").exists()
+    # --force replaces only what the toolkit wrote: the user's notes stop it, naming them
+    with pytest.raises(UsageError, match=r"holds notes\.txt, which the toolkit did not write"):
+        export(awkward_table(3), target="python", out=out, force=True)
+    assert (out / "pulse_controller.py").read_bytes() == before
+    assert (out / "notes.txt").read_text() == "keep me"
+    (out / "notes.txt").unlink()
     result = export(awkward_table(3), target="python", out=out, force=True)
     assert isinstance(result, ExportResult) and result.target == "python"
-    assert not (out / "notes.txt").exists()
     assert (out / "pulse_controller.py").read_bytes() != before
     assert "python runtime" in result.summary and str(out) in result.summary
     file = tmp_path / "file"

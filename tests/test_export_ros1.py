@@ -110,6 +110,7 @@ def test_package_layout_manifest_and_provenance(toy_package: Path, tmp_path: Pat
     files = sorted(p.relative_to(toy_package).as_posix() for p in toy_package.rglob("*"))
     files = [f for f in files if (toy_package / f).is_file()]
     assert files == [
+        ".toolkit-manifest.json",
         "CMakeLists.txt",
         "README.md",
         "config/pulse_controller.yaml",

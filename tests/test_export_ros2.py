@@ -54,6 +54,7 @@ def package(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def test_package_layout_and_manifest(package: Path) -> None:
     files = sorted(p.relative_to(package).as_posix() for p in package.rglob("*") if p.is_file())
     assert files == [
+        ".toolkit-manifest.json",
         "README.md",
         "config/params.yaml",
         "launch/pulse_controller.launch.py",

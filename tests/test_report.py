@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import hashlib
 import json
 import math
 import re
@@ -20,6 +21,7 @@ from tests.conftest import corollary_2_1
 from tests.test_verify import certified_table, paper_verification
 from toolkit import plots
 from toolkit.errors import UsageError
+from toolkit.io import MANIFEST
 from toolkit.report import FIGURES, KINDS, html_page, write_report
 from toolkit.verify import verify
 
@@ -35,7 +37,14 @@ def test_report_folder(tmp_path: Path) -> None:
     index = v.write_report(tmp_path / "report")
     assert index == tmp_path / "report" / "index.html"
     files = _files(tmp_path / "report")
-    assert set(files) == {"index.html", "summary.json", *(name for name, _ in FIGURES)}
+    assert set(files) == {
+        "index.html",
+        "summary.json",
+        MANIFEST,
+        *(name for name, _ in FIGURES),
+    }
+    listed = json.loads(files[MANIFEST])["files"]
+    assert listed == {n: hashlib.sha256(d).hexdigest() for n, d in files.items() if n != MANIFEST}
     assert json.loads(files["summary.json"]) == json.loads(v.to_json())
     page = files["index.html"].decode("utf-8")
     assert "PASSED" in page and "agree" in page
@@ -73,8 +82,13 @@ def test_refuses_a_folder_that_is_not_empty(tmp_path: Path) -> None:
     with pytest.raises(FileExistsError, match="not empty"):
         v.write_report(out)
     assert (out / "keep.txt").read_text() == "mine"
-    v.write_report(out, force=True)
-    assert not (out / "keep.txt").exists() and (out / "index.html").is_file()
+    with pytest.raises(FileExistsError, match="not a folder the toolkit wrote"):
+        v.write_report(out, force=True)
+    assert (out / "keep.txt").read_text() == "mine" and not (out / "index.html").exists()
+    (out / "keep.txt").unlink()
+    v.write_report(out)
+    v.write_report(out, force=True)  # its own report: replaced
+    assert (out / "index.html").is_file()
 
 
 def test_perturbed_report_lists_the_rigs() -> None:

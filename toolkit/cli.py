@@ -19,6 +19,7 @@ import typer
 from toolkit._version import __version__
 from toolkit.artefacts import WrongArtefactError, refuse_overwrite
 from toolkit.errors import ToolkitError
+from toolkit.io import check_output_folder
 
 __all__ = ["app", "main"]
 
@@ -497,7 +498,12 @@ def export(
         str | None,
         typer.Option(help="C table symbol, Python module name, or ROS package name."),
     ] = None,
-    force: Annotated[bool, typer.Option(help="Replace a non-empty output folder.")] = False,
+    force: Annotated[
+        bool,
+        typer.Option(
+            help="Replace an output folder the toolkit wrote (refused if it holds anything else)."
+        ),
+    ] = False,
     dac_bits: Annotated[
         int | None, typer.Option(help="C: integer DAC runtime of this width, no FPU [bits].")
     ] = None,
@@ -569,12 +575,19 @@ def verify(
     report: Annotated[
         Path | None, typer.Option(help="Write the HTML report (figures, JSON) to this folder.")
     ] = None,
-    force: Annotated[bool, typer.Option(help="Replace a non-empty report folder.")] = False,
+    force: Annotated[
+        bool,
+        typer.Option(
+            help="Replace a report folder the toolkit wrote (refused if it holds anything else)."
+        ),
+    ] = False,
 ) -> None:
     """Closed-loop Monte Carlo of every runtime on the bundled rig, against the guarantee."""
     from toolkit.verify import verify as run
 
     refuse_overwrite("--report", report, [controller, *(export or []), _file(rig)], folder=True)
+    if report is not None:
+        check_output_folder(report, force=force)  # before the episodes are run
     with _progress("verifying") as progress:
         result = run(
             controller,

@@ -4,6 +4,12 @@ Every output is written to a temporary file beside its destination and renamed o
 complete, so a failed run leaves nothing half-written. Every input is hashed as it is read (the
 file's bytes, or the Arrow IPC stream of a table given in memory) for the provenance of what was
 made from it.
+
+Output folders (exports, reports) carry a manifest, :data:`MANIFEST`, listing every file the
+toolkit wrote and its sha256. ``--force`` replaces a folder only when everything in it is what
+its manifest lists, unchanged: a file the toolkit did not write (or one edited since) stops the
+replacement with its name, so a mistyped ``--out`` never deletes a user's files. The new folder
+is complete before the old one is moved aside, and the old one is deleted only after the swap.
 """
 
 from __future__ import annotations
@@ -27,8 +33,11 @@ import pyarrow.parquet as pq
 from toolkit.errors import DataError, MissingFileError
 
 __all__ = [
+    "MANIFEST",
     "atomic_directory",
     "atomic_path",
+    "check_output_folder",
+    "check_replaceable",
     "file_sha256",
     "ipc_sha256",
     "json_text",
@@ -67,30 +76,161 @@ def _umask() -> int:
     return mask
 
 
-@contextmanager
-def atomic_directory(path: str | os.PathLike[str], *, force: bool = False) -> Iterator[Path]:
-    """Yield a temporary directory; it becomes ``path`` only if the block succeeds.
+MANIFEST = ".toolkit-manifest.json"
+"""Name of the manifest in every output folder: ``{"files": {relpath: sha256}, "written_by":
+"pulse-toolkit"}``, relpaths POSIX and sorted, the manifest itself not listed."""
+
+
+def _tree(folder: Path) -> list[str]:
+    """Every file under ``folder`` (symbolic links included, not followed), POSIX, sorted."""
+    found = []
+    for root, dirs, files in os.walk(folder):
+        base = Path(root)
+        links = [d for d in dirs if (base / d).is_symlink()]
+        dirs[:] = [d for d in dirs if d not in links]
+        found += [(base / f).relative_to(folder).as_posix() for f in (*files, *links)]
+    return sorted(found)
+
+
+def _manifest_text(folder: Path) -> str:
+    """The manifest of the files under ``folder`` (the manifest itself excluded)."""
+    files = {rel: file_sha256(folder / rel) for rel in _tree(folder) if rel != MANIFEST}
+    return json_text({"files": files, "written_by": "pulse-toolkit"})
+
+
+def _derived(rel: str) -> bool:
+    """Python's byte-code cache, which running an exported module writes beside it."""
+    parts = rel.split("/")
+    return len(parts) >= 2 and parts[-2] == "__pycache__" and parts[-1].endswith(".pyc")
+
+
+def check_replaceable(path: str | os.PathLike[str]) -> None:
+    """Refuse to replace a folder holding anything the toolkit did not write there.
+
+    A folder that does not exist or is empty may be written. Otherwise it must hold the
+    toolkit's :data:`MANIFEST`, and every other file in it must be listed there with its sha256
+    unchanged (files it lists may be missing; Python's ``__pycache__/*.pyc`` are allowed).
 
     Parameters
     ----------
     path : path-like
-        The destination directory. It must not exist or be empty, unless ``force``.
+        The folder that would be replaced.
+
+    Raises
+    ------
+    FileExistsError
+        With the first file (in sorted order) the toolkit did not write, or changed since, and
+        what to do about it.
+    """
+    path = Path(path)
+    if not path.is_dir() or not any(path.iterdir()):
+        return
+    files = _tree(path)
+    keep = "remove it yourself or choose another output folder"
+    manifest = path / MANIFEST
+    listed: dict[str, str] = {}
+    if MANIFEST in files and manifest.is_file() and not manifest.is_symlink():
+        try:
+            listed = json.loads(manifest.read_text(encoding="utf-8"))["files"]
+        except (ValueError, KeyError, TypeError, UnicodeDecodeError):
+            raise FileExistsError(
+                f"{path}: its {MANIFEST} is unreadable, so what the toolkit wrote there is "
+                f"unknown; nothing was replaced ({keep})"
+            ) from None
+        if not isinstance(listed, dict):
+            listed = {}
+    else:
+        raise FileExistsError(
+            f"{path}: not a folder the toolkit wrote (no {MANIFEST}), it holds {files[0]}; "
+            f"--force replaces only the toolkit's own output, nothing was replaced ({keep})"
+        )
+    for rel in files:
+        if rel == MANIFEST or _derived(rel):
+            continue
+        if rel not in listed or (path / rel).is_symlink():
+            raise FileExistsError(
+                f"{path}: holds {rel}, which the toolkit did not write; nothing was replaced "
+                f"({keep})"
+            )
+        if file_sha256(path / rel) != listed[rel]:
+            raise FileExistsError(
+                f"{path}: {rel} was changed since the toolkit wrote it; nothing was replaced "
+                f"({keep})"
+            )
+
+
+def check_output_folder(path: str | os.PathLike[str], *, force: bool) -> None:
+    """Refuse, before anything is generated, an output folder that may not be written.
+
+    Parameters
+    ----------
+    path : path-like
+        The output folder.
     force : bool
-        Replace an existing, non-empty directory.
+        Accept a non-empty folder the toolkit wrote (:func:`check_replaceable`).
+
+    Raises
+    ------
+    FileExistsError
+        ``path`` is a file, a non-empty folder without ``force``, or with ``force`` a folder
+        holding anything the toolkit did not write.
+    """
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise FileExistsError(f"{path}: exists and is not a directory")
+    if path.is_dir() and any(path.iterdir()) and not force:
+        raise FileExistsError(f"{path}: exists and is not empty (use --force to replace it)")
+    if force:
+        check_replaceable(path)
+
+
+@contextmanager
+def atomic_directory(path: str | os.PathLike[str], *, force: bool = False) -> Iterator[Path]:
+    """Yield a temporary directory; it becomes ``path``, with its manifest, only if the block
+    succeeds.
+
+    The manifest (:data:`MANIFEST`) is written into the directory after the block. An existing
+    ``path`` is then swapped out: renamed aside, the new directory renamed into place, the old one
+    deleted last; a crash at any point leaves the old folder or the new one, never a mix.
+
+    Parameters
+    ----------
+    path : path-like
+        The destination directory. It must not exist or be empty, unless ``force``, and with
+        ``force`` it may hold only what the toolkit wrote there (:func:`check_replaceable`).
+    force : bool
+        Replace an existing, non-empty directory the toolkit wrote.
+
+    Raises
+    ------
+    FileExistsError
+        ``path`` is not empty (without ``force``) or holds files the toolkit did not write.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent))
+    aside: Path | None = None
     try:
         yield tmp
+        (tmp / MANIFEST).write_text(_manifest_text(tmp), encoding="utf-8")
+        os.chmod(tmp / MANIFEST, 0o644)
         if path.exists():
             if any(path.iterdir()) and not force:
                 raise FileExistsError(f"{path}: exists and is not empty (use --force)")
-            shutil.rmtree(path)
+            check_replaceable(path)
+            aside = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".old", dir=path.parent))
+            os.replace(path, aside / path.name)
         os.replace(tmp, path)
+        if aside is not None:
+            shutil.rmtree(aside)
+            aside = None
     finally:
         if tmp.exists():
             shutil.rmtree(tmp)
+        if aside is not None and not path.exists() and (aside / path.name).exists():
+            os.replace(aside / path.name, path)  # the swap failed half-way: put the old back
+        if aside is not None and aside.exists():
+            shutil.rmtree(aside)
 
 
 def write_parquet(table: pa.Table, path: str | os.PathLike[str]) -> None:

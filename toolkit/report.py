@@ -42,7 +42,7 @@ import numpy as np
 from toolkit import plots
 from toolkit.controller import ControllerTable
 from toolkit.errors import UsageError
-from toolkit.io import atomic_directory
+from toolkit.io import atomic_directory, check_output_folder
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -711,11 +711,10 @@ def write_report(
     Raises
     ------
     FileExistsError
-        ``out`` exists and is not empty (without ``force``).
+        ``out`` is not empty (without ``force``) or holds files the toolkit did not write.
     """
     out = Path(out)
-    if out.is_dir() and any(out.iterdir()) and not force:
-        raise FileExistsError(f"{out}: exists and is not empty (use --force)")
+    check_output_folder(out, force=force)  # before the figures are drawn
     with atomic_directory(out, force=force) as tmp:
         os.chmod(tmp, 0o755)
         for name, _ in FIGURES:

@@ -29,7 +29,7 @@ import numpy as np
 from toolkit._version import __version__
 from toolkit.controller import ControllerTable, table_sha256
 from toolkit.errors import DataError, UsageError
-from toolkit.io import atomic_directory
+from toolkit.io import atomic_directory, check_output_folder
 
 __all__ = [
     "C_KEYWORDS",
@@ -469,24 +469,25 @@ class Bundle:
 
 
 def check_output(out: Path, force: bool) -> None:
-    """Refuse, before anything is generated, an output that is a file or a non-empty folder.
+    """Refuse, before anything is generated, an output that may not be written.
 
     Parameters
     ----------
     out : Path
         The output folder.
     force : bool
-        Accept a non-empty folder (it will be replaced).
+        Accept a non-empty folder the toolkit wrote (it will be replaced).
 
     Raises
     ------
     UsageError
-        ``out`` exists and is not a folder, or is a non-empty folder and ``force`` is false.
+        ``out`` is a file, a non-empty folder without ``force``, or with ``force`` a folder
+        holding files the toolkit did not write (:func:`toolkit.io.check_output_folder`).
     """
-    if out.exists() and not out.is_dir():
-        raise UsageError(f"{out}: exists and is not a directory")
-    if out.is_dir() and any(out.iterdir()) and not force:
-        raise UsageError(f"{out}: exists and is not empty (use --force to replace it)")
+    try:
+        check_output_folder(out, force=force)
+    except FileExistsError as err:
+        raise UsageError(str(err)) from None
 
 
 def write_bundle(bundle: Bundle, out: str | os.PathLike[str], *, force: bool) -> list[Path]:

@@ -1,0 +1,277 @@
+"""Tests of toolkit.io: atomic files and folders, the output manifest, and what ``--force`` may
+replace.
+
+The promise to a user: ``--force`` never deletes a file the toolkit did not write. A folder is
+replaced only when everything in it is listed, unchanged, in the manifest the toolkit wrote there;
+otherwise nothing is touched and the message names the first foreign file.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import re
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from tests.test_export_c import awkward_table, toy_table
+from toolkit.cli import app
+from toolkit.errors import UsageError
+from toolkit.export import export
+from toolkit.io import MANIFEST, atomic_directory, check_replaceable
+
+
+def tree(folder: Path) -> dict[str, bytes]:
+    """Every file under ``folder`` by relative POSIX path."""
+    return {
+        p.relative_to(folder).as_posix(): p.read_bytes() for p in folder.rglob("*") if p.is_file()
+    }
+
+
+def test_every_output_folder_lists_its_files_and_hashes(tmp_path: Path) -> None:
+    for target in ("c", "python"):
+        out = tmp_path / target
+        export(toy_table(), target=target, out=out)
+        files = tree(out)
+        manifest = json.loads(files.pop(MANIFEST))
+        assert manifest == {
+            "files": {rel: hashlib.sha256(data).hexdigest() for rel, data in files.items()},
+            "written_by": "pulse-toolkit",
+        }
+        assert list(manifest["files"]) == sorted(files)
+        assert (out / MANIFEST).stat().st_mode & 0o777 == 0o644
+
+
+def test_force_replaces_the_toolkits_own_folder(tmp_path: Path) -> None:
+    out = tmp_path / "c"
+    export(toy_table(), target="c", out=out)
+    (out / "README.md").unlink()  # a listed file the user removed: fine
+    pycache = out / "__pycache__"
+    pycache.mkdir()
+    (pycache / "x.cpython-311.pyc").write_bytes(b"cache")  # Python's cache: fine
+    export(awkward_table(2), target="c", out=out, force=True)
+    assert tree(out) == tree_of_fresh(tmp_path / "fresh", awkward_table(2))
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["c", "fresh"]  # nothing left aside
+
+
+def tree_of_fresh(out: Path, table: object) -> dict[str, bytes]:
+    export(table, target="c", out=out)  # type: ignore[arg-type]
+    return tree(out)
+
+
+@pytest.mark.parametrize(
+    ("make", "says"),
+    [
+        (lambda out: (out / "important.txt").write_text("mine"), "holds important.txt"),
+        (
+            lambda out: ((out / "sub").mkdir(), (out / "sub" / "y.txt").write_text("mine")),
+            "holds sub/y.txt",
+        ),
+        (
+            lambda out: (out / "tests" / "extra.c").write_text("mine"),
+            "holds tests/extra.c, which the toolkit did not write",
+        ),
+        (
+            lambda out: (out / "README.md").write_text("my notes"),
+            "README.md was changed since the toolkit wrote it",
+        ),
+        (lambda out: (out / MANIFEST).write_text("{"), f"its {MANIFEST} is unreadable"),
+        (lambda out: (out / MANIFEST).unlink(), "not a folder the toolkit wrote"),
+        (
+            lambda out: os.symlink("/etc", out / "etc"),
+            "holds etc, which the toolkit did not write",
+        ),
+    ],
+)
+def test_force_refuses_a_folder_with_anything_else(tmp_path: Path, make, says: str) -> None:
+    out = tmp_path / "c"
+    export(toy_table(), target="c", out=out)
+    make(out)
+    before = tree(out)
+    with pytest.raises(UsageError, match=re.escape(says)):
+        export(awkward_table(2), target="c", out=out, force=True)
+    assert tree(out) == before  # nothing deleted, nothing written
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["c"]
+
+
+def test_a_folder_the_toolkit_did_not_write_is_refused_by_name(tmp_path: Path) -> None:
+    ws = tmp_path / "catkin_ws" / "src"
+    (ws / "my_robot").mkdir(parents=True)
+    (ws / "my_robot" / "package.xml").write_text("<package/>")
+    (ws / "CMakeLists.txt").write_text("# catkin")
+    with pytest.raises(FileExistsError, match=r"not a folder the toolkit wrote .* CMakeLists.txt"):
+        check_replaceable(ws)
+    result = _cli(["export", _table_file(tmp_path), "--target", "python", "--out", str(ws)])
+    assert result.exit_code == 2
+    assert "not empty (use --force" in result.stderr
+    result = _cli(
+        ["export", _table_file(tmp_path), "--target", "python", "--out", str(ws), "--force"]
+    )
+    assert result.exit_code == 2
+    (line,) = result.stderr.splitlines()
+    assert line.startswith("error: ") and "holds CMakeLists.txt;" in line
+    assert "--force replaces only the toolkit's own output, nothing was replaced" in line
+    assert (ws / "my_robot" / "package.xml").read_text() == "<package/>"
+
+
+def test_verify_report_force_keeps_a_users_files(tmp_path: Path) -> None:
+    report = tmp_path / "report"
+    report.mkdir()
+    (report / "important.txt").write_text("mine")
+    args = ["verify", _table_file(tmp_path), "--rig", "paper", "--runtime", "reference"]
+    args += ["--episodes", "5", "--report", str(report), "--force"]
+    result = _cli(args)
+    assert result.exit_code == 2, result.output
+    assert "holds important.txt" in result.stderr
+    assert tree(report) == {"important.txt": b"mine"}
+
+
+def test_empty_and_missing_folders_are_written(tmp_path: Path) -> None:
+    check_replaceable(tmp_path / "missing")
+    (tmp_path / "empty").mkdir()
+    check_replaceable(tmp_path / "empty")
+    with atomic_directory(tmp_path / "empty") as tmp:
+        (tmp / "a.txt").write_text("a")
+    assert tree(tmp_path / "empty").keys() == {"a.txt", MANIFEST}
+
+
+def test_a_failed_block_leaves_the_old_folder(tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    with atomic_directory(out) as tmp:
+        (tmp / "a.txt").write_text("old")
+    before = tree(out)
+    with pytest.raises(RuntimeError), atomic_directory(out, force=True) as tmp:
+        (tmp / "a.txt").write_text("new")
+        raise RuntimeError("generation failed")
+    assert tree(out) == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
+
+
+def _table_file(tmp_path: Path) -> str:
+    path = tmp_path / "table.json"
+    if not path.exists():
+        path.write_text(json.dumps(toy_table().to_dict()))
+    return str(path)
+
+
+def _cli(args: list[str]):
+    from typer.testing import CliRunner
+
+    return CliRunner().invoke(app, args)
+
+
+# --- killed while writing --------------------------------------------------------------------
+#
+# Each writing command is killed (SIGKILL: no handler runs, no clean-up) at the moments that
+# matter: as soon as its temporary output appears beside the destination (the write under way),
+# a few milliseconds later, and, for folders, as soon as the old folder is moved aside (the swap).
+# After every kill the destination holds the previous output, byte for byte, or the complete new
+# one: never a mix, never a half-written file.
+
+TOOLKIT = str(Path(sys.executable).with_name("toolkit"))
+SAMPLE = Path(__file__).resolve().parents[1] / "sample_data"
+
+
+def _state(path: Path) -> dict[str, bytes] | bytes | None:
+    if path.is_dir():
+        return tree(path)
+    return path.read_bytes() if path.exists() else None
+
+
+def _kill_when(cmd: list[str], dest: Path, marker: str, delay: float) -> bool:
+    """Start ``cmd``; SIGKILL it ``delay`` [s] after an entry ``.<dest name>.*<marker>`` appears
+    beside ``dest``. False when the command ended before the marker was seen."""
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    prefix = f".{dest.name}."
+    try:
+        while proc.poll() is None:
+            if any(n.startswith(prefix) and n.endswith(marker) for n in os.listdir(dest.parent)):
+                if delay:
+                    time.sleep(delay)
+                proc.send_signal(signal.SIGKILL)
+                proc.wait()
+                return True
+        return False
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+
+
+def _writing_commands(tmp: Path) -> list[tuple[str, Path, list[str], list[str], str]]:
+    """(name, destination, command writing the old output, command writing the new, marker)."""
+    response, table = tmp / "response.parquet", tmp / "table.json"
+    subprocess.run(
+        [TOOLKIT, "ingest", str(SAMPLE / "paper_campaign.parquet"), "--out", str(response)],
+        check=True,
+        capture_output=True,
+    )
+    subprocess.run(
+        [TOOLKIT, "design", str(response), "--alpha", "0.5", "--range", "128", "--out", str(table)],
+        check=True,
+        capture_output=True,
+    )
+    other = tmp / "other.json"
+    subprocess.run(
+        [TOOLKIT, "design", str(response), "--alpha", "0.6", "--range", "128", "--out", str(other)],
+        check=True,
+        capture_output=True,
+    )
+    sim, resp, des = tmp / "sim.parquet", tmp / "resp.parquet", tmp / "des.json"
+    exp, rep = tmp / "export", tmp / "report"
+    simulate = [TOOLKIT, "simulate", "--rig", "paper", "--grid", "paper", "--reps", "1"]
+    verify = [TOOLKIT, "verify", "--rig", "paper", "--runtime", "python", "--episodes", "10"]
+    return [
+        ("simulate", sim, [*simulate, "--seed", "1", "--out", str(sim)],
+         [*simulate, "--seed", "2", "--trajectories", "--out", str(sim)], ".tmp"),
+        ("ingest", resp, [TOOLKIT, "ingest", str(SAMPLE / "fine_campaign.parquet"), "--out",
+                          str(resp)],
+         [TOOLKIT, "ingest", str(SAMPLE / "paper_campaign.parquet"), "--out", str(resp)], ".tmp"),
+        ("design", des, [TOOLKIT, "design", str(response), "--alpha", "0.6", "--range", "128",
+                         "--out", str(des)],
+         [TOOLKIT, "design", str(response), "--alpha", "0.5", "--range", "128", "--out",
+          str(des)], ".tmp"),
+        ("export", exp, [TOOLKIT, "export", str(other), "--target", "c", "--out", str(exp)],
+         [TOOLKIT, "export", str(table), "--target", "c", "--out", str(exp), "--force"], ".tmp"),
+        ("export-swap", exp, [TOOLKIT, "export", str(other), "--target", "c", "--out", str(exp)],
+         [TOOLKIT, "export", str(table), "--target", "c", "--out", str(exp), "--force"], ".old"),
+        ("verify", rep, [*verify, str(other), "--seed", "1", "--report", str(rep)],
+         [*verify, str(table), "--seed", "2", "--report", str(rep), "--force"], ".tmp"),
+    ]  # fmt: skip
+
+
+def test_commands_killed_while_writing_leave_the_old_output_or_the_new(tmp_path: Path) -> None:
+    inputs = tmp_path / "inputs"
+    inputs.mkdir()
+    commands = _writing_commands(inputs)
+    kills = 0
+    for name, dest, old_cmd, new_cmd, marker in commands:
+        work = tmp_path / name
+        work.mkdir()
+        dest = work / dest.name
+        old_cmd = [str(dest) if a == str(inputs / dest.name) else a for a in old_cmd]
+        new_cmd = [str(dest) if a == str(inputs / dest.name) else a for a in new_cmd]
+        subprocess.run(new_cmd[: new_cmd.index("--force")] if "--force" in new_cmd else new_cmd,
+                       check=True, capture_output=True)  # fmt: skip
+        new = _state(dest)
+        shutil.rmtree(dest) if dest.is_dir() else dest.unlink()
+        subprocess.run(old_cmd, check=True, capture_output=True)
+        old = _state(dest)
+        assert old != new, name
+        for delay in (0.0, 0.01):
+            killed = _kill_when(new_cmd, dest, marker, delay)
+            state = _state(dest)
+            assert state == old or state == new, (name, delay, killed)
+            kills += killed
+            if state == new:  # the command finished: write the old output again
+                shutil.rmtree(dest) if dest.is_dir() else dest.unlink()
+                subprocess.run(old_cmd, check=True, capture_output=True)
+    # most kills landed inside the write (a fast command may finish within a delay)
+    assert kills >= len(commands) + 2, kills
