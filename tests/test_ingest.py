@@ -590,6 +590,39 @@ RULES: list[Rule] = [
          inside=_parquet(_record(_TRAJ, _LAST, 100))),
     Rule("record-starts-below-initial", _parquet(_record(_TRAJ, 0, 100, shift=-1)),
          "position", 0, "position record does not start at initial_position"),
+    # a row that says its end twice: final_position and a record at rest must agree
+    Rule("final-contradicts-record",
+         _parquet(_edit(_record(_GOOD, _LAST, 30), "final_position", {_LAST: _START + 1})),
+         "final_position", _LAST,
+         f"final_position {_START + 1} counts contradicts the row's position record, at rest "
+         f"at {_START} counts by its end",
+         inside=_parquet(_edit(_record(_GOOD, _LAST, 30), "final_position", {_LAST: _START}))),
+    Rule("final-far-from-record",
+         _parquet(_edit(_record(_GOOD, 0, 30), "final_position", {0: 2**62})),
+         "final_position", 0,
+         f"final_position {2**62} counts contradicts the row's position record, at rest at "
+         f"{_GOOD.column('initial_position')[0].as_py()} counts by its end"),
+    # displacements the runtimes cannot take (int32 errors), exactly at the boundary
+    Rule("displacement-above-int32",
+         _parquet(_edit(_GOOD, "final_position", {_LAST: _START + 2**31})), "final_position",
+         _LAST, f"displacement {2**31} counts (final_position minus initial_position) is beyond "
+         "the ±2147483647 counts the runtimes take (int32)",
+         inside=_parquet(_edit(_GOOD, "final_position", {_LAST: _START + 2**31 - 1}))),
+    Rule("displacement-below-int32",
+         _parquet(_edit(_GOOD, "final_position", {_LAST: _START - 2**31})), "final_position",
+         _LAST, f"displacement {-(2**31)} counts (final_position minus initial_position) is "
+         "beyond the ±2147483647 counts the runtimes take (int32)",
+         inside=_parquet(_edit(_GOOD, "final_position", {_LAST: _START - 2**31 + 1}))),
+    Rule("displacement-beyond-int64",
+         _parquet(_edit(_edit(_GOOD, "initial_position", {_LAST: -(2**62)}), "final_position",
+                        {_LAST: 2**62})), "final_position", _LAST,
+         f"displacement {2**63} counts (final_position minus initial_position) is beyond the "
+         "±2147483647 counts the runtimes take (int32)"),
+    Rule("record-rest-above-int32",
+         _parquet(_edit(_TRAJ, "position", {_LAST: [_START] + [_START + 2**31] * 29})),
+         "position", _LAST, f"displacement {2**31} counts (the rest of the position record "
+         "minus initial_position) is beyond the ±2147483647 counts the runtimes take (int32)",
+         inside=_parquet(_edit(_TRAJ, "position", {_LAST: [_START] + [_START + 2**31 - 1] * 29}))),
     Rule("duration-not-whole-periods",
          _parquet(_edit(_GOOD, "duration", {_LAST: 0.002 * (1 + 1.1e-6)})), "duration", _LAST,
          "duration 0.0020000022 s is no whole number of sample periods (0.001 s: 2.0000022 "
@@ -775,3 +808,30 @@ def test_duplicate_id_is_reported_before_a_later_row_error(tmp_path):
         with pytest.raises(DataError) as err:
             run(path)
         assert (err.value.column, err.value.row) == ("experiment_id", 7)
+
+
+def test_final_position_agrees_with_its_record_within_the_settle_band(tmp_path: Path) -> None:
+    """With ``settle_band`` b, a record at rest within ±b counts is at rest, and a final_position
+    within b of its last sample agrees with it; b + 1 away it contradicts it. A record that is not
+    at rest by its end says nothing about a final_position measured later."""
+    moving = [_START, _START + 5, _START + 9, _START + 12]  # not at rest: no check
+    for band, final, agrees in (
+        (2, _START + 2, True),
+        (2, _START - 2, True),
+        (2, _START + 3, False),
+    ):
+        table = _edit(_record(_GOOD, _LAST, 30), "final_position", {_LAST: final})
+        path = _write(table, tmp_path / f"band{band}_{final}.parquet")
+        if agrees:
+            read_experiments(path, settle_band=band)
+            continue
+        with pytest.raises(DataError) as err:
+            read_experiments(path, settle_band=band)
+        assert err.value.column == "final_position" and err.value.row == _LAST
+        assert str(err.value).endswith(
+            f"final_position {final} counts contradicts the row's position record, at rest at "
+            f"{_START} counts by its end (settle band ±2 counts)"
+        )
+    table = _edit(_edit(_GOOD, "position", {_LAST: moving}), "final_position", {_LAST: 2**20})
+    exp = read_experiments(_write(table, tmp_path / "moving.parquet"))
+    assert int(exp.displacement[_LAST]) == 2**20 - _START

@@ -971,6 +971,8 @@ def _check_other_rows(exp: Experiments, mapping: _Mapping) -> None:
         _check_agree(exp, np.flatnonzero(both))
 
 
+#: Largest displacement the runtimes take: their errors are int32 (±(2**31 - 1)) [counts].
+_INT32_LIMIT = 2**31 - 1
 #: Rows checked at a time for the pulse shapes: the temporaries stay small on large logs.
 _CHECK_BLOCK = 1 << 16
 #: A duration is a whole number n of sample periods within this fraction of n (at least 1e-6).
@@ -1162,6 +1164,19 @@ def _steady_state(exp: Experiments, window: float, band: int) -> None:
         exp.settling_time = np.full(t.num_rows, np.nan)
         exp.settling_time[rows] = settling
         use = final_null[rows]
+        # A final_position logged beside a record that ends at rest must be that rest position.
+        contradicts = ~use & at_rest & (np.abs(final[rows] - rest) > band)
+        if contradicts.any():
+            k = int(np.flatnonzero(contradicts)[0])
+            file, row = exp.where(int(rows[k]))
+            within = f" (settle band ±{band} counts)" if band else ""
+            raise DataError(
+                f"final_position {int(final[rows[k]])} counts contradicts the row's position "
+                f"record, at rest at {int(rest[k])} counts by its end{within}",
+                file=file,
+                column="final_position",
+                row=row,
+            )
         final = final.copy()
         final[rows[use]] = rest[use]
         exp.settled[rows[use]] = at_rest[use]
@@ -1171,7 +1186,23 @@ def _steady_state(exp: Experiments, window: float, band: int) -> None:
                 f"{unsettled} experiment(s) not at rest by the end of their position record "
                 "were excluded"
             )
-    displacement = np.subtract(final, initial, dtype=np.int64)
+    with np.errstate(over="ignore"):
+        displacement = np.subtract(final, initial, dtype=np.int64)  # wraps on overflow
+    overflow = ((final ^ initial) & (final ^ displacement)) < 0
+    beyond = exp.settled & (
+        overflow | (displacement < -_INT32_LIMIT) | (displacement > _INT32_LIMIT)
+    )
+    if beyond.any():
+        k = int(np.flatnonzero(beyond)[0])
+        file, row = exp.where(k)
+        what = "final_position" if not final_null[k] else "the rest of the position record"
+        raise DataError(
+            f"displacement {int(final[k]) - int(initial[k])} counts ({what} minus "
+            f"initial_position) is beyond the ±{_INT32_LIMIT} counts the runtimes take (int32)",
+            file=file,
+            column="final_position" if not final_null[k] else "position",
+            row=row,
+        )
     if not exp.settled.all():
         displacement[~exp.settled] = 0
     exp.displacement = displacement
