@@ -21,7 +21,15 @@
  * GCC in GNU modes); with GCC, `-std=c99` also implies -ffp-contract=off. On x87 targets
  * (FLT_EVAL_METHOD 2) compile with -std=c99 (excess precision "standard"): each result is then
  * rounded to float on assignment, and binary32 operations computed in wider precision and rounded
- * once are exact. Do not compile with -ffast-math.
+ * once are exact. With clang do not pass -ffp-contract=fast: clang then contracts across
+ * statements and ignores the pragma (-ffp-contract=on, its default, or =off are fine).
+ * Do not compile with -ffast-math (or -Ofast): it allows reassociation, contraction and
+ * flush-to-zero of subnormals, so the pulses would differ from the reference and from the test
+ * vectors without any other sign. GCC and clang then define __FAST_MATH__, and this header stops
+ * the build with #error; only the float path refuses it, since the DAC path (PC_NO_FLOAT) has no
+ * floating point. Linking with -ffast-math is not detected here, yet GCC then links start-up code
+ * that turns on flush-to-zero for the whole program: the test program catches that where the
+ * table's pulses have subnormal values.
  *
  * Properties: C99, no heap, no libm, no mutable globals (reentrant: every function may run
  * concurrently from interrupts or threads), integer bracket search (binary search on int32),
@@ -45,6 +53,10 @@ extern "C" {
 #define PC_ERR_TABLE (-3)    /* malformed table (no nodes, NULL arrays) */
 
 #ifndef PC_NO_FLOAT
+#ifdef __FAST_MATH__
+#error "pulse_controller.h: do not compile with -ffast-math (or -Ofast): it reorders and contracts the float arithmetic, so pulses would differ from the toolkit's reference and its test vectors"
+#endif
+
 /*
  * A controller table with torque samples in N*m. Node k's samples are
  * torque[offset[k]] .. torque[offset[k + 1] - 1]; displacement[] strictly increases.
