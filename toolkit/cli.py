@@ -198,7 +198,10 @@ def simulate(
 def ingest(
     experiments: Annotated[
         list[Path],
-        typer.Argument(help="Parquet or CSV files of experiments, or directories of them."),
+        typer.Argument(
+            help="Parquet or CSV files of experiments, directories of them, or ROS bags (.bag, "
+            "a ROS 2 bag folder, .db3, .mcap)."
+        ),
     ],
     out: Annotated[Path, typer.Option("--out", "-o", help="The response table to write.")],
     map_: Annotated[
@@ -236,16 +239,51 @@ def ingest(
     settle_band: Annotated[
         int, typer.Option(help="Largest spread over that window counted as rest [counts].")
     ] = 0,
+    counts_per_rev: Annotated[
+        int | None,
+        typer.Option(help="Bags: encoder counts per revolution, rad -> counts [counts/rev]."),
+    ] = None,
+    joint_states: Annotated[
+        str, typer.Option(help="Bags: the sensor_msgs/JointState topic.")
+    ] = "/joint_states",
+    joint: Annotated[
+        str | None, typer.Option(help="Bags: the joint's name (default: the only joint).")
+    ] = None,
+    effort: Annotated[
+        str, typer.Option(help="Bags: the std_msgs/Float64 effort command topic [N·m].")
+    ] = "/effort_command",
+    bag_sample_period: Annotated[
+        float | None,
+        typer.Option(
+            "--bag-sample-period",
+            help="Bags: the effort's sample period [s] (default: the median interval in pulses).",
+        ),
+    ] = None,
+    save_experiments: Annotated[
+        Path | None,
+        typer.Option(help="Also write the validated experiments (e.g. cut from bags) as Parquet."),
+    ] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print the summary as JSON.")] = False,
     verbose: Annotated[
         bool, typer.Option("--verbose", "-v", help="Print the statistics of every pulse shape.")
     ] = False,
 ) -> None:
     """Validate experiment logs and write the displacement statistics per pulse shape."""
+    from toolkit.ingest import BagOptions, parse_mapping
     from toolkit.ingest import ingest as run
-    from toolkit.ingest import parse_mapping
 
     refuse_overwrite("--out", out, experiments)
+    if save_experiments is not None:
+        refuse_overwrite("--save-experiments", save_experiments, experiments)
+    bag = None
+    if counts_per_rev is not None:
+        bag = BagOptions(
+            counts_per_rev=counts_per_rev,
+            joint_states=joint_states,
+            joint=joint,
+            effort=effort,
+            sample_period=bag_sample_period,
+        )
     response = run(
         experiments,
         mapping=parse_mapping(map_ or []),
@@ -259,6 +297,8 @@ def ingest(
         duration_decimals=duration_decimals,
         settle_window=settle_window,
         settle_band=settle_band,
+        bag=bag,
+        save_experiments=save_experiments,
     )
     response.write(out)
     if as_json:

@@ -20,6 +20,7 @@ import pyarrow as pa
 
 from toolkit._stage import callable_as
 from toolkit.errors import ToolkitError, UsageError
+from toolkit.ingest.bags import BagLog, BagOptions, read_bag
 from toolkit.ingest.experiments import (
     AMPLITUDE_DECIMALS,
     DURATION_DECIMALS,
@@ -33,6 +34,7 @@ from toolkit.ingest.experiments import (
     read_experiments,
 )
 from toolkit.ingest.matching import Shapes, match_shapes
+from toolkit.io import write_parquet
 
 if TYPE_CHECKING:
     from toolkit.response import Response
@@ -44,12 +46,15 @@ __all__ = [
     "IN_MEMORY_TABLE",
     "SETTLE_WINDOW",
     "UNITS",
+    "BagLog",
+    "BagOptions",
     "Experiments",
     "Shapes",
     "SourceFile",
     "ingest",
     "match_shapes",
     "parse_mapping",
+    "read_bag",
     "read_experiments",
 ]
 
@@ -68,6 +73,8 @@ def ingest(
     duration_decimals: int = DURATION_DECIMALS,
     settle_window: float = SETTLE_WINDOW,
     settle_band: int = 0,
+    bag: BagOptions | None = None,
+    save_experiments: str | os.PathLike[str] | None = None,
 ) -> Response:
     """Experiments in, the displacement statistics per pulse shape out (paper, section 3).
 
@@ -97,6 +104,12 @@ def ingest(
         Window over which a logged trajectory must be at rest [s].
     settle_band : int
         Largest spread over that window still counted as rest [counts].
+    bag : BagOptions, optional
+        Topics, joint and counts per revolution [counts/rev] of ROS bags among ``paths``
+        (:mod:`toolkit.ingest.bags`); required when a bag is given.
+    save_experiments : path, optional
+        Write the validated experiments (every input's rows, in the experiments schema) here as
+        Parquet: the experiments cut out of bags, kept for later.
 
     Returns
     -------
@@ -121,7 +134,10 @@ def ingest(
         settle_window=settle_window,
         settle_band=settle_band,
         defer=True,
+        bag=bag,
     )
+    if save_experiments is not None:
+        write_parquet(exp.table, save_experiments)
     shapes = match_shapes(
         exp, amplitude_decimals=amplitude_decimals, duration_decimals=duration_decimals
     )

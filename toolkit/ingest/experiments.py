@@ -31,6 +31,7 @@ import pyarrow.parquet as pq
 from toolkit import background
 from toolkit.artefacts import WrongArtefactError, table_kind, wrong_stage
 from toolkit.errors import DataError, MissingFileError, UsageError
+from toolkit.ingest.bags import BagOptions, is_bag, read_bag
 from toolkit.io import file_sha256, ipc_sha256
 from toolkit.schemas import EXPERIMENTS_COLUMNS, Column, arrow_schema, conform
 
@@ -265,12 +266,24 @@ def _resolve(mapping: Mapping[str, str]) -> _Mapping:
     return _Mapping(sources, units)
 
 
-def _as_sources(paths: object) -> list[_Source]:
-    """Inputs to read: files, directories of them (recursively, sorted), tables in memory."""
+def _as_sources(paths: object, bag: BagOptions | None, notes: list[str]) -> list[_Source]:
+    """Inputs to read: files, directories of them (recursively, sorted), tables in memory, and
+    ROS bags (cut into experiments by :func:`toolkit.ingest.bags.read_bag`; the pulses left
+    out are appended to ``notes``)."""
     single = isinstance(paths, (str, os.PathLike, pd.DataFrame, pa.Table, Mapping))
     items = [paths] if single else list(paths)  # type: ignore[call-overload]
     out: list[_Source] = []
     for p in items:
+        if isinstance(p, (str, os.PathLike)) and Path(p).exists() and is_bag(p):
+            if bag is None:
+                raise UsageError(
+                    f"{p}: a ROS bag needs the encoder's resolution to convert joint positions: "
+                    "give --counts-per-rev"
+                )
+            log = read_bag(p, bag)
+            notes.extend(f"{log.path}: {line}" for line in log.left_out)
+            out.append(_Source(str(p), table=log.table))
+            continue
         if isinstance(p, pd.DataFrame):
             try:
                 table = pa.Table.from_pandas(p, preserve_index=False)
@@ -724,6 +737,7 @@ def read_experiments(
     settle_window: float = SETTLE_WINDOW,
     settle_band: int = 0,
     defer: bool = False,
+    bag: BagOptions | None = None,
 ) -> Experiments:
     """Read and validate experiment logs, and compute each experiment's steady-state displacement.
 
@@ -757,6 +771,10 @@ def read_experiments(
         Leave the duplicate-id check and the file hashes running on the background worker; the
         caller must call :meth:`Experiments.finish` before using the result (``ingest`` does,
         after the statistics).
+    bag : BagOptions, optional
+        Where the experiments are in ROS bags given among ``paths`` (topics, joint, counts per
+        revolution [counts/rev]); required when a bag is given. A bag is cut into experiments by
+        :func:`toolkit.ingest.bags.read_bag` and hashed as their Arrow IPC stream.
 
     Returns
     -------
@@ -782,7 +800,8 @@ def read_experiments(
     if settle_band < 0:
         raise UsageError(f"settle band must be >= 0 counts, got {settle_band}")
     resolved = _resolve(mapping or {})
-    sources = _as_sources(paths)
+    bag_notes: list[str] = []
+    sources = _as_sources(paths, bag, bag_notes)
     tables: list[pa.Table] = []
     ids: list[Future[pa.Array]] = []
     for source in sources:
@@ -812,7 +831,7 @@ def read_experiments(
         displacement=np.zeros(table.num_rows, dtype=np.int64),
         settling_time=None,
         settled=np.ones(table.num_rows, dtype=bool),
-        notes=_reading_notes(table, resolved),
+        notes=[*bag_notes, *_reading_notes(table, resolved)],
     )
     check_duplicates = _check_rows(experiments, resolved)
     # Hashed on the background worker, after the duplicate check, from the page cache.
