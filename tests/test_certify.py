@@ -466,3 +466,86 @@ def test_nothing_broken_lists_the_one_table(toy_design, validation) -> None:
         assert "choices" not in cert.summary()
     with pytest.raises(UsageError, match="keep must be one of deadzone, range"):
         certify(toy_design.table, resp, keep="both")
+
+
+# --- field re-certification: operation logs, the d they exercised -----------------------------
+def _rows_serving(plan, ds: set[int]) -> list[int]:
+    return [i for i, served in enumerate(plan.metadata["desired"]) if set(served) & ds]
+
+
+def test_field_check_on_the_d_operation_exercised(toy_design, validation, tmp_path: Path) -> None:
+    """An operation log holding the pulses of some d only: (10) per exercised d from those
+    experiments alone (the same figures the full certificate computes from the same
+    experiments), every other d listed as a gap, and the gap plan lists exactly the gaps."""
+    from toolkit.certify import field_check
+
+    plan, draws = validation
+    certified = certify(toy_design.table, _experiments(plan, draws)).table
+    exercised = {d for d in range(-128, 129) if abs(d) > certified.deadzone and d % 3 == 0}
+    rows = _rows_serving(plan, exercised)
+    field = _experiments(
+        plan.__class__(plan.frame.iloc[rows].reset_index(drop=True), plan.metadata),
+        [draws[i] for i in rows],
+    )
+    check = field_check(certified, field)
+    served = {d for i in rows for d in plan.metadata["desired"][i]}
+    assert served >= exercised
+    all_d = {d for d in range(-128, 129) if abs(d) > certified.deadzone}
+    assert set(check.gaps) == all_d - served and check.gaps == sorted(check.gaps)
+    seen = check.frame[check.frame["n"] > 0]
+    assert set(seen["d"]) == served
+    oos = dict(
+        zip(certified.out_of_sample["displacement"], certified.out_of_sample["lhs"], strict=True)
+    )
+    for d, lhs, n in zip(seen["d"], seen["lhs"], seen["n"], strict=True):
+        assert lhs == pytest.approx(oos[int(d)], abs=0, rel=0), d  # the same experiments
+        assert n == 20 * sum(1 for i in rows if d in plan.metadata["desired"][i]), d
+    assert check.holds and check.broken == [] and check.disagree == []
+    assert check.frame.loc[check.frame["n"] == 0, "holds"].isna().all()
+    gaps = check.gap_plan(repeats=7)
+    planned = {d for served_d in gaps.metadata["desired"] for d in served_d}
+    assert planned == set(check.gaps) and set(gaps.frame["repeats"]) == {7}
+    text = check.summary()
+    assert f"{len(served)} of {len(all_d)} displacements exercised" in text
+    assert "(10) holds at every exercised d" in text
+    assert f"{len(check.gaps)} displacements never exercised" in text
+
+
+def test_field_check_finds_a_break_and_the_cli_exits_1(
+    toy_design, validation, tmp_path: Path
+) -> None:
+    from typer.testing import CliRunner
+
+    from toolkit.certify import field_check
+    from toolkit.cli import app
+
+    plan, draws = validation
+    certified = certify(toy_design.table, _experiments(plan, draws))
+    table_path = tmp_path / "certified.json"
+    certified.write(table_path)
+    target = 60
+    row = _rows_serving(plan, {target})[0]
+    bad = [x.copy() for x in draws]
+    bad[row][0] = -40  # the pulse for d = 60 once moved the joint backwards
+    log = tmp_path / "field.parquet"
+    pq.write_table(_experiments(plan, bad), log)
+    check = field_check(table_path, log)
+    assert not check.holds
+    assert set(plan.metadata["desired"][row]) == set(check.broken)
+    assert set(check.disagree) == set(check.broken) and check.gaps == []
+    assert "(10) BROKEN at d = " in check.summary()
+    runner = CliRunner()
+    gaps = tmp_path / "gaps.parquet"
+    result = runner.invoke(
+        app, ["certify", str(table_path), str(log), "--field", "--plan-gaps", str(gaps)]
+    )
+    assert result.exit_code == 1, result.output
+    assert "(10) BROKEN at d = " in result.stdout and gaps.exists()
+    assert len(read_plan(gaps)) == 0  # nothing left unexercised
+    result = runner.invoke(
+        app, ["certify", str(table_path), str(log), "--field", "--out", str(tmp_path / "x.json")]
+    )
+    assert result.exit_code == 2
+    assert "error: --field writes no table: drop --out" in result.stderr
+    result = runner.invoke(app, ["certify", str(table_path), str(log)])
+    assert result.exit_code == 2 and "error: --out is required" in result.stderr

@@ -44,12 +44,21 @@ from toolkit.controller import (
 )
 from toolkit.design.model import BLEND_TOLERANCE
 from toolkit.errors import DataError, InfeasibleDesign, UsageError
+from toolkit.ingest.bags import BagOptions, is_bag, read_bag
 from toolkit.io import ipc_sha256, read_parquet_hashed
 from toolkit.plans import Plan, PulseSet, plan_frame
 from toolkit.response import as_response, from_arrow
 from toolkit.schemas import EXPERIMENTS_COLUMNS, PLAN_VERSION, conform
 
-__all__ = ["CERTIFY_KEEPS", "CERTIFY_STATISTICS", "Certified", "certify", "plan_validation"]
+__all__ = [
+    "CERTIFY_KEEPS",
+    "CERTIFY_STATISTICS",
+    "Certified",
+    "FieldCheck",
+    "certify",
+    "field_check",
+    "plan_validation",
+]
 
 CERTIFY_STATISTICS = ("raw", "inflated")
 """Bounds of the fresh data: the raw extremes, or the inflated bounds of an ingested log."""
@@ -59,7 +68,10 @@ CERTIFY_KEEPS = ("deadzone", "range")
 
 
 def plan_validation(
-    controller: ControllerTable | str | os.PathLike[str], *, repeats: int = 20
+    controller: ControllerTable | str | os.PathLike[str],
+    *,
+    repeats: int = 20,
+    only: list[int] | None = None,
 ) -> Plan:
     """The pulses a controller emits for every integer d in range, as a plan.
 
@@ -69,6 +81,8 @@ def plan_validation(
         The table to validate.
     repeats : int
         Experiments per pulse shape [-].
+    only : list of int, optional
+        Plan the pulses of these d alone [counts] (e.g. the gaps of a :func:`field_check`).
 
     Returns
     -------
@@ -79,9 +93,10 @@ def plan_validation(
     """
     table = as_controller(controller)
     reps = check_count(repeats, "repeats", minimum=1)
+    wanted = None if only is None else {int(d) for d in only}
     pulses = PulseSet()
     for d in range(-table.range, table.range + 1):
-        if abs(d) > table.deadzone:
+        if abs(d) > table.deadzone and (wanted is None or d in wanted):
             pulses.add(strip_trailing_zeros(table.pulse(d)), d)
     torques, desired = pulses.torques, pulses.desired
     meta = {
@@ -199,10 +214,49 @@ def _experiment_shapes(table: pa.Table, period: float, file: str) -> _Shapes:
     )
 
 
-def _load_validation(log: Any, period: float, statistics: str) -> tuple[_Shapes, str]:
-    """A validation log (experiments) or its ingested response table, and its SHA-256."""
+def _fresh_bounds(
+    table: ControllerTable, shapes: _Shapes, tolerance: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, list[str | None]]:
+    """Per d of the range: the fresh bounds of the pulse emitted for d, and (10)'s left side.
+
+    Returns d [counts], lhs, lower and upper [counts], n (experiments, 0 where the log has none
+    of d's pulse, and inside the deadzone; lhs, lower, upper NaN there) and the shape labels.
+    """
+    d_all = np.arange(-table.range, table.range + 1)
+    lhs = np.full(d_all.size, np.nan)
+    lo = np.full(d_all.size, np.nan)
+    hi = np.full(d_all.size, np.nan)
+    n = np.zeros(d_all.size, dtype=np.int64)
+    label: list[str | None] = [None] * d_all.size
+    for j, d in enumerate(d_all):
+        d = int(d)
+        if abs(d) <= table.deadzone:
+            continue
+        rows = shapes.match(table.pulse(d), tolerance)
+        if rows.size == 0:
+            continue
+        lo[j] = float(np.min(shapes.lower[rows]))
+        hi[j] = float(np.max(shapes.upper[rows]))
+        n[j] = int(shapes.n[rows].sum())
+        label[j] = shapes.label[int(rows[0])] if not shapes.pooled else None
+        lhs[j] = float(lhs_bounds(lo[j], hi[j], d))
+    return d_all, lhs, lo, hi, n, label
+
+
+def _load_validation(
+    log: Any, period: float, statistics: str, bag: BagOptions | None = None
+) -> tuple[_Shapes, str]:
+    """A validation log (experiments, or a ROS bag of them) or its ingested response table,
+    and its SHA-256."""
+    if isinstance(log, str | os.PathLike) and bag is not None and is_bag(log):
+        log = read_bag(log, bag).table
     if isinstance(log, str | os.PathLike):
         path = Path(log)
+        if is_bag(path):
+            raise UsageError(
+                f"{path}: a ROS bag needs the encoder's resolution to convert joint positions: "
+                "give --counts-per-rev"
+            )
         wrong = wrong_stage(path, None, ("experiments", "response"))
         if wrong is not None:  # e.g. the controller given twice
             raise wrong
@@ -383,6 +437,7 @@ def certify(
     max_deadzone: int | None = None,
     tolerance: float = BLEND_TOLERANCE,
     keep: str = "deadzone",
+    bag: BagOptions | None = None,
 ) -> Certified:
     """Recompute condition (10) for every d on a fresh validation log of the emitted pulses.
 
@@ -411,6 +466,8 @@ def certify(
         pulse for every error as before (see :func:`toolkit.controller.pulse`: errors beyond the
         outermost node get its pulse), only errors beyond the new range lose the guarantee of
         (10) and Corollary 2.1. Both choices are reported (``choices``, ``kept``) either way.
+    bag : BagOptions, optional
+        Topics, joint and counts per revolution [counts/rev] when the log is a ROS bag.
 
     Returns
     -------
@@ -436,28 +493,10 @@ def certify(
             raise UsageError(f"max_deadzone must be an integer number of counts: {max_deadzone!r}")
         if max_deadzone < 0:
             raise UsageError(f"max_deadzone must not be negative: {max_deadzone}")
-    shapes, sha = _load_validation(experiments_response, table.sample_period, statistics)
+    shapes, sha = _load_validation(experiments_response, table.sample_period, statistics, bag)
     rng, dz0, alpha = table.range, table.deadzone, table.alpha
-    d_all = np.arange(-rng, rng + 1)
-    lhs = np.full(d_all.size, np.nan)
-    lo = np.full(d_all.size, np.nan)
-    hi = np.full(d_all.size, np.nan)
-    n = np.zeros(d_all.size, dtype=np.int64)
-    label: list[str | None] = [None] * d_all.size
-    missing: list[int] = []
-    for j, d in enumerate(d_all):
-        d = int(d)
-        if abs(d) <= dz0:
-            continue
-        rows = shapes.match(table.pulse(d), tolerance)
-        if rows.size == 0:
-            missing.append(d)
-            continue
-        lo[j] = float(np.min(shapes.lower[rows]))
-        hi[j] = float(np.max(shapes.upper[rows]))
-        n[j] = int(shapes.n[rows].sum())
-        label[j] = shapes.label[int(rows[0])] if not shapes.pooled else None
-        lhs[j] = float(lhs_bounds(lo[j], hi[j], d))
+    d_all, lhs, lo, hi, n, label = _fresh_bounds(table, shapes, tolerance)
+    missing = [int(d) for d, k in zip(d_all, n, strict=True) if abs(d) > dz0 and k == 0]
     if missing:
         shown = ", ".join(map(str, missing[:12])) + (" ..." if len(missing) > 12 else "")
         raise DataError(
@@ -551,3 +590,147 @@ def certify(
 
 
 callable_as(__name__, certify)  # toolkit.certify(...) is toolkit.certify.certify(...)
+
+
+class FieldCheck:
+    """Does a table still hold on the rig as it is today: condition (10) from operation logs.
+
+    Attributes
+    ----------
+    table : ControllerTable
+        The table checked.
+    frame : pandas.DataFrame
+        One row per d outside the deadzone within the range: displacement d [counts], n (field
+        experiments of the pulse emitted for d; 0 where operation never emitted it), lower and
+        upper (their raw extremes) [counts], lhs (the left-hand side of (10) on them, NaN where
+        n is 0), lhs_table (the table's own out-of-sample left-hand side, or its design-time one
+        when it carries no out-of-sample certificate), holds (lhs < alpha; None where n is 0),
+        holds_table.
+    broken : list of int
+        Exercised displacements where the field data breaks (10) [counts].
+    gaps : list of int
+        Displacements operation never exercised: nothing is known of them from this log
+        [counts].
+    disagree : list of int
+        Exercised displacements where the field verdict differs from the table's [counts].
+    sha256 : str
+        SHA-256 of the operation log (of its Arrow IPC stream for a table or a bag).
+    """
+
+    def __init__(self, table: ControllerTable, frame: pd.DataFrame, sha256: str) -> None:
+        self.table = table
+        self.frame = frame
+        self.sha256 = sha256
+        seen = frame["n"] > 0
+        self.broken = [int(d) for d in frame.loc[seen & ~frame["lhs"].lt(table.alpha), "d"]]
+        self.gaps = [int(d) for d in frame.loc[~seen, "d"]]
+        verdict = frame["lhs"].lt(table.alpha)
+        own = frame["lhs_table"].lt(table.alpha)
+        self.disagree = [int(d) for d in frame.loc[seen & (verdict != own), "d"]]
+
+    @property
+    def holds(self) -> bool:
+        """True when (10) holds at every exercised d."""
+        return not self.broken
+
+    def gap_plan(self, repeats: int = 20) -> Plan:
+        """The validation plan that closes the gaps: the pulses of the d never exercised.
+
+        Parameters
+        ----------
+        repeats : int
+            Experiments per pulse shape [-].
+        """
+        return plan_validation(self.table, repeats=repeats, only=self.gaps)
+
+    def summary(self) -> str:
+        """One paragraph: the verdict, the evidence and the gaps."""
+        f = self.frame
+        seen = f[f["n"] > 0]
+        total = len(f)
+        text = (
+            f"field check at alpha {self.table.alpha:g}, deadzone {self.table.deadzone}, range "
+            f"{self.table.range}: {len(seen)} of {total} displacements exercised "
+            f"({int(seen['n'].sum())} pulses, {int(seen['n'].min()) if len(seen) else 0}.."
+            f"{int(seen['n'].max()) if len(seen) else 0} per d)"
+        )
+        if len(seen):
+            worst = seen.loc[seen["lhs"].idxmax()]
+            text += (
+                f"; worst left-hand side of (10) {float(worst['lhs']):.4f} at d = {int(worst['d'])}"
+            )
+        if self.broken:
+            text += f"; (10) BROKEN at d = {', '.join(map(str, self.broken))}"
+        else:
+            text += "; (10) holds at every exercised d"
+        if self.disagree:
+            text += (
+                "; differs from the table's own certificate at d = "
+                f"{', '.join(map(str, self.disagree))}"
+            )
+        if self.gaps:
+            text += (
+                f"; {len(self.gaps)} displacements never exercised: measure them with the gap plan"
+            )
+        return text
+
+    def __repr__(self) -> str:
+        return f"FieldCheck({self.summary()})"
+
+
+def field_check(
+    controller: ControllerTable | str | os.PathLike[str],
+    log: Any,
+    *,
+    tolerance: float = BLEND_TOLERANCE,
+    bag: BagOptions | None = None,
+) -> FieldCheck:
+    """Condition (10) recomputed from operation logs: the pulses the controller applied at work.
+
+    Every pulse the exported controller applies is an experiment from rest (its error is the d
+    whose pulse it is), so an operation log is a validation log of the d that operation
+    exercised. Unlike :func:`certify` it need not cover every d: the displacements it lacks are
+    reported as gaps (:meth:`FieldCheck.gap_plan` plans them), and no table is written.
+
+    Parameters
+    ----------
+    controller : ControllerTable or path
+        The table in operation (``certified.json``).
+    log : path or table
+        Experiments of operation: a Parquet log, a table, or a ROS bag (with ``bag``).
+    tolerance : float
+        Per-sample tolerance matching emitted and logged pulses [N·m].
+    bag : BagOptions, optional
+        Topics, joint and counts per revolution [counts/rev] when ``log`` is a ROS bag.
+
+    Returns
+    -------
+    FieldCheck
+        The verdict per exercised d, the breaks, the gaps and where the field verdict differs
+        from the table's own certificate.
+    """
+    table = as_controller(controller)
+    shapes, sha = _load_validation(log, table.sample_period, "raw", bag)
+    d_all, lhs, lo, hi, n, _ = _fresh_bounds(table, shapes, tolerance)
+    own = table.out_of_sample or table.certificate
+    own_lhs = dict(zip(own["displacement"], own["lhs"], strict=True))
+    out = np.abs(d_all) > table.deadzone
+    frame = pd.DataFrame(
+        {
+            "d": d_all[out],
+            "n": n[out],
+            "lower": lo[out],
+            "upper": hi[out],
+            "lhs": lhs[out],
+            "lhs_table": [
+                np.nan if own_lhs.get(int(d)) is None else float(own_lhs[int(d)])
+                for d in d_all[out]
+            ],
+        }
+    )
+    frame["holds"] = [
+        None if k == 0 else bool(v < table.alpha)
+        for k, v in zip(frame["n"], frame["lhs"], strict=True)
+    ]
+    frame["holds_table"] = frame["lhs_table"].lt(table.alpha)
+    return FieldCheck(table, frame, sha)

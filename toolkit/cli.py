@@ -18,7 +18,7 @@ import typer
 
 from toolkit._version import __version__
 from toolkit.artefacts import WrongArtefactError, refuse_overwrite
-from toolkit.errors import ToolkitError
+from toolkit.errors import ToolkitError, UsageError
 from toolkit.io import check_output_folder
 
 __all__ = ["app", "main"]
@@ -428,9 +428,42 @@ def certify(
     controller: Annotated[Path, typer.Argument(help="The designed controller table.")],
     validation: Annotated[
         Path,
-        typer.Argument(help="The validation log (experiments of plan --validate) or its response."),
+        typer.Argument(
+            help="The validation log (experiments of plan --validate) or its response; with "
+            "--field, an operation log (Parquet, or a ROS bag with --counts-per-rev)."
+        ),
     ],
-    out: Annotated[Path, typer.Option("--out", "-o", help="The certified table to write.")],
+    out: Annotated[
+        Path | None, typer.Option("--out", "-o", help="The certified table to write.")
+    ] = None,
+    field: Annotated[
+        bool,
+        typer.Option(
+            "--field",
+            help="Check the table on operation logs: (10) at every d they exercised, the gaps "
+            "listed; writes no table; exit 1 when (10) breaks.",
+        ),
+    ] = False,
+    plan_gaps: Annotated[
+        Path | None,
+        typer.Option(help="With --field: write the validation plan of the d never exercised."),
+    ] = None,
+    repeats: Annotated[
+        int, typer.Option(help="With --plan-gaps: experiments per pulse shape.")
+    ] = 20,
+    counts_per_rev: Annotated[
+        int | None,
+        typer.Option(help="Bags: encoder counts per revolution, rad -> counts [counts/rev]."),
+    ] = None,
+    joint_states: Annotated[
+        str, typer.Option(help="Bags: the sensor_msgs/JointState topic.")
+    ] = "/joint_states",
+    joint: Annotated[
+        str | None, typer.Option(help="Bags: the joint's name (default: the only joint).")
+    ] = None,
+    effort: Annotated[
+        str, typer.Option(help="Bags: the std_msgs/Float64 effort command topic [N·m].")
+    ] = "/effort_command",
     statistics: Annotated[
         str, typer.Option(help="Bounds of the fresh data: raw extremes or inflated.")
     ] = "raw",
@@ -447,10 +480,39 @@ def certify(
 ) -> None:
     """Recompute condition (10) on a fresh log of the emitted pulses (out-of-sample)."""
     from toolkit.certify import certify as run
+    from toolkit.certify import field_check
+    from toolkit.ingest import BagOptions
 
+    bag = None
+    if counts_per_rev is not None:
+        bag = BagOptions(
+            counts_per_rev=counts_per_rev, joint_states=joint_states, joint=joint, effort=effort
+        )
+    if field:
+        if out is not None:
+            raise UsageError("--field writes no table: drop --out (or drop --field to certify)")
+        if plan_gaps is not None:
+            refuse_overwrite("--plan-gaps", plan_gaps, [controller, validation])
+        check = field_check(controller, validation, bag=bag)
+        typer.echo(check.summary())
+        if plan_gaps is not None:
+            check.gap_plan(repeats=repeats).write(plan_gaps)
+            typer.echo(f"wrote {plan_gaps} ({len(check.gaps)} displacements to measure)")
+        if not check.holds:
+            raise typer.Exit(1)
+        return
+    if out is None:
+        raise UsageError("--out is required: the certified table to write")
+    if plan_gaps is not None:
+        raise UsageError("--plan-gaps goes with --field")
     refuse_overwrite("--out", out, [controller, validation])
     result = run(
-        controller, validation, statistics=statistics, max_deadzone=max_deadzone, keep=keep
+        controller,
+        validation,
+        statistics=statistics,
+        max_deadzone=max_deadzone,
+        keep=keep,
+        bag=bag,
     )
     result.write(out)
     typer.echo(result.summary())
