@@ -147,6 +147,10 @@ def write_bag(path: Path, messages: list[Message], kind: str) -> Path:
 OPTIONS = BagOptions(counts_per_rev=RIG.counts_per_rev)
 
 
+def _with(**changes: object) -> BagOptions:
+    return BagOptions(counts_per_rev=RIG.counts_per_rev, **changes)  # type: ignore[arg-type]
+
+
 @pytest.fixture(scope="module")
 def session() -> tuple[list[Message], list[dict]]:
     return recording(pulses())
@@ -253,23 +257,24 @@ def test_bad_bags_are_refused_naming_the_bag_topic_and_stamp(tmp_path: Path) -> 
         read_bag(both, BagOptions(counts_per_rev=RIG.counts_per_rev, joint="j1")).table.num_rows
         == 2
     )
-    # a sample published twice inside pulse 1 (an irregular period), and a sample of pulse 2
-    # lost (the pulse interrupted, its remaining samples with it): left out with their stamps
+    # pulse 1's second sample 25 ms late (beyond the sample period plus the 20 ms jitter
+    # allowed), pulse 2's 19 ms late (within it): pulse 1 left out with its stamps, pulse 2 kept
     efforts = [k for k, m in enumerate(messages) if m.topic == EFFORT]
     n1 = len(pulses()[0]) + 1  # pulse 1's messages with its closing zero
-    one, lost = efforts[1], efforts[n1 + 1]
-    faulty = [m for k, m in enumerate(messages) if k != lost]
-    faulty.append(Message(EFFORT, messages[one].time + 3 * MS // 10, messages[one].value))
-    got = read_bag(write_bag(tmp_path / "faulty.bag", faulty, "bag"), OPTIONS)
-    assert got.table.num_rows == 0
-    t1, t2 = messages[efforts[0]].time + 10**9, messages[efforts[n1]].time + 10**9
+    late = list(messages)
+    for k, delay in ((efforts[1], 25 * MS), (efforts[n1 + 1], 19 * MS)):
+        for j in efforts[efforts.index(k) : efforts.index(k) + 3]:  # the rest of that pulse too
+            late[j] = Message(EFFORT, messages[j].time + delay, messages[j].value)
+    got = read_bag(write_bag(tmp_path / "late.bag", late, "bag"), _with(sample_period=PERIOD))
+    t1 = messages[efforts[0]].time + 10**9
     assert got.left_out == [
-        f"pulse at t={t1 / 1e9:.6f} s: effort samples at an irregular period, 0.300 ms between "
-        f"the samples at t={(t1 + MS) / 1e9:.6f} s and t={(t1 + MS + 3 * MS // 10) / 1e9:.6f} s "
-        "(the sample period is 1 ms)",
-        f"pulse at t={t2 / 1e9:.6f} s: interrupted: no effort sample for 2.000 ms after "
-        f"t={t2 / 1e9:.6f} s",
+        f"pulse at t={t1 / 1e9:.6f} s: effort samples at an irregular period, 26.000 ms between "
+        f"the samples at t={t1 / 1e9:.6f} s and t={(t1 + 26 * MS) / 1e9:.6f} s (the sample period "
+        "is 1 ms, the jitter allowed 20 ms)",
     ], got.left_out
+    assert got.table.column("torque").to_pylist() == [pulses()[1]]
+    strict = read_bag(tmp_path / "late.bag", _with(sample_period=PERIOD, jitter=0.01))
+    assert strict.table.num_rows == 0 and len(strict.left_out) == 2
     # the rig's clock goes back (a stamp older than the one before it)
     states = [k for k, m in enumerate(messages) if m.topic == JOINT_STATES]
     jump = list(messages)
@@ -293,6 +298,8 @@ def test_bad_bags_are_refused_naming_the_bag_topic_and_stamp(tmp_path: Path) -> 
             BagOptions(counts_per_rev=bad)  # type: ignore[arg-type]
     with pytest.raises(UsageError, match="--sample-period must be positive"):
         BagOptions(counts_per_rev=1000, sample_period=0.0)
+    with pytest.raises(UsageError, match="the jitter must not be negative"):
+        BagOptions(counts_per_rev=1000, jitter=-1e-9)
 
 
 def test_cli_ingests_a_bag_and_keeps_its_experiments(

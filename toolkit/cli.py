@@ -127,6 +127,16 @@ Durations = Annotated[
     str | None, typer.Option(help="Node pulse durations allowed [s], comma-separated.")
 ]
 MaxAmplitude = Annotated[float | None, typer.Option(help="Largest node amplitude |A| [N·m].")]
+# Where experiments are in a ROS bag (toolkit.ingest.bags.BagOptions).
+CountsPerRev = Annotated[
+    int | None,
+    typer.Option(help="Bags: encoder counts per revolution, rad -> counts [counts/rev]."),
+]
+JointStates = Annotated[str, typer.Option(help="Bags: the sensor_msgs/JointState topic.")]
+Joint = Annotated[
+    str | None, typer.Option(help="Bags: the joint's name (default: the only joint).")
+]
+Effort = Annotated[str, typer.Option(help="Bags: the std_msgs/Float64 effort command topic [N·m].")]
 AmplitudeStep = Annotated[
     float | None, typer.Option(help="With fitted statistics, candidate amplitude step [N·m].")
 ]
@@ -239,19 +249,10 @@ def ingest(
     settle_band: Annotated[
         int, typer.Option(help="Largest spread over that window counted as rest [counts].")
     ] = 0,
-    counts_per_rev: Annotated[
-        int | None,
-        typer.Option(help="Bags: encoder counts per revolution, rad -> counts [counts/rev]."),
-    ] = None,
-    joint_states: Annotated[
-        str, typer.Option(help="Bags: the sensor_msgs/JointState topic.")
-    ] = "/joint_states",
-    joint: Annotated[
-        str | None, typer.Option(help="Bags: the joint's name (default: the only joint).")
-    ] = None,
-    effort: Annotated[
-        str, typer.Option(help="Bags: the std_msgs/Float64 effort command topic [N·m].")
-    ] = "/effort_command",
+    counts_per_rev: CountsPerRev = None,
+    joint_states: JointStates = "/joint_states",
+    joint: Joint = None,
+    effort: Effort = "/effort_command",
     bag_sample_period: Annotated[
         float | None,
         typer.Option(
@@ -259,6 +260,19 @@ def ingest(
             help="Bags: the effort's sample period [s] (default: the median interval in pulses).",
         ),
     ] = None,
+    bag_settle: Annotated[
+        float,
+        typer.Option(
+            "--bag-settle", help="Bags: at rest = the joint at one count for this long [s]."
+        ),
+    ] = 0.05,
+    bag_jitter: Annotated[
+        float,
+        typer.Option(
+            "--bag-jitter",
+            help="Bags: a pulse sample later than the sample period plus this is left out [s].",
+        ),
+    ] = 0.02,
     save_experiments: Annotated[
         Path | None,
         typer.Option(help="Also write the validated experiments (e.g. cut from bags) as Parquet."),
@@ -283,6 +297,8 @@ def ingest(
             joint=joint,
             effort=effort,
             sample_period=bag_sample_period,
+            settle=bag_settle,
+            jitter=bag_jitter,
         )
     response = run(
         experiments,
@@ -373,7 +389,12 @@ def plan(
         Path,
         typer.Argument(help="The response table, or with --validate the controller table."),
     ],
-    out: Annotated[Path, typer.Option("--out", "-o", help="The plan to write (Parquet).")],
+    out: Annotated[
+        Path,
+        typer.Option(
+            "--out", "-o", help="The plan to write: Parquet, or JSON (for runners) by a .json name."
+        ),
+    ],
     validate: Annotated[
         bool,
         typer.Option(
@@ -451,19 +472,10 @@ def certify(
     repeats: Annotated[
         int, typer.Option(help="With --plan-gaps: experiments per pulse shape.")
     ] = 20,
-    counts_per_rev: Annotated[
-        int | None,
-        typer.Option(help="Bags: encoder counts per revolution, rad -> counts [counts/rev]."),
-    ] = None,
-    joint_states: Annotated[
-        str, typer.Option(help="Bags: the sensor_msgs/JointState topic.")
-    ] = "/joint_states",
-    joint: Annotated[
-        str | None, typer.Option(help="Bags: the joint's name (default: the only joint).")
-    ] = None,
-    effort: Annotated[
-        str, typer.Option(help="Bags: the std_msgs/Float64 effort command topic [N·m].")
-    ] = "/effort_command",
+    counts_per_rev: CountsPerRev = None,
+    joint_states: JointStates = "/joint_states",
+    joint: Joint = None,
+    effort: Effort = "/effort_command",
     statistics: Annotated[
         str, typer.Option(help="Bounds of the fresh data: raw extremes or inflated.")
     ] = "raw",

@@ -28,7 +28,7 @@ import pyarrow.parquet as pq
 
 from toolkit.artefacts import WrongArtefactError, check, table_kind
 from toolkit.errors import DataError, MissingFileError
-from toolkit.io import write_parquet
+from toolkit.io import jsonable, one_line, write_json, write_parquet
 from toolkit.schemas import PLAN, PLAN_COLUMNS, conform
 
 __all__ = ["METADATA_KEY", "Plan", "PulseSet", "plan_frame", "read_plan"]
@@ -74,15 +74,50 @@ class Plan:
         text = json.dumps(self.metadata, sort_keys=True, ensure_ascii=False)
         return pa.Table.from_arrays(arrays, schema=PLAN.with_metadata({METADATA_KEY: text}))
 
+    def to_json(self) -> dict[str, Any]:
+        """The plan as plain JSON, for experiment runners without pyarrow.
+
+        Returns
+        -------
+        dict
+            ``{"metadata": ..., "shapes": [...]}``; each shape has ``amplitude`` [N·m],
+            ``duration`` [s] (null for a general pulse), ``torque`` (its samples as planned, or
+            null), ``samples`` (the torque samples to emit, one per sample period [N·m]: a
+            rectangular pulse's amplitude duration/sample_period times), ``sample_period`` [s]
+            and ``repeats``. Floats are written exactly (shortest round-trip repr).
+        """
+        shapes = []
+        for row in self.frame.itertuples(index=False):
+            torque = None if row.torque is None else [float(x) for x in row.torque]
+            amp = None if pd.isna(row.amplitude) else float(row.amplitude)
+            dur = None if pd.isna(row.duration) else float(row.duration)
+            period = float(row.sample_period)
+            samples = torque if torque is not None else [amp] * round(dur / period)  # type: ignore[operator]
+            shapes.append(
+                {
+                    "amplitude": amp,
+                    "duration": dur,
+                    "torque": torque,
+                    "samples": samples,
+                    "sample_period": period,
+                    "repeats": int(row.repeats),
+                }
+            )
+        return {"metadata": self.metadata, "shapes": shapes}
+
     def write(self, path: str | os.PathLike[str]) -> None:
-        """Write the plan as Parquet, atomically and byte-reproducibly.
+        """Write the plan atomically and byte-reproducibly: as JSON (:meth:`to_json`) when the
+        name ends ``.json``, as Parquet otherwise.
 
         Parameters
         ----------
         path : path-like
             The file to write.
         """
-        write_parquet(self.to_arrow(), path)
+        if Path(path).suffix.lower() == ".json":
+            write_json(jsonable(self.to_json()), path)
+        else:
+            write_parquet(self.to_arrow(), path)
 
     def summary(self) -> str:
         """One paragraph for the terminal."""
@@ -132,9 +167,9 @@ def read_plan(path: str | os.PathLike[str]) -> Plan:
         table = pq.read_table(path)
     except FileNotFoundError:
         raise MissingFileError(path) from None
-    except (pa.ArrowInvalid, OSError) as err:
+    except (pa.ArrowException, OSError) as err:  # ArrowNotImplementedError too (int128 ...)
         check(path, "plan")  # a controller table or CSV says so
-        raise DataError(f"not a Parquet file ({err})", file=file) from None
+        raise DataError(f"not a Parquet file ({one_line(err)})", file=file) from None
     found = table_kind(table.schema)
     if found in ("experiments", "response"):  # their columns would read as pulse shapes
         raise WrongArtefactError(file, found, "plan")

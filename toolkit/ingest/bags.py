@@ -11,14 +11,14 @@ experiments schema.
 The segmentation rule, on the bag's log times (the recorder's clock, the same for both topics):
 
 1. A **pulse** starts at an effort message of nonzero value that follows a 0.0 (or the start of
-   the recording) and runs while messages keep coming at most 1.5 sample periods apart; it ends
-   with the first 0.0 after which no nonzero message follows within 1.5 sample periods. Its
-   torque samples are its values without that closing 0.0 (inner zeros are kept). A pulse is
-   left out, and reported with its time stamp, when its messages stop before a closing 0.0
-   (interrupted: its later samples, up to the next 0.0, go with it; or cut off by the end of the
-   recording) or when an interval between them is
-   off the sample period by more than 50 % (an irregular period). Joint states whose header
-   stamps go back (a clock jump of the rig) refuse the whole recording.
+   the recording) and ends with the next 0.0 (a 0.0 followed within 1.5 sample periods by a
+   nonzero sample is inside the pulse). Its torque samples are its values without that closing
+   0.0. The log times are the recorder's receive times, which carry the transport's delay as
+   well as the publisher's lateness; a pulse is left out, and reported with its time stamp, when
+   an interval between its messages exceeds the sample period by more than ``jitter`` [s] (an
+   irregular period: the publisher may have stretched it), or when the recording ends before its
+   closing 0.0. Joint states whose header stamps go back (a clock jump of the rig) refuse the
+   whole recording.
 2. **Rest before**: the joint states within ``settle`` [s] before the pulse's first sample are at
    least two and all the same count; the last of them is ``initial_position``.
 3. **Rest after**: the first run of joint states at one count lasting ``settle`` [s] that starts
@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import math
 import os
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -49,6 +50,7 @@ from toolkit.errors import DataError, MissingFileError, UsageError
 __all__ = [
     "BAG_SUFFIXES",
     "DEFAULT_EFFORT",
+    "DEFAULT_JITTER",
     "DEFAULT_JOINT_STATES",
     "DEFAULT_SETTLE",
     "BagLog",
@@ -64,8 +66,9 @@ DEFAULT_SETTLE = 0.05
 BAG_SUFFIXES = (".bag", ".db3", ".mcap")
 """ROS 1 bags, and the storage files of ROS 2 bag folders."""
 
-_GAP = 1.5  # a pulse's messages come at most this many sample periods apart
-_IRREGULAR = 0.5  # every interval within a pulse is within this fraction of the sample period
+DEFAULT_JITTER = 0.02
+"""Largest delay of a message beyond the sample period still read as transport delay [s]."""
+_INNER = 1.5  # a 0.0 followed by a sample this many sample periods later is inside the pulse
 
 
 @dataclass(frozen=True)
@@ -86,6 +89,9 @@ class BagOptions:
         The effort's sample period [s]; default the median interval within the pulses.
     settle : float
         Span of joint states at one count that counts as rest [s].
+    jitter : float
+        Largest excess of an interval between a pulse's messages over the sample period still
+        read as transport delay [s]; beyond it the pulse is left out (an irregular period).
     """
 
     counts_per_rev: int
@@ -94,6 +100,7 @@ class BagOptions:
     effort: str = DEFAULT_EFFORT
     sample_period: float | None = None
     settle: float = DEFAULT_SETTLE
+    jitter: float = DEFAULT_JITTER
 
     def __post_init__(self) -> None:
         cpr = self.counts_per_rev
@@ -103,6 +110,8 @@ class BagOptions:
             raise UsageError(f"--sample-period must be positive, got {self.sample_period!r}")
         if not self.settle > 0:
             raise UsageError(f"the settle span must be positive, got {self.settle!r}")
+        if not self.jitter >= 0:
+            raise UsageError(f"the jitter must not be negative, got {self.jitter!r}")
 
 
 @dataclass
@@ -166,8 +175,11 @@ def _open(path: Path) -> tuple[Any, Path]:
     return AnyReader([path], default_typestore=store), path
 
 
-def _series(reader: Any, bag: str, topic: str, msgtype: str) -> tuple[list[Any], np.ndarray]:
-    """The messages of a topic and their log times [ns], checked for order."""
+def _series(
+    reader: Any, bag: str, topic: str, msgtype: str, extract: Callable[[Any], Any]
+) -> tuple[list[Any], np.ndarray]:
+    """What ``extract`` takes from each message of a topic, and their log times [ns] (rosbags
+    yields them in log time). The messages themselves are not kept."""
     connections = [c for c in reader.connections if c.topic == topic]
     if not connections:
         have = ", ".join(sorted({f"{c.topic} ({c.msgtype})" for c in reader.connections}))
@@ -179,24 +191,42 @@ def _series(reader: Any, bag: str, topic: str, msgtype: str) -> tuple[list[Any],
     wrong = [c.msgtype for c in connections if c.msgtype != msgtype]
     if wrong:
         raise DataError(f"topic {topic} is {wrong[0]}, not {msgtype}", file=bag, column=topic)
-    messages, stamps = [], []
+    values, stamps = [], []
+    deserialize = reader.deserialize
     for connection, stamp, raw in reader.messages(connections=connections):
-        messages.append(reader.deserialize(raw, connection.msgtype))
+        values.append(extract(deserialize(raw, connection.msgtype)))
         stamps.append(stamp)
-    return messages, np.asarray(stamps, dtype=np.int64)  # rosbags yields them in log time
+    return values, np.asarray(stamps, dtype=np.int64)
+
+
+def _state_reader(joint: str | None) -> Callable[[Any], tuple[int, tuple[str, ...], float]]:
+    """Message -> (header stamp [ns], joint names, position of the joint [rad] or NaN)."""
+    names_seen: dict[tuple[str, ...], tuple[str, ...]] = {}
+
+    def extract(msg: Any) -> tuple[int, tuple[str, ...], float]:
+        names = tuple(msg.name)
+        names = names_seen.setdefault(names, names)
+        index = 0 if joint is None else (names.index(joint) if joint in names else -1)
+        value = float(msg.position[index]) if 0 <= index < len(msg.position) else math.nan
+        stamp = msg.header.stamp
+        return stamp.sec * 1_000_000_000 + stamp.nanosec, names, value
+
+    return extract
 
 
 def _positions(
-    messages: list[Any], times: np.ndarray, options: BagOptions, bag: str
+    states: list[tuple[int, tuple[str, ...], float]],
+    times: np.ndarray,
+    options: BagOptions,
+    bag: str,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Log times [ns] and positions [counts] of the controlled joint's finite states."""
     topic = options.joint_states
-    if not messages:
+    if not states:
         raise DataError(f"topic {topic} holds no joint states", file=bag, column=topic)
     joint = options.joint
     if joint is None:
-        names = {tuple(m.name) for m in messages}
-        joints = sorted({n for ns in names for n in ns})
+        joints = sorted({n for _, names, _ in states for n in names})
         if len(joints) > 1:
             raise DataError(
                 f"the joint states name {len(joints)} joints ({', '.join(joints)}): choose one "
@@ -204,10 +234,7 @@ def _positions(
                 file=bag,
                 column=topic,
             )
-    header = np.asarray(
-        [m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec for m in messages],
-        dtype=np.int64,
-    )
+    header = np.fromiter((h for h, _, _ in states), dtype=np.int64, count=len(states))
     stamped = np.flatnonzero(header != 0)
     back = np.flatnonzero(np.diff(header[stamped]) < 0)
     if back.size:  # the rig's clock went back while the recorder's went on
@@ -219,23 +246,9 @@ def _positions(
             file=bag,
             column=topic,
         )
-    keep_t, keep_p = [], []
-    scale = options.counts_per_rev / (2.0 * math.pi)
-    for msg, t in zip(messages, times, strict=True):
-        names = list(msg.name)
-        if joint is None:
-            index = 0
-        elif joint in names:
-            index = names.index(joint)
-        else:
-            continue
-        if index >= len(msg.position):
-            continue
-        value = float(msg.position[index])
-        if math.isfinite(value):
-            keep_t.append(int(t))
-            keep_p.append(round(value * scale))
-    if not keep_t:
+    value = np.fromiter((v for _, _, v in states), dtype=np.float64, count=len(states))
+    finite = np.isfinite(value)
+    if not finite.any():
         raise DataError(
             f"no joint state of joint {joint!r} with a finite position"
             if joint is not None
@@ -243,15 +256,17 @@ def _positions(
             file=bag,
             column=topic,
         )
-    return np.asarray(keep_t, dtype=np.int64), np.asarray(keep_p, dtype=np.int64)
+    # round(position * counts_per_rev / 2 pi) in the exports' order of operations, ties to even
+    counts = np.rint(value[finite] * options.counts_per_rev / (2.0 * math.pi))
+    return times[finite], counts.astype(np.int64)
 
 
 def _pulses(
     values: np.ndarray, times: np.ndarray, period: float | None
 ) -> list[tuple[int, int, str | None]]:
     """(first, last, why not complete) message indices of each pulse (rule 1): ``last`` is the
-    closing 0.0, or the last sample of a pulse that stopped without one (then the reason)."""
-    gap = None if period is None else _GAP * period * 1e9
+    closing 0.0, or the last message of a recording that ends inside the pulse (then why)."""
+    inner = None if period is None else _INNER * period * 1e9
     nonzero = values != 0.0
     out: list[tuple[int, int, str | None]] = []
     k, n = 0, len(values)
@@ -259,26 +274,15 @@ def _pulses(
         if not nonzero[k] or (k > 0 and nonzero[k - 1]):
             k += 1  # a pulse starts after a 0.0 (or at the start of the recording)
             continue
-        j = k
-        while True:
-            if j + 1 >= n:
-                cut = "cut off by the end of the recording" if nonzero[j] else None
-                out.append((k, j, cut))
-                break
-            if not _near(times, j, j + 1, gap):
-                pause = (times[j + 1] - times[j]) / 1e6
-                why = f"interrupted: no effort sample for {pause:.3f} ms after "
-                why += _stamp(int(times[j]))
-                out.append((k, j, why if nonzero[j] else None))
-                while nonzero[j] and j + 1 < n:  # the rest of an interrupted pulse goes with it
-                    j += 1
-                break
+        j = k + 1
+        while j < n and (
+            nonzero[j] or (j + 1 < n and nonzero[j + 1] and _near(times, j, j + 1, inner))
+        ):
             j += 1
-            if not nonzero[j] and not (
-                j + 1 < n and nonzero[j + 1] and _near(times, j, j + 1, gap)
-            ):
-                out.append((k, j, None))
-                break
+        if j >= n:
+            out.append((k, n - 1, "cut off by the end of the recording"))
+        else:
+            out.append((k, j, None))
         k = j + 1
     return out
 
@@ -316,16 +320,22 @@ def read_bag(path: str | os.PathLike[str], options: BagOptions) -> BagLog:
     bag = str(p)
     try:
         with reader:
-            state_msgs, state_times = _series(
-                reader, bag, options.joint_states, "sensor_msgs/msg/JointState"
+            states, state_times = _series(
+                reader,
+                bag,
+                options.joint_states,
+                "sensor_msgs/msg/JointState",
+                _state_reader(options.joint),
             )
-            effort_msgs, effort_times = _series(reader, bag, options.effort, "std_msgs/msg/Float64")
+            efforts, effort_times = _series(
+                reader, bag, options.effort, "std_msgs/msg/Float64", lambda m: m.data
+            )
     except DataError:
         raise
     except Exception as err:  # rosbags' own errors: a file it cannot read
         raise DataError(f"not a readable bag ({type(err).__name__}: {err})", file=bag) from None
-    t_state, pos = _positions(state_msgs, state_times, options, bag)
-    values = np.asarray([float(m.data) for m in effort_msgs], dtype=np.float64)
+    t_state, pos = _positions(states, state_times, options, bag)
+    values = np.asarray(efforts, dtype=np.float64)
     topic = options.effort
     bad = np.flatnonzero(~np.isfinite(values))
     if bad.size:
@@ -369,22 +379,24 @@ def read_bag(path: str | os.PathLike[str], options: BagOptions) -> BagLog:
             left_out.append(f"pulse at {_stamp(start)}: {incomplete}")
             continue
         intervals = np.diff(effort_times[first : last + 1])
-        off = np.flatnonzero(np.abs(intervals - period_ns) > _IRREGULAR * period_ns)
+        off = np.flatnonzero(intervals > period_ns + options.jitter * 1e9)
         if off.size:
             k = first + int(off[0]) + 1
             left_out.append(
                 f"pulse at {_stamp(start)}: effort samples at an irregular period, "
                 f"{intervals[off[0]] / 1e6:.3f} ms between the samples at "
                 f"{_stamp(int(effort_times[k - 1]))} and {_stamp(int(effort_times[k]))} "
-                f"(the sample period is {period * 1e3:g} ms)"
+                f"(the sample period is {period * 1e3:g} ms, the jitter allowed "
+                f"{options.jitter * 1e3:g} ms)"
             )
             continue
         end = int(effort_times[last])
-        before = (t_state >= start - settle_ns) & (t_state < start)
-        if before.sum() < 2 or np.ptp(pos[before]) != 0:
+        lo, hi = np.searchsorted(t_state, [start - settle_ns, start], side="left")
+        before = pos[lo:hi]  # the states of the settle span before the first sample
+        if before.size < 2 or before.min() != before.max():
             left_out.append(f"pulse at {_stamp(start)}: the joint was not at rest before it")
             continue
-        initial = int(pos[before][-1])
+        initial = int(before[-1])
         next_start = int(effort_times[pulses[index + 1][0]]) if index + 1 < len(pulses) else None
         rest = _rest_after(t_state, pos, end, settle_ns)
         if rest is None:
