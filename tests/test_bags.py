@@ -12,6 +12,7 @@ same experiments give when ingested from a table.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -328,3 +329,39 @@ def test_cli_ingests_a_bag_and_keeps_its_experiments(
     assert result.exit_code == 2
     assert result.stderr.startswith(f"error: {bag}, column '/cmd': no topic /cmd in the bag")
     assert not other.exists()
+
+
+def test_a_runner_killed_mid_pulse_and_restarted(tmp_path: Path) -> None:
+    """The effort stops after two samples of a pulse (no closing 0.0), the joint rests 200 ms,
+    and a new pulse from rest follows: the fragment is left out as interrupted, the new pulse
+    kept with its own samples; without the rest in the pause the two are one irregular pulse."""
+    messages, _ = recording(pulses()[:1])
+    end = max(m.time for m in messages)
+    position = messages[-1].value[1][0]
+    t0 = end + 100 * MS
+    stream = list(messages)
+    stream += [Message(EFFORT, t0 + k * MS, 16.0) for k in range(2)]  # killed here
+    rest = []
+    for k in range(1, 21):
+        rest.append(Message(JOINT_STATES, t0 + 10 * MS * k, (["j1"], [position], t0 + 10 * MS * k)))
+    t1 = t0 + 220 * MS
+    restart = [Message(EFFORT, t1 + k * MS, v) for k, v in enumerate([9.0] * 4 + [0.0])]
+    moved = position + 2 * math.pi * 37 / RIG.counts_per_rev
+    after = [Message(JOINT_STATES, t1 + 30 * MS + 10 * MS * k,
+                     (["j1"], [moved], t1 + 30 * MS + 10 * MS * k)) for k in range(10)]  # fmt: skip
+    got = read_bag(write_bag(tmp_path / "killed.bag", stream + rest + restart + after, "bag"),
+                   _with(sample_period=PERIOD))  # fmt: skip
+    assert got.table.column("torque").to_pylist()[-1] == [9.0] * 4
+    final = got.table.column("final_position").to_pylist()[-1]
+    initial = got.table.column("initial_position").to_pylist()[-1]
+    assert final - initial == 37
+    (line,) = got.left_out
+    assert line == (
+        f"pulse at t={(t0 + 10**9) / 1e9:.6f} s: interrupted, no closing 0.0 (no effort sample "
+        f"for 219.000 ms after t={(t0 + MS + 10**9) / 1e9:.6f} s)"
+    )
+    # the same pause without joint states: not known to be rest, one irregular pulse
+    got = read_bag(write_bag(tmp_path / "dark.bag", stream + restart + after, "bag"),
+                   _with(sample_period=PERIOD))  # fmt: skip
+    assert got.table.num_rows == 1
+    assert "effort samples at an irregular period, 219.000 ms" in got.left_out[0]

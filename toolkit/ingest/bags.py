@@ -17,8 +17,10 @@ The segmentation rule, on the bag's log times (the recorder's clock, the same fo
    well as the publisher's lateness; a pulse is left out, and reported with its time stamp, when
    an interval between its messages exceeds the sample period by more than ``jitter`` [s] (an
    irregular period: the publisher may have stretched it), or when the recording ends before its
-   closing 0.0. Joint states whose header stamps go back (a clock jump of the rig) refuse the
-   whole recording.
+   closing 0.0. When the joint states within such a pause show the joint at rest (one count for
+   ``settle``) and a nonzero sample follows it, the samples before the pause are an interrupted
+   pulse (left out) and a new pulse starts after it (a runner killed and restarted). Joint
+   states whose header stamps go back (a clock jump of the rig) refuse the whole recording.
 2. **Rest before**: the joint states within ``settle`` [s] before the pulse's first sample are at
    least two and all the same count; the last of them is ``initial_position``.
 3. **Rest after**: the first run of joint states at one count lasting ``settle`` [s] that starts
@@ -373,7 +375,17 @@ def read_bag(path: str | os.PathLike[str], options: BagOptions) -> BagLog:
     settle_ns = round(options.settle * 1e9)
     period_ns = period * 1e9
     stem = p.name
-    for index, (first, last, incomplete) in enumerate(pulses):
+
+    def resting(at: int) -> np.ndarray | None:
+        """The states of the settle span before ``at`` [ns] when they show rest, else None."""
+        lo, hi = np.searchsorted(t_state, [at - settle_ns, at], side="left")
+        window = pos[lo:hi]
+        return window if window.size >= 2 and window.min() == window.max() else None
+
+    index = 0
+    while index < len(pulses):
+        first, last, incomplete = pulses[index]
+        index += 1
         start = int(effort_times[first])
         if incomplete is not None:
             left_out.append(f"pulse at {_stamp(start)}: {incomplete}")
@@ -382,6 +394,18 @@ def read_bag(path: str | os.PathLike[str], options: BagOptions) -> BagLog:
         off = np.flatnonzero(intervals > period_ns + options.jitter * 1e9)
         if off.size:
             k = first + int(off[0]) + 1
+            if values[k] != 0.0 and _rested_between(
+                t_state, pos, int(effort_times[k - 1]), int(effort_times[k]), settle_ns
+            ):
+                # the joint rested in the pause: a publisher stopped mid-pulse and a new pulse
+                # began from rest (a runner killed and restarted)
+                left_out.append(
+                    f"pulse at {_stamp(start)}: interrupted, no closing 0.0 (no effort sample "
+                    f"for {intervals[off[0]] / 1e6:.3f} ms after {_stamp(int(effort_times[k - 1]))}"
+                    ")"
+                )
+                pulses.insert(index, (k, last, None))
+                continue
             left_out.append(
                 f"pulse at {_stamp(start)}: effort samples at an irregular period, "
                 f"{intervals[off[0]] / 1e6:.3f} ms between the samples at "
@@ -391,13 +415,12 @@ def read_bag(path: str | os.PathLike[str], options: BagOptions) -> BagLog:
             )
             continue
         end = int(effort_times[last])
-        lo, hi = np.searchsorted(t_state, [start - settle_ns, start], side="left")
-        before = pos[lo:hi]  # the states of the settle span before the first sample
-        if before.size < 2 or before.min() != before.max():
+        before = resting(start)  # the states of the settle span before the first sample
+        if before is None:
             left_out.append(f"pulse at {_stamp(start)}: the joint was not at rest before it")
             continue
         initial = int(before[-1])
-        next_start = int(effort_times[pulses[index + 1][0]]) if index + 1 < len(pulses) else None
+        next_start = int(effort_times[pulses[index][0]]) if index < len(pulses) else None
         rest = _rest_after(t_state, pos, end, settle_ns)
         if rest is None:
             left_out.append(
@@ -447,3 +470,16 @@ def _rest_after(
                 return int(t_state[k]), int(pos[k])
         k = j + 1
     return None
+
+
+def _rested_between(
+    t_state: np.ndarray, pos: np.ndarray, after: int, before: int, settle_ns: int
+) -> bool:
+    """True when the joint states strictly between two times [ns] show one count for
+    ``settle_ns`` or longer."""
+    lo = int(np.searchsorted(t_state, after, side="right"))
+    hi = int(np.searchsorted(t_state, before, side="left"))
+    window, times = pos[lo:hi], t_state[lo:hi]
+    return bool(
+        window.size >= 2 and window.min() == window.max() and times[-1] - times[0] >= settle_ns
+    )
