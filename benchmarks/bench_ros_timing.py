@@ -44,6 +44,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from tests.test_export_c import toy_table
 from tests.test_export_ros1 import SYSTEM_PYTHON, catkin_build, ros_session
+from tests.test_export_ros1_runner import stop_recorder
 from toolkit.controller import ControllerTable, pulse
 from toolkit.export import export
 
@@ -107,7 +108,7 @@ def record(
             time.sleep(0.5)
         ros.stop(node)
         time.sleep(1.0)
-        ros.stop(recorder)
+        stop_recorder(ros, recorder, bag)
     out = subprocess.run(
         [SYSTEM_PYTHON, "-c", READ_BAG, str(bag)], capture_output=True, text=True, check=True
     )

@@ -16,6 +16,7 @@ import functools
 import json
 import math
 import os
+import re
 import signal
 import socket
 import stat
@@ -115,8 +116,10 @@ def test_package_layout_manifest_and_provenance(toy_package: Path, tmp_path: Pat
         "README.md",
         "config/pulse_controller.yaml",
         "launch/pulse_controller.launch",
+        "launch/pulse_controller_runner.launch",
         "package.xml",
         "scripts/pulse_controller_node",
+        "scripts/pulse_controller_runner",
         "setup.py",
         "src/c/pulse_controller.c",
         "src/c/pulse_controller.h",
@@ -526,9 +529,10 @@ def test_catkin_make_builds_and_installs_the_package(toy_package: Path, tmp_path
 # ---------------------------------------------------------------------------------------------
 # End to end under ROS 1
 # ---------------------------------------------------------------------------------------------
-def _free_port() -> int:
+def _free_port(default: bool = True) -> int:
+    """11311 when it is free and ``default``, else a free ephemeral port."""
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        if s.connect_ex(("127.0.0.1", 11311)) != 0:
+        if default and s.connect_ex(("127.0.0.1", 11311)) != 0:
             try:
                 s2 = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
                 s2.bind(("127.0.0.1", 11311))
@@ -541,23 +545,39 @@ def _free_port() -> int:
         return int(s.getsockname()[1])
 
 
+def _descends_from(pid: int, ancestor: int) -> bool:
+    """Whether process ``pid`` is ``ancestor`` or one of its descendants (by /proc ppid)."""
+    while pid > 1:
+        if pid == ancestor:
+            return True
+        try:
+            stat = Path(f"/proc/{pid}/stat").read_text()
+        except OSError:
+            return False
+        pid = int(stat.rsplit(")", 1)[1].split()[1])  # the field after the state: ppid
+    return False
+
+
 class Ros:
     """roscore on loopback and the processes of a test, each in its own process group."""
 
     def __init__(self, home: Path) -> None:
         self.home = home
-        self.port = _free_port()
-        self.uri = f"http://127.0.0.1:{self.port}"
         self.env = {
             "PATH": SYSTEM_PATH,
             "HOME": str(home),
             "ROS_HOME": str(home / "ros"),
             "ROS_LOG_DIR": str(home / "ros" / "log"),
-            "ROS_MASTER_URI": self.uri,
             "ROS_IP": "127.0.0.1",
             "PYTHONUNBUFFERED": "1",
         }
+        self._use_port(_free_port())
         self.processes: list[tuple[str, subprocess.Popen]] = []
+
+    def _use_port(self, port: int) -> None:
+        self.port = port
+        self.uri = f"http://127.0.0.1:{port}"
+        self.env["ROS_MASTER_URI"] = self.uri
 
     def spawn(
         self, name: str, cmd: list[str], env: dict[str, str] | None = None
@@ -582,18 +602,32 @@ class Ros:
         return out.stdout
 
     def start_master(self) -> None:
-        self.spawn("roscore", ["roscore", "-p", str(self.port)])
-        master = xmlrpc.client.ServerProxy(self.uri)
-        deadline = time.monotonic() + 30
-        while time.monotonic() < deadline:
-            try:
-                code, _, _ = master.getSystemState("/test")
-                if code == 1:
-                    return
-            except OSError:
-                pass
-            time.sleep(0.2)
-        raise AssertionError(f"roscore did not start: {self.log('roscore')}")
+        """Start roscore and wait for its master, checking that the master answering is this
+        roscore's (a child of it: roslaunch starts it in a session of its own, so not by process
+        group; roslaunch stops it when roscore is stopped): two test sessions on one machine
+        may pick the same free port, and nodes of one must never join the other's graph. On a
+        port taken meanwhile, another ephemeral port (three tries)."""
+        for _ in range(3):
+            roscore = self.spawn("roscore", ["roscore", "-p", str(self.port)])
+            master = xmlrpc.client.ServerProxy(self.uri)
+            deadline = time.monotonic() + 30
+            while time.monotonic() < deadline and roscore.poll() is None:
+                try:
+                    code, _, _ = master.getSystemState("/test")
+                    if code == 1:
+                        _, _, pid = master.getPid("/test")
+                        if _descends_from(int(pid), roscore.pid):
+                            return
+                        break  # another session's master on this port
+                except OSError:
+                    pass
+                time.sleep(0.2)
+            else:
+                if roscore.poll() is None:
+                    raise AssertionError(f"roscore did not start: {self.log('roscore')}")
+            self.stop(roscore)
+            self._use_port(_free_port(default=False))
+        raise AssertionError(f"roscore did not start on a port of its own: {self.log('roscore')}")
 
     def log(self, name: str) -> str:
         path = self.home / f"{name}.log"
@@ -843,3 +877,727 @@ def test_both_nodes_refuse_a_sample_period_this_machine_cannot_hold(
             log = _refused(ros, name, cmd)
             assert "this machine cannot hold the sample period 1e-06 s" in log, (name, log)
             assert "lateness over 200 deadlines p50" in log, (name, log)
+
+
+# ---------------------------------------------------------------------------------------------
+# Faults: the rules of PulseLoop (rospy and rclpy) and of the roscpp node
+# ---------------------------------------------------------------------------------------------
+INT64_MIN = -(2**63)
+INT64_MAX = 2**63 - 1
+
+
+def _toy_loop(package: Path, **options):
+    """A PulseLoop of the toy package (joint1, 1,024,000 counts/rev) and its counts -> rad."""
+    runtime, loop_mod = _loop_modules(package)
+    params = yaml.safe_load((package / "config/pulse_controller.yaml").read_text())
+    controller = runtime.PulseController(
+        params["displacements"],
+        params["torques"],
+        params["deadzone"],
+        params["sample_period"],
+        params["pulse_period"],
+    )
+    loop = loop_mod.PulseLoop(controller, params["counts_per_rev"], "joint1", **options)
+    cpr = params["counts_per_rev"]
+    return loop, lambda counts: counts * 2 * math.pi / cpr
+
+
+def _finish(loop, t: float) -> list[float]:
+    """Emit the rest of the pulse from time t [s], one sample per millisecond."""
+    out = []
+    while (s := loop.next_sample(t)) is not None:
+        out.append(s)
+        t += 0.001
+    return out
+
+
+def _said(loop) -> list[str]:
+    return [f"{level}: {text}" for level, text in loop.take_events()]
+
+
+def test_loop_stale_joint_states_block_pulses_and_are_said_once(toy_package: Path) -> None:
+    """stale(now, limit) is pure; with a target set and the latest state older than
+    stale_after, no pulse starts (even on a state measured after the last pulse) and one warning
+    says so for the whole episode; one info line when a state makes the position current."""
+    table = toy_table()
+    loop, rad = _toy_loop(toy_package)
+    assert loop.stale_after == 1.0
+    assert loop.stale(0.0, 1.0) and loop.stale(1e9, 1e9)  # no state yet
+    loop.on_joint_state(["joint1"], [rad(930)], 1.0)
+    assert not loop.stale(1.5, 1.0) and not loop.stale(2.0, 1.0) and loop.stale(2.0001, 1.0)
+    assert loop.stale(1.5, 0.4) and not loop.stale(1.5, 0.6)
+    assert loop.events == [] and loop.target is None  # asking changes nothing
+    # no target: old states are no fault
+    assert loop.on_pulse_period(5.0) is None and _said(loop) == []
+    loop.on_target(1000)
+    assert loop.on_pulse_period(5.0) is None  # fresh (no pulse yet) but 4 s old: not acted on
+    assert _said(loop) == ["warning: no joint state for 4.0 s (stale_after 1 s): not pulsing"]
+    loop.on_joint_state(["joint1"], [rad(930)], 5.0)
+    samples = loop.on_pulse_period(5.1)
+    assert samples == [float(v) for v in pulse(table, 70)] and loop.pulses == 1
+    assert _said(loop) == ["info: joint states back after 4.0 s without one"]
+    assert _finish(loop, 5.1) == [*samples, 0.0]
+    # the joint states stop: one warning for the whole silence, however many periods
+    said = []
+    t = 5.1
+    for _ in range(30):
+        t += 0.1
+        assert loop.on_pulse_period(t) is None
+        said += _said(loop)
+    assert said == ["warning: no joint state for 1.1 s (stale_after 1 s): not pulsing"]
+    loop.on_joint_state(["joint1"], [rad(990)], 8.0)
+    assert loop.on_pulse_period(8.1) == [float(v) for v in pulse(table, 10)]
+    assert _said(loop) == ["info: joint states back after 3.0 s without one"]
+    _finish(loop, 8.1)
+    # the rig's silence while it integrates a pulse (0.1-0.3 s) is no episode
+    for k in range(1, 4):
+        assert loop.on_pulse_period(8.1 + 0.1 * k) is None
+    loop.on_joint_state(["joint1"], [rad(1000)], 8.45)
+    assert loop.on_pulse_period(8.5) == [] and _said(loop) == []
+    # no state at all, a target set
+    fresh, _ = _toy_loop(toy_package, stale_after=0.25)
+    fresh.on_target(5)
+    assert fresh.on_pulse_period(0.0) is None
+    assert _said(fresh) == ["warning: no joint state yet (stale_after 0.25 s): not pulsing"]
+    fresh.on_joint_state(["joint1"], [rad(0)], 0.3)
+    assert fresh.on_pulse_period(0.4) == [float(v) for v in pulse(table, 5)]
+    assert _said(fresh) == ["info: joint states back: the first one arrived"]
+    for bad in (0.0, -1.0, math.nan, math.inf):
+        with pytest.raises(ValueError, match="stale_after"):
+            _toy_loop(toy_package, stale_after=bad)
+
+
+def test_loop_ignores_states_out_of_order_not_finite_or_beyond_int64(toy_package: Path) -> None:
+    """Such states are ignored, counted and warned about once per kind and 10 s (with the
+    count); a jump is a measurement like any other: the error is recomputed from it."""
+    table = toy_table()
+    loop, rad = _toy_loop(toy_package)
+    loop.on_target(1000)
+    assert loop.on_joint_state(["joint1"], [rad(930)], 1.0)
+    assert not loop.on_joint_state(["joint1"], [rad(500)], 0.999)  # stamped before: ignored
+    assert loop.on_joint_state(["joint1"], [rad(930)], 1.0)  # the same stamp is no fault
+    for bad in (math.nan, math.inf, -math.inf):
+        assert not loop.on_joint_state(["joint1"], [bad], 1.01)
+    huge = 2.0**63 * 2 * math.pi / 1024000  # 2**63 counts: one beyond int64
+    for bad in (huge, -2 * huge, 1e308):  # 1e308 rad overflows to inf counts
+        assert not loop.on_joint_state(["joint1"], [bad], 1.01)
+    assert loop.ignored == {"out_of_order": 1, "not_finite": 3, "beyond_int64": 3}
+    assert loop.position == 930 and loop.position_stamp == 1.0
+    assert loop.on_pulse_period(1.05) == [float(v) for v in pulse(table, 70)]
+    assert _said(loop) == [
+        "warning: joint state stamped before the latest accepted one: ignored (1 so far)",
+        "warning: joint state with a position not finite: ignored (3 so far)",
+        "warning: joint state with a position beyond int64 counts: ignored (3 so far)",
+    ]
+    _finish(loop, 1.05)
+    # more of them: silent for 10 s, then one warning per kind with the count so far
+    said = []
+    t = 1.05
+    for k in range(1, 111):
+        t = 1.05 + 0.1 * k
+        loop.on_joint_state(["joint1"], [rad(1000)], t - 0.05)
+        loop.on_joint_state(["joint1"], [math.nan], t - 0.04)
+        loop.on_joint_state(["joint1"], [rad(-7)], t - 0.06)  # out of order
+        loop.on_pulse_period(t)
+        said += [(k, line) for line in _said(loop)]
+    k = 101 if 1.05 + 0.1 * 100 - 1.05 < 10.0 else 100  # the first period 10 s after 1.05 s
+    order = "joint state stamped before the latest accepted one"
+    assert said == [
+        (k, f"warning: {order}: ignored ({1 + k} so far)"),
+        (k, f"warning: joint state with a position not finite: ignored ({3 + k} so far)"),
+    ]
+    assert loop.settled() and loop.position == 1000
+    # a jump, no pulse in between: the next error comes from it, whatever the last position
+    assert loop.on_joint_state(["joint1"], [rad(-50_000)], t + 0.01)
+    assert loop.on_joint_state(["joint1"], [rad(999)], t + 0.02)
+    assert loop.on_pulse_period(t + 0.05) == [] and loop.last_error == 1
+    assert loop.on_joint_state(["joint1"], [rad(-50_000)], t + 0.06)
+    assert loop.on_pulse_period(t + 0.1) == [float(v) for v in pulse(table, 51_000)]
+    assert loop.last_error == 51_000
+    # the largest positions that fit int64 are readings
+    assert loop.on_joint_state(["joint1"], [2.0**62 * 2 * math.pi / 1024000], t + 1.0)
+    assert loop.position == 2**62
+
+
+def test_loop_far_targets_saturate_and_warn_once_per_target(toy_package: Path) -> None:
+    """target - position never overflows: it saturates to int64 (what ~error carries) and the
+    runtime to int32 (the end node's pulse); beyond the range, one warning per target."""
+    table = toy_table()
+    loop, rad = _toy_loop(toy_package, range_counts=table.range)
+    assert loop.range_counts == 128
+    t = 0.0
+    said = []
+
+    def period(target: int, position: int) -> list[float] | None:
+        nonlocal t
+        t += 0.1
+        loop.on_target(target)
+        loop.on_joint_state(["joint1"], [rad(position)], t - 0.05)
+        samples = loop.on_pulse_period(t)
+        _finish(loop, t)
+        said.extend(_said(loop))
+        return samples
+
+    end = [float(v) for v in pulse(table, INT64_MAX)]
+    assert (
+        end == [float(v) for v in pulse(table, 2**31 - 1)] == [float(v) for v in table.torques[-1]]
+    )
+    for position in (-1000, 0, 1000):
+        assert period(INT64_MAX, position) == end
+    assert loop.last_error == INT64_MAX - 1000
+    assert period(INT64_MAX, -1000) == end and loop.last_error == INT64_MAX  # saturated
+    assert period(INT64_MIN, 1000) == [float(v) for v in table.torques[0]]
+    assert loop.last_error == INT64_MIN
+    assert period(INT64_MIN, -5) == [float(v) for v in table.torques[0]]
+    assert loop.last_error == INT64_MIN + 5
+    assert period(129, 0) == [float(v) for v in pulse(table, 129)]  # just beyond the range
+    assert period(128, 0) == [float(v) for v in pulse(table, 128)]  # within: no warning
+    assert period(INT64_MAX, 0) == end  # the same far target again, after another one
+    guarantee = "the convergence guarantee covers errors up to 128 counts only"
+    assert said == [
+        f"warning: error {INT64_MAX} counts beyond the table's range 128 counts: {guarantee} "
+        "(the pulse is still applied)",
+        f"warning: error {INT64_MIN} counts beyond the table's range 128 counts: {guarantee} "
+        "(the pulse is still applied)",
+        f"warning: error 129 counts beyond the table's range 128 counts: {guarantee} "
+        "(the pulse is still applied)",
+        f"warning: error {INT64_MAX} counts beyond the table's range 128 counts: {guarantee} "
+        "(the pulse is still applied)",
+    ]
+    # without a range (the API's default), no warning
+    quiet, _ = _toy_loop(toy_package)
+    quiet.on_target(INT64_MAX)
+    quiet.on_joint_state(["joint1"], [rad(-1000)], 0.0)
+    assert quiet.on_pulse_period(0.05) == end and quiet.last_error == INT64_MAX
+    assert _said(quiet) == []
+
+
+FAULT_SCENARIO = r'''
+"""The fault scenario of test_both_nodes_ride_out_faults_under_ros1 (rospy, /usr/bin/python3):
+plays the joint (joint states of positions it chooses) and the target, records every effort
+sample with the phase it arrived in, writes them as JSON to argv[1]."""
+import json, math, sys, threading, time
+
+import rospy
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64, Int64
+
+out, joint, cpr, target = sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4])
+INT64_MAX, INT64_MIN = 2**63 - 1, -(2**63)
+rospy.init_node("fault_scenario", disable_signals=True)
+lock = threading.Lock()
+log = {"samples": [], "phases": []}
+count = {"started": 0, "closed": 0}
+phase = ["connect"]
+last = [0.0]
+
+
+def on_effort(msg):
+    with lock:
+        log["samples"].append([phase[0], msg.data])
+        if msg.data != 0.0 and last[0] == 0.0:
+            count["started"] += 1
+        if msg.data == 0.0 and last[0] != 0.0:
+            count["closed"] += 1
+        last[0] = msg.data
+
+
+effort = rospy.Subscriber("/effort_command", Float64, on_effort, queue_size=10000)
+states = rospy.Publisher("/joint_states", JointState, queue_size=100)
+targets = rospy.Publisher("/target", Int64, queue_size=10, latch=True)
+
+
+def rad(counts):
+    return counts * 2 * math.pi / cpr
+
+
+def state(position, stamp=None):
+    msg = JointState()
+    msg.header.stamp = stamp if stamp is not None else rospy.Time.now()
+    msg.name = [joint]
+    msg.position = [position]
+    states.publish(msg)
+    return msg.header.stamp
+
+
+def begin(name):
+    with lock:
+        phase[0] = name
+    log["phases"].append([name, time.time()])
+
+
+def wait(condition, timeout=20.0):
+    deadline = time.monotonic() + timeout
+    while not condition():
+        if time.monotonic() > deadline:
+            raise SystemExit("timed out in phase %s: %s" % (phase[0], count))
+        time.sleep(0.005)
+
+
+def feed(position, seconds):
+    """Joint states stamped now at 50 Hz for a while."""
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        state(position)
+        time.sleep(0.02)
+
+
+def pulses(n, position):
+    """Joint states of one position until n pulses have started, then until they closed. All
+    carry one stamp, renewed after each pulse closed: exactly one pulse per stamp."""
+    with lock:
+        started, closed = count["started"], count["closed"]
+    stamp = rospy.Time.now()
+    seen = closed
+    while True:
+        with lock:
+            if count["started"] - started >= n:
+                break
+            if count["closed"] > seen:
+                seen = count["closed"]
+                stamp = rospy.Time.now()
+        state(position, stamp)
+        time.sleep(0.02)
+    wait(lambda: count["closed"] - closed >= n)
+
+
+wait(
+    lambda: states.get_num_connections() > 0
+    and targets.get_num_connections() > 0
+    and effort.get_num_connections() > 0,
+    60.0,
+)
+time.sleep(0.5)
+begin("fresh")  # a fresh state, 100 counts short of the target: one pulse
+feed(rad(target - 100), 0.2)
+targets.publish(Int64(target))
+pulses(1, rad(target - 100))
+begin("out_of_order")  # at the target, then older-stamped states 100 counts short: ignored
+time.sleep(0.3)
+feed(rad(target), 0.2)
+latest = state(rad(target))
+for _ in range(6):
+    state(rad(target - 100), latest - rospy.Duration(0.05))
+    time.sleep(0.05)
+time.sleep(0.2)
+begin("not_finite")  # positions NaN, inf, beyond int64 counts: ignored
+for bad in (float("nan"), float("inf"), 1e300, float("nan")):
+    state(rad(target))
+    state(bad)
+    time.sleep(0.05)
+feed(rad(target), 0.2)
+begin("stopped")  # no joint state for 2.5 s; a new target 100 counts away meanwhile
+time.sleep(1.5)
+targets.publish(Int64(target + 100))
+time.sleep(1.0)
+begin("resumed")  # states back: one pulse
+pulses(1, rad(target))
+begin("far_max")  # INT64_MAX: the end node's pulse (twice), one warning
+targets.publish(Int64(INT64_MAX))
+pulses(2, rad(target))
+begin("far_min")  # INT64_MIN: the other end node's pulse
+targets.publish(Int64(INT64_MIN))
+pulses(1, rad(target))
+begin("end")
+time.sleep(0.3)
+with lock:
+    with open(out, "w") as f:
+        json.dump(log, f)
+'''
+
+
+def _ride_out_faults(
+    table: ControllerTable, package: Path, node_cmd: list[str], home: Path
+) -> tuple[dict, str]:
+    """Run FAULT_SCENARIO against the node of ``node_cmd`` under a real roscore: the recorded
+    samples with their phases and the node's log up to the scenario's end."""
+    home.mkdir()
+    script = home / "scenario.py"
+    script.write_text(FAULT_SCENARIO)
+    out = home / "scenario.json"
+    rig = load_rig("paper")
+    with ros_session(home) as ros:
+        ros.run(
+            ["rosparam", "load", str(package / "config/pulse_controller.yaml"), "/pulse_controller"]
+        )
+        node = ros.spawn("node", node_cmd)
+        scenario = ros.spawn(
+            "scenario",
+            [SYSTEM_PYTHON, str(script), str(out), "j1", str(rig.counts_per_rev), "5000"],
+        )
+        deadline = time.monotonic() + 120
+        while scenario.poll() is None and time.monotonic() < deadline:
+            assert node.poll() is None, ros.log("node")
+            time.sleep(0.05)
+        assert scenario.poll() == 0, ros.log("scenario")
+        assert node.poll() is None, ros.log("node")  # no crash
+    # all of it, once the node stopped: roscpp's stdout (ROS_INFO) is flushed at exit
+    return json.loads(out.read_text()), (home / "node.log").read_text(errors="replace")
+
+
+def _log_lines(log: str, until: float) -> list[tuple[float, str]]:
+    """(wall time [s], line) of the log lines of rospy and roscpp stamped before ``until``,
+    in time order (roscpp writes ROS_INFO to stdout and ROS_WARN to stderr: not in order)."""
+    lines = []
+    for line in log.splitlines():
+        m = re.search(r"\[\s*(?:DEBUG|INFO|WARN|ERROR|FATAL)\]\s*\[(\d+\.\d+)\]", line)
+        if m and float(m.group(1)) < until:
+            lines.append((float(m.group(1)), line))
+    return sorted(lines)
+
+
+def test_both_nodes_ride_out_faults_under_ros1(
+    paper_table: ControllerTable, paper_build: tuple[Path, Path], tmp_path: Path
+) -> None:
+    """Both nodes under a real roscore against a scripted joint: a fresh state gives a pulse;
+    an older-stamped state is ignored; NaN, inf and positions beyond int64 are ignored; joint
+    states that stop stop the pulses (one warning), their return resumes them (one info line);
+    targets at INT64_MAX and INT64_MIN give the end nodes' pulses, one range warning each, no
+    crash. Every sample is the reference pulse's, the same sequence from both nodes."""
+    require(_ros1_missing())
+    package, devel = paper_build
+    runs = {
+        "py": _ride_out_faults(
+            paper_table,
+            package,
+            [SYSTEM_PYTHON, str(package / "scripts/pulse_controller_node")],
+            tmp_path / "py",
+        ),
+        "cpp": _ride_out_faults(
+            paper_table, package, [str(devel / "pulse_controller_cpp_node")], tmp_path / "cpp"
+        ),
+    }
+
+    def pulses(*errors: int) -> list[float]:
+        return [v for e in errors for v in [*(float(s) for s in pulse(paper_table, e)), 0.0]]
+
+    expect = {
+        "connect": [],
+        "fresh": pulses(100),
+        "out_of_order": [],  # an older-stamped state 100 counts short: no pulse for it
+        "not_finite": [],
+        "stopped": [],  # the new target is 100 counts away, the only state 1.5 s old
+        "resumed": pulses(100),
+        "far_max": pulses(INT64_MAX - 5000, INT64_MAX - 5000),
+        "far_min": pulses(INT64_MIN),
+        "end": [],
+    }
+    assert pulses(INT64_MAX) == pulses(2**31 - 1) != pulses(INT64_MIN)
+    guarantee = "the convergence guarantee covers errors up to 128 counts only"
+    for impl, (record, log) in runs.items():
+        got = {name: [v for p, v in record["samples"] if p == name] for name in expect}
+        assert got == expect, (impl, got, log)
+        assert len(record["samples"]) == sum(len(v) for v in expect.values()), impl
+        assert "Traceback" not in log and "ERROR]" not in log, (impl, log)
+        # each fault said once per episode (the scenario lasts less than 10 s), up to its end
+        end = dict(record["phases"])["end"]
+        lines = _log_lines(log, end)
+        text = "\n".join(line for _, line in lines)
+        for line in (
+            "joint state stamped before the latest accepted one: ignored (",
+            "joint state with a position not finite: ignored (",
+            "joint state with a position beyond int64 counts: ignored (1 so far)",
+            f"error {INT64_MAX - 5000} counts beyond the table's range 128 counts: "
+            f"{guarantee} (the pulse is still applied)",
+            # INT64_MIN - 5000 saturates
+            f"error {INT64_MIN} counts beyond the table's range 128 counts: {guarantee} "
+            "(the pulse is still applied)",
+            "(stale_after 1 s): not pulsing",
+            "joint states back after ",
+        ):
+            assert text.count(line) == 1, (impl, line, text)
+        (stale,) = [(t, line) for t, line in lines if "not pulsing" in line]
+        (back,) = [(t, line) for t, line in lines if "joint states back" in line]
+        phases = dict(record["phases"])
+        assert phases["stopped"] < stale[0] < back[0] < phases["far_max"], (impl, text)
+        assert re.search(r"no joint state for 1\.\d s \(stale_after 1 s\)", stale[1]), impl
+        assert re.search(r"joint states back after 2\.\d s without one", back[1]), impl
+    assert runs["py"][0]["samples"] == runs["cpp"][0]["samples"]
+
+
+# ---------------------------------------------------------------------------------------------
+# Soak: many targets in a row on the simulated joint (also benchmarks/bench_ros_soak.py)
+# ---------------------------------------------------------------------------------------------
+SOAK_DRIVER = r'''
+"""The soak driver (rospy, /usr/bin/python3): targets drawn with a fixed seed within +-span
+counts of the current reading, one after the other; per target, the pulses until the node says
+the error is within the deadzone (its ~error), or the per-target bound; the node's VmRSS every
+rss_every targets. JSON lines to argv[1]."""
+import json, math, os, random, sys, threading, time
+
+import rospy
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64, Int64
+
+(out, pid, n, seed, span, deadzone, cpr, joint, per_target, time_limit, every) = sys.argv[1:12]
+pid, n, seed, span, deadzone, cpr = (int(v) for v in (pid, n, seed, span, deadzone, cpr))
+per_target, time_limit, every = float(per_target), float(time_limit), int(every)
+rospy.init_node("soak_driver", disable_signals=True)
+cond = threading.Condition()
+live = {"reading": None, "closed": 0, "errors": [], "last": 0.0}
+
+
+def on_state(msg):
+    if joint in msg.name:
+        counts = round(msg.position[msg.name.index(joint)] * cpr / (2.0 * math.pi))
+        with cond:
+            live["reading"] = counts
+            cond.notify_all()
+
+
+def on_effort(msg):
+    with cond:
+        if msg.data == 0.0 and live["last"] != 0.0:
+            live["closed"] += 1
+        live["last"] = msg.data
+
+
+def on_error(msg):
+    with cond:
+        live["errors"].append(msg.data)
+        cond.notify_all()
+
+
+subs = [
+    rospy.Subscriber("/joint_states", JointState, on_state, queue_size=100),
+    rospy.Subscriber("/effort_command", Float64, on_effort, queue_size=10000),
+    rospy.Subscriber("/pulse_controller/error", Int64, on_error, queue_size=100),
+]
+targets = rospy.Publisher("/target", Int64, queue_size=10, latch=True)
+
+
+def rss_kb():
+    with open("/proc/%d/status" % pid) as f:
+        for line in f:
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1])
+
+
+def write(f, **record):
+    f.write(json.dumps(record) + "\n")
+    f.flush()
+
+
+rng = random.Random(seed)
+t_start = time.monotonic()
+with open(out, "w") as f:
+    deadline = time.monotonic() + 60
+    while not (
+        targets.get_num_connections() > 0
+        and all(s.get_num_connections() > 0 for s in subs[:2])
+        and live["reading"] is not None
+    ):
+        if time.monotonic() > deadline:
+            write(f, failed="no connection to the node and the rig")
+            sys.exit(1)
+        time.sleep(0.05)
+    write(f, rss_kb=rss_kb(), targets=0)
+    sampled = 0
+    for i in range(n):
+        if time.monotonic() - t_start > time_limit:
+            write(f, stopped="time limit", targets=i)
+            break
+        with cond:
+            start = live["reading"]
+            closed = live["closed"]
+            seen = len(live["errors"])
+        target = start + rng.randint(-span, span)
+        targets.publish(Int64(target))
+        t0 = time.monotonic()
+        reached = False
+        with cond:
+            while time.monotonic() - t0 < per_target:
+                if any(
+                    abs(e) <= deadzone and e == target - live["reading"]
+                    for e in live["errors"][seen:]
+                ):
+                    reached = True
+                    break
+                seen = max(seen, len(live["errors"]) - 1)
+                cond.wait(0.05)
+            reading = live["reading"]
+            pulses = live["closed"] - closed
+        alive = os.path.exists("/proc/%d" % pid)
+        write(
+            f,
+            i=i,
+            target=target,
+            start=start,
+            reading=reading,
+            error=target - reading,
+            pulses=pulses,
+            reached=reached,
+            seconds=time.monotonic() - t0,
+        )
+        if not alive:
+            write(f, crashed=True, targets=i + 1)
+            break
+        if (i + 1) % every == 0:
+            write(f, rss_kb=rss_kb(), targets=i + 1)
+            sampled = i + 1
+    else:
+        i = n
+    if os.path.exists("/proc/%d" % pid) and sampled < i:  # stopped early: the last VmRSS too
+        write(f, rss_kb=rss_kb(), targets=i)
+    write(f, done=True, elapsed=time.monotonic() - t_start)
+'''
+
+
+RIG_LATENCY = 0.05
+"""The soak's rig stamps its joint states this long ago [s] (toolkit.sim.ros1_rig --latency): a
+state published while a pulse's first sample is still on its way to the rig never passes for a
+state measured after that pulse."""
+
+
+def soak(
+    table: ControllerTable,
+    package: Path,
+    node_cmd: list[str],
+    home: Path,
+    *,
+    targets: int,
+    rss_every: int,
+    seed: int = 7,
+    span: int = 100,
+    per_target: float = 15.0,
+    time_limit: float = 1500.0,
+) -> dict:
+    """The node of ``node_cmd`` drives the simulated joint (seed 4, start 400000, states stamped
+    :data:`RIG_LATENCY` ago) through ``targets`` targets drawn with ``seed`` within ±``span``
+    counts of the current reading, under a real roscore.
+
+    Each target is given at most ``per_target`` seconds [s] (then it is recorded as not reached,
+    with its error), the whole run at most ``time_limit`` seconds [s] (then it stops early and
+    says so). The node's VmRSS is read every ``rss_every`` targets.
+
+    Returns
+    -------
+    dict
+        ``targets`` (done), ``stopped`` (why it stopped early, or None), ``crashed`` (the node
+        or the rig exited), ``reached`` (within max_pulses), ``reached_late`` and
+        ``not_reached`` (lists of {target, error, pulses}), ``pulses_mean``, ``pulses_max``,
+        ``rss_kb`` ([targets, kB] samples), ``rss_growth_kb`` (from the first sample after
+        target ``rss_every`` to the last), ``seconds``, ``records`` (the rig's pulse records)
+        and the node's ``log``.
+    """
+    home.mkdir()
+    script = home / "soak.py"
+    script.write_text(SOAK_DRIVER)
+    out = home / "soak.jsonl"
+    rig_log = home / "rig.jsonl"
+    rig = load_rig("paper")
+    with ros_session(home) as ros:
+        ros.run(
+            ["rosparam", "load", str(package / "config/pulse_controller.yaml"), "/pulse_controller"]
+        )
+        rig_env = {**ros.env, "PATH": f"{Path(sys.executable).parent}:{SYSTEM_PATH}"}
+        rig_proc = ros.spawn(
+            "rig",
+            [
+                sys.executable,
+                "-m",
+                "toolkit.export.ros1_rig",
+                "--rig",
+                "paper",
+                "--start",
+                "400000",
+                "--seed",
+                "4",
+                "--joint",
+                "j1",
+                "--log",
+                str(rig_log),
+                "--latency",
+                str(RIG_LATENCY),
+            ],
+            env=rig_env,
+        )
+        node = ros.spawn("node", node_cmd)
+        driver = ros.spawn(
+            "driver",
+            [
+                SYSTEM_PYTHON,
+                str(script),
+                str(out),
+                str(node.pid),
+                str(targets),
+                str(seed),
+                str(span),
+                str(table.deadzone),
+                str(rig.counts_per_rev),
+                "j1",
+                str(per_target),
+                str(time_limit),
+                str(rss_every),
+            ],
+        )
+        started = time.monotonic()
+        crashed = False
+        while driver.poll() is None:
+            if node.poll() is not None or rig_proc.poll() is not None:
+                crashed = True
+                break
+            if time.monotonic() - started > time_limit + per_target + 120:
+                break  # the driver itself hung: stopped below, reported as not done
+            time.sleep(0.5)
+        crashed = crashed or node.poll() is not None or rig_proc.poll() is not None
+    rows = [json.loads(line) for line in out.read_text().splitlines()] if out.exists() else []
+    done = [r for r in rows if "i" in r]
+    rss = [[r["targets"], r["rss_kb"]] for r in rows if "rss_kb" in r]
+    after = [kb for k, kb in rss if k >= rss_every]
+    pulses = [r["pulses"] for r in done]
+
+    def brief(r: dict) -> dict:
+        return {"target": r["target"], "error": r["error"], "pulses": r["pulses"]}
+
+    return {
+        "targets": len(done),
+        "stopped": next((r["stopped"] for r in rows if "stopped" in r), None),
+        "crashed": crashed or any(r.get("crashed") for r in rows),
+        "reached": sum(r["reached"] and r["pulses"] <= table.max_pulses for r in done),
+        "reached_late": [brief(r) for r in done if r["reached"] and r["pulses"] > table.max_pulses],
+        "not_reached": [brief(r) for r in done if not r["reached"]],
+        "pulses_mean": float(np.mean(pulses)) if pulses else math.nan,
+        "pulses_max": max(pulses, default=0),
+        "rss_kb": rss,
+        "rss_growth_kb": after[-1] - after[0] if after else None,
+        "seconds": next((r["elapsed"] for r in rows if "elapsed" in r), None),
+        "records": _records(rig_log),
+        "log": (home / "node.log").read_text(errors="replace"),
+    }
+
+
+SOAK_RSS_BOUND_KB = 2048
+"""Largest growth of the node's VmRSS allowed from the first sample to the last [kB]."""
+
+
+def test_both_nodes_soak_through_many_targets(
+    paper_table: ControllerTable, paper_build: tuple[Path, Path], tmp_path: Path
+) -> None:
+    """A short soak (benchmarks/bench_ros_soak.py runs 2,000 targets): each node drives the
+    simulated joint through 40 targets within ±100 counts, at most 15 s each and 150 s in all:
+    no crash, every target reached within max_pulses or listed, VmRSS growth under 2 MB from
+    target 10 to 40, and the same pulses from both nodes."""
+    require(_ros1_missing())
+    package, devel = paper_build
+    runs = {}
+    for impl, cmd in (
+        ("py", [SYSTEM_PYTHON, str(package / "scripts/pulse_controller_node")]),
+        ("cpp", [str(devel / "pulse_controller_cpp_node")]),
+    ):
+        runs[impl] = run = soak(
+            paper_table, package, cmd, tmp_path / impl, targets=40, rss_every=10, time_limit=150
+        )
+        assert not run["crashed"], (impl, run["log"][-3000:])
+        assert run["stopped"] is None and run["targets"] == 40, (impl, run)
+        listed = len(run["reached_late"]) + len(run["not_reached"])
+        assert run["reached"] + listed == 40
+        # the table's guarantee on the simulated joint: every target within max_pulses
+        assert run["reached_late"] == [] and run["not_reached"] == [], (impl, run)
+        assert 0 <= run["pulses_mean"] <= run["pulses_max"] <= paper_table.max_pulses
+        assert [k for k, _ in run["rss_kb"]] == [0, 10, 20, 30, 40], impl
+        assert run["rss_growth_kb"] < SOAK_RSS_BOUND_KB, (impl, run["rss_kb"])
+        assert "Traceback" not in run["log"] and "ERROR]" not in run["log"], impl
+        for rec in run["records"]:
+            assert rec["samples"] and all(s != 0.0 for s in rec["samples"])
+    assert runs["py"]["records"] == runs["cpp"]["records"]

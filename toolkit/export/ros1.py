@@ -7,6 +7,7 @@ Layout (``NAME`` is the package name, default ``pulse_controller``)::
     NAME/config/NAME.yaml          the table as rosparam parameters (nested arrays are fine)
     NAME/launch/NAME.launch        the node (impl:=py|cpp) with its parameters and remappings
     NAME/scripts/NAME_node         the rospy node
+    NAME/scripts/NAME_runner       the experiment runner (a plan as JSON in, experiments CSV out)
     NAME/src/NAME/                 pulse_controller.py (the standalone runtime), pulse_loop.py
     NAME/src/NAME_node.cpp         the roscpp node, executable NAME_cpp_node
     NAME/src/c/                    the C runtime and its test, as ``--target c`` writes them
@@ -203,6 +204,22 @@ def build(table: ControllerTable, *, name: str | None = None, **options: Any) ->
         executable=True,
     )
     bundle.add(
+        f"scripts/{pkg}_runner",
+        render("ros1/scripts/runner.in", {**values, "provenance": prov.comment("")}),
+        executable=True,
+    )
+    bundle.add(
+        f"launch/{pkg}_runner.launch",
+        render(
+            "ros1/launch/runner.launch.in",
+            {
+                **values,
+                "provenance": prov.comment("     "),
+                "joint_name_param": xml_text(opts.joint_name),
+            },
+        ),
+    )
+    bundle.add(
         f"src/{pkg}/__init__.py",
         f'"""Pulse controller runtime of the ROS 1 package {pkg} (toolkit export)."""\n',
     )
@@ -222,6 +239,7 @@ def build(table: ControllerTable, *, name: str | None = None, **options: Any) ->
                 "provenance": prov.comment("// "),
                 "symbol": c.DEFAULT_NAME,
                 "capacity_macro": f"{c.DEFAULT_NAME}_CAPACITY",
+                "range_macro": f"{c.DEFAULT_NAME}_RANGE",
             },
         ),
     )

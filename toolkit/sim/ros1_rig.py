@@ -16,6 +16,13 @@ publishes the joint at rest. While a pulse is collected or integrated it publish
 so every joint state stamped after a pulse's end shows the joint at rest after that pulse; the
 exported node only uses such states. Between pulses it republishes the state at ``--rate``.
 
+``--latency`` stamps every joint state that long before it is published [s] (default 0: stamped
+when published), as a driver's measurements are. It closes a race of the command-driven rig under
+load: a state published after a pulse's first sample was sent but before the rig's callback took
+it (the sample late by the load, or by the rospy node's publisher thread) shows the joint before
+the pulse; stamped when published, it may claim a time after the pulse's end and be taken as
+fresh. Stamped ``latency`` earlier it is not, unless the sample was more than ``latency`` late.
+
 It runs under the toolkit's interpreter (numpy and the simulator) with the system's rospy:
 Debian installs rospy for ``/usr/bin/python3`` in ``/usr/lib/python3/dist-packages``; when rospy
 is not importable, that folder (or ``$ROS_PYTHON_PATH``) is *appended* to ``sys.path``, so the
@@ -183,8 +190,8 @@ def main(argv: list[str] | None = None) -> None:
     ----------
     argv : list of str, optional
         Command-line arguments (``--rig``, ``--start``, ``--seed``, ``--joint``, ``--rate``,
-        ``--log``, ``--name``); by default ``sys.argv[1:]``. Arguments it does not know are
-        ignored here (rospy reads its remappings from ``sys.argv`` itself).
+        ``--log``, ``--name``, ``--latency``); by default ``sys.argv[1:]``. Arguments it does
+        not know are ignored here (rospy reads its remappings from ``sys.argv`` itself).
     """
     parser = argparse.ArgumentParser(
         prog="python -m toolkit.sim.ros1_rig", description=__doc__.splitlines()[0]
@@ -196,6 +203,9 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--rate", type=float, default=100.0, help="joint state rate [Hz]")
     parser.add_argument("--log", default=None, help="append one JSON line per pulse here")
     parser.add_argument("--name", default="rig", help="ROS node name")
+    parser.add_argument(
+        "--latency", type=float, default=0.0, help="stamp joint states this long ago [s]"
+    )
     args, _ros_args = parser.parse_known_args(argv)
 
     bridge = RigBridge(load_rig(args.rig), args.start, args.seed)
@@ -208,9 +218,11 @@ def main(argv: list[str] | None = None) -> None:
     lock = threading.Lock()
     log = open(args.log, "a", encoding="utf-8") if args.log else None
 
+    latency = rospy.Duration.from_sec(max(0.0, args.latency))
+
     def publish() -> None:
         msg = JointState()
-        msg.header.stamp = rospy.Time.now()
+        msg.header.stamp = rospy.Time.now() - latency
         msg.name = [args.joint]
         msg.position = [bridge.position]
         msg.velocity = [0.0]

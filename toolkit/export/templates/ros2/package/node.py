@@ -8,8 +8,10 @@ Topics: ``joint_states`` (sensor_msgs/JointState, position [rad]) and ``target``
 desired position [counts]) in; ``effort_command`` (std_msgs/Float64 [N·m]) and ``~/error``
 (std_msgs/Int64 [counts]) out. Once per pulse period, with a joint state measured after the
 previous pulse ended, the error target - position selects the controller's pulse; outside the
-deadzone it is published sample by sample at the sample period, then a zero sample. The same
-behaviour as the ROS 1 node: both wrap :class:`pulse_loop.PulseLoop`.
+deadzone it is published sample by sample at the sample period, then a zero sample. A joint state
+older than ``stale_after`` [s] is not acted on. The same behaviour as the ROS 1 node, faults
+included (joint states that stop, come out of order or hold no usable position; targets beyond
+the table's range), each logged once per episode: both wrap :class:`pulse_loop.PulseLoop`.
 """
 
 from __future__ import annotations
@@ -71,7 +73,12 @@ class PulseControllerNode(Node):
         torque_lengths = declare("torque_lengths", lengths, "samples of each node pulse")
         torques = declare("torques", flat, "node pulses concatenated [N·m]")
         declare("n_nodes", len(DISPLACEMENTS), "number of nodes")
-        declare("range", 0, "largest error the guarantee covers [counts] (informational)")
+        table_range = declare(
+            "range", 0, "largest error the guarantee covers [counts]; beyond it a warning"
+        )
+        stale_after = declare(
+            "stale_after", 1.0, "a joint state older than this is not acted on [s]"
+        )
         declare("alpha", 0.0, "convergence rate of condition (10) (informational)")
         declare("max_pulses", 0, "pulses of Corollary 2.1 (informational)")
         sha = declare("table_sha256", "", "sha256 of the controller table (informational)")
@@ -86,7 +93,13 @@ class PulseControllerNode(Node):
         if controller.capacity * controller.sample_period >= controller.pulse_period:
             raise ValueError("the longest pulse does not fit the pulse period")
         self.controller = controller
-        self.loop = PulseLoop(controller, int(counts_per_rev), str(joint_name))
+        self.loop = PulseLoop(
+            controller,
+            int(counts_per_rev),
+            str(joint_name),
+            stale_after=float(stale_after),
+            range_counts=int(table_range) if int(table_range) > 0 else None,
+        )
         self.effort = self.create_publisher(Float64, "effort_command", 1000)
         self.error_out = self.create_publisher(Int64, "~/error", 10)
         self.create_subscription(JointState, "joint_states", self.on_joint_state, 10)
@@ -117,6 +130,8 @@ class PulseControllerNode(Node):
 
     def on_pulse_period(self) -> None:
         samples = self.loop.on_pulse_period(self.now())
+        for level, says in self.loop.take_events():  # fault episodes: once each
+            (self.get_logger().warning if level == "warning" else self.get_logger().info)(says)
         if self.loop.cut:  # a sample beyond the table's largest torque: only the closing zero
             cut_error, cut_sample = self.loop.cut.pop()
             self.get_logger().error(
