@@ -180,10 +180,54 @@ def test_a_bad_runner_is_named_with_its_round(tmp_path, script, message) -> None
 
 
 def test_a_runner_without_placeholders_is_refused() -> None:
-    with pytest.raises(UsageError, match=r"\{out\}"):
+    with pytest.raises(UsageError, match=r"\{out\} or \{out_csv\}"):
         CommandRunner("my_rig --plan {plan}")
+    with pytest.raises(UsageError, match=r"\{plan\} or \{plan_json\}"):
+        CommandRunner("my_rig --log {out_csv}")
     with pytest.raises(UsageError, match="only"):
         CommandRunner("my_rig {plan} {out} {when}")
+
+
+RUNNER_CSV = """
+import csv, json, sys
+import toolkit.sim as s
+plan_json, plan, out_csv = sys.argv[1:]
+shapes = json.load(open(plan_json))["shapes"]
+table = s.simulate("paper", plan, reps=1, seed=3)
+assert table.num_rows == sum(x["repeats"] for x in shapes)
+with open(out_csv, "w", newline="") as f:
+    w = csv.writer(f)
+    w.writerow(["experiment_id", "amplitude", "duration", "torque", "sample_period",
+                "initial_position", "final_position"])
+    for row in table.to_pylist():
+        torque = "" if row["torque"] is None else " ".join(repr(v) for v in row["torque"])
+        w.writerow([row["experiment_id"], row["amplitude"] or "", row["duration"] or "", torque,
+                    row["sample_period"], row["initial_position"], row["final_position"]])
+"""
+
+
+def test_a_runner_gets_the_plan_as_json_and_may_write_csv(tmp_path) -> None:
+    """{plan_json} and {out_csv}: what a runner without pyarrow (the ROS 1 runner) needs. The
+    CSV is read as ingest reads it and becomes the round's Parquet log, the same experiments."""
+    from toolkit.ingest import read_experiments
+    from toolkit.plans import Plan, plan_frame
+
+    script = tmp_path / "rig.py"
+    script.write_text(RUNNER_CSV)
+    plan = Plan(plan_frame([[9.0, 9.0], [-12.0] * 3], 0.001, 2), {"kind": "test"})
+    plan_path, out = tmp_path / "plan.parquet", tmp_path / "log.parquet"
+    plan.write(plan_path)
+    runner = CommandRunner(
+        f"{shlex.quote(sys.executable)} {script} {{plan_json}} {{plan}} {{out_csv}}"
+    )
+    runner(plan_path, out, 0)
+    got = read_experiments(out)
+    assert got.table.num_rows == 4
+    assert got.table.column("torque").to_pylist() == [[9.0, 9.0]] * 2 + [[-12.0] * 3] * 2
+    assert not (tmp_path / "log.parquet.csv").exists() and (tmp_path / "plan.json").exists()
+    silent = CommandRunner(f"{shlex.quote(sys.executable)} -c pass {{plan_json}} {{out_csv}}")
+    with pytest.raises(RunnerError, match=r"round 0: it wrote no .*log2\.parquet\.csv"):
+        silent(plan_path, tmp_path / "log2.parquet", 0)
 
 
 def test_a_short_log_is_refused_by_the_library(tmp_path) -> None:

@@ -108,29 +108,37 @@ class RigRunner:
 
 @dataclass(frozen=True)
 class CommandRunner:
-    """Measure plans with any command line: ``{plan}``, ``{out}`` and ``{round}`` filled in.
+    """Measure plans with any command line: the plan, the log to write and the round filled in.
 
-    The command runs in a shell (pipes and redirections work), with the paths quoted. It must
-    exit 0 and write ``{out}``: an experiments Parquet file of exactly the plan's pulses.
+    The command runs in a shell (pipes and redirections work), with the paths quoted. It gets the
+    plan as ``{plan}`` (Parquet) or ``{plan_json}`` (the same plan as JSON, for runners without
+    pyarrow, such as the experiment runner of the ROS 1 export), and writes the experiments to
+    ``{out}`` (Parquet) or ``{out_csv}`` (CSV in the experiments schema, read as ``toolkit
+    ingest`` reads CSV). It must exit 0 and write exactly the plan's pulses. ``{round}`` is the
+    round's number. A CSV is left in place until it has been read, so a runner that resumes
+    its output (the ROS 1 runner does) resumes a round the campaign was stopped in.
 
     Attributes
     ----------
     command : str
-        The command line, e.g. ``"python my_rig.py --plan {plan} --log {out}"``.
+        The command line, e.g. ``"python my_rig.py --plan {plan} --log {out}"`` or ``"rosrun
+        pulse_controller pulse_controller_runner _plan:={plan_json} _out:={out_csv}"``.
     """
 
     command: str
 
     def __post_init__(self) -> None:
-        for needed in ("{plan}", "{out}"):
-            if needed not in self.command:
-                raise UsageError(f"--runner {self.command!r} needs the placeholder {needed}")
+        for one_of in (("{plan}", "{plan_json}"), ("{out}", "{out_csv}")):
+            if not any(p in self.command for p in one_of):
+                raise UsageError(
+                    f"--runner {self.command!r} needs the placeholder {' or '.join(one_of)}"
+                )
         try:
-            self.command.format(plan="p", out="o", round=0)
+            self.command.format(plan="p", plan_json="j", out="o", out_csv="c", round=0)
         except (KeyError, IndexError, ValueError) as err:
             raise UsageError(
-                f"--runner {self.command!r}: only {{plan}}, {{out}} and {{round}} may be "
-                f"filled in ({err!r})"
+                f"--runner {self.command!r}: only {{plan}}, {{plan_json}}, {{out}}, {{out_csv}} "
+                f"and {{round}} may be filled in ({err!r})"
             ) from None
 
     @property
@@ -140,8 +148,16 @@ class CommandRunner:
 
     def __call__(self, plan: Path, out: Path, round: int) -> None:
         """Run the command; a non-zero exit is a RunnerError with the command's last words."""
+        plan_json = plan.with_suffix(".json")
+        if "{plan_json}" in self.command:
+            read_plan(plan).write(plan_json)
+        out_csv = out.with_name(f"{out.name}.csv")
         line = self.command.format(
-            plan=shlex.quote(str(plan)), out=shlex.quote(str(out)), round=round
+            plan=shlex.quote(str(plan)),
+            plan_json=shlex.quote(str(plan_json)),
+            out=shlex.quote(str(out)),
+            out_csv=shlex.quote(str(out_csv)),
+            round=round,
         )
         done = subprocess.run(line, shell=True, capture_output=True, text=True, check=False)
         if done.returncode != 0:
@@ -150,6 +166,11 @@ class CommandRunner:
                 f"{self.name}, round {round}: exit code {done.returncode} measuring {plan} "
                 f"({tail[0]})"
             )
+        if "{out_csv}" in self.command:
+            if not out_csv.is_file():
+                raise RunnerError(f"{self.name}, round {round}: it wrote no {out_csv}")
+            write_parquet(read_experiments(out_csv).table, out)
+            out_csv.unlink()
 
 
 Runner = Callable[[Path, Path, int], None]

@@ -547,8 +547,9 @@ def campaign(
     runner: Annotated[
         str | None,
         typer.Option(
-            help="Measure with this command line instead: {plan} (Parquet to measure), {out} "
-            "(experiments Parquet to write), {round}."
+            help="Measure with this command line instead: {plan} (Parquet to measure) or "
+            "{plan_json} (the same as JSON), {out} (experiments Parquet to write) or {out_csv} "
+            "(CSV), {round}."
         ),
     ] = None,
     budget: Annotated[int, typer.Option(help="Experiments the campaign may measure.")] = 40_000,
