@@ -42,6 +42,7 @@ __all__ = [
     "ipc_sha256",
     "json_text",
     "jsonable",
+    "one_line",
     "read_parquet_hashed",
     "write_json",
     "write_parquet",
@@ -332,6 +333,22 @@ def read_parquet_hashed(path: str | os.PathLike[str]) -> tuple[pa.Table, str]:
     except (pa.ArrowInvalid, OSError) as err:
         raise DataError(f"not a Parquet file ({err})", file=str(path)) from None
     return table, hashlib.sha256(raw).hexdigest()
+
+
+def one_line(err: BaseException) -> str:
+    """An error's text on one line (Arrow ends some messages with a newline, or splits them).
+
+    Parameters
+    ----------
+    err : BaseException
+        The error.
+
+    Returns
+    -------
+    str
+        Its message, runs of whitespace (newlines included) as one space.
+    """
+    return " ".join(str(err).split())
 
 
 def file_sha256(path: str | os.PathLike[str]) -> str:
