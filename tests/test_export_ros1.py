@@ -682,6 +682,15 @@ def _catkin_missing() -> str | None:
     return None
 
 
+def node_commands(package: Path, devel: Path) -> dict[str, list[str]]:
+    """The command line of each node of an exported package: ``py`` (the rospy script, run
+    from the package folder) and ``cpp`` (the roscpp executable of its catkin build)."""
+    return {
+        "py": [SYSTEM_PYTHON, str(package / "scripts/pulse_controller_node")],
+        "cpp": [str(devel / "pulse_controller_cpp_node")],
+    }
+
+
 def catkin_build(package: Path, ws: Path) -> Path:
     """Copy an exported package into a fresh workspace ``ws`` and ``catkin_make`` it; the
     workspace's devel/lib folder of the package."""
@@ -800,15 +809,8 @@ def test_both_nodes_position_the_simulated_joint_end_to_end(
     require(_ros1_missing())
     package, devel = paper_build
     runs = {
-        "py": _position_targets(
-            paper_table,
-            package,
-            [SYSTEM_PYTHON, str(package / "scripts/pulse_controller_node")],
-            tmp_path / "py",
-        ),
-        "cpp": _position_targets(
-            paper_table, package, [str(devel / "pulse_controller_cpp_node")], tmp_path / "cpp"
-        ),
+        impl: _position_targets(paper_table, package, cmd, tmp_path / impl)
+        for impl, cmd in node_commands(package, devel).items()
     }
     for impl, (_, log) in runs.items():
         assert "within the deadzone" in log, (impl, log)
@@ -870,10 +872,7 @@ def test_both_nodes_refuse_a_sample_period_this_machine_cannot_hold(
         ros.run(
             ["rosparam", "load", str(package / "config/pulse_controller.yaml"), "/pulse_controller"]
         )
-        for name, cmd in (
-            ("py", [SYSTEM_PYTHON, str(package / "scripts/pulse_controller_node")]),
-            ("cpp", [str(devel / "pulse_controller_cpp_node")]),
-        ):
+        for name, cmd in node_commands(package, devel).items():
             log = _refused(ros, name, cmd)
             assert "this machine cannot hold the sample period 1e-06 s" in log, (name, log)
             assert "lateness over 200 deadlines p50" in log, (name, log)
@@ -1257,15 +1256,8 @@ def test_both_nodes_ride_out_faults_under_ros1(
     require(_ros1_missing())
     package, devel = paper_build
     runs = {
-        "py": _ride_out_faults(
-            paper_table,
-            package,
-            [SYSTEM_PYTHON, str(package / "scripts/pulse_controller_node")],
-            tmp_path / "py",
-        ),
-        "cpp": _ride_out_faults(
-            paper_table, package, [str(devel / "pulse_controller_cpp_node")], tmp_path / "cpp"
-        ),
+        impl: _ride_out_faults(paper_table, package, cmd, tmp_path / impl)
+        for impl, cmd in node_commands(package, devel).items()
     }
 
     def pulses(*errors: int) -> list[float]:
@@ -1581,10 +1573,7 @@ def test_both_nodes_soak_through_many_targets(
     require(_ros1_missing())
     package, devel = paper_build
     runs = {}
-    for impl, cmd in (
-        ("py", [SYSTEM_PYTHON, str(package / "scripts/pulse_controller_node")]),
-        ("cpp", [str(devel / "pulse_controller_cpp_node")]),
-    ):
+    for impl, cmd in node_commands(package, devel).items():
         runs[impl] = run = soak(
             paper_table, package, cmd, tmp_path / impl, targets=40, rss_every=10, time_limit=150
         )
