@@ -6,10 +6,13 @@ mutants that no test can kill (equivalent: no observable change).
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
+import pyarrow as pa
 import pytest
 
-from toolkit.errors import UsageError
+from toolkit.errors import DataError, UsageError
 
 # --- toolkit/response/statistics.py ----------------------------------------------------------
 
@@ -265,7 +268,8 @@ def test_certified_summary_names_a_shrunk_range() -> None:
 
 
 def test_trajectory_rest_window_by_hand() -> None:
-    """x__trajectory_rest__mutmut_13 .. _91: at rest when the samples of the last ``window``
+    """x__trajectory_rest__mutmut_13 .. _91 (but for the equivalent _21, _58, _59, _71, in
+    docs/mutants.md): at rest when the samples of the last ``window``
     (ceil(window / period) periods, so that many + 1 samples) span at most ``band`` counts;
     the rest position is the last sample, the settling time the first sample after the last
     movement."""
@@ -304,3 +308,407 @@ def test_trajectory_rest_window_by_hand() -> None:
     for got, want in zip(sliced, alone, strict=True):
         np.testing.assert_array_equal(got, want)
     assert sliced[0].tolist() == [10, 10, 0, 10, 10]
+
+
+def _log(ids: list[str]) -> pa.Table:
+    """A log of rectangular pulses, one per id: A = 9 N·m for 1 ms at a 1 ms sample period, from
+    rest at 0 counts to rest at 3 counts."""
+    n = len(ids)
+    return pa.table(
+        {
+            "experiment_id": pa.array(ids, pa.string()),
+            "amplitude": np.full(n, 9.0),
+            "duration": np.full(n, 0.001),
+            "initial_position": np.zeros(n, np.int64),
+            "final_position": np.full(n, 3, np.int64),
+            "sample_period": np.full(n, 0.001),
+        }
+    )
+
+
+def _campaign(**kwargs) -> pa.Table:
+    """tests/test_ingest.py's good log: 24 rows, A = -9, 0, 9 N·m x tau = 1, 2 ms x 4."""
+    from tests.conftest import synthetic_experiments
+
+    return synthetic_experiments(np.array([-9.0, 0.0, 9.0]), np.array([0.001, 0.002]), 4, **kwargs)
+
+
+def _with(table: pa.Table, name: str, cells: dict[int, object]) -> pa.Table:
+    """The table with some cells of one column replaced."""
+    values = table.column(name).to_pylist()
+    for row, value in cells.items():
+        values[row] = value
+    i = table.schema.get_field_index(name)
+    return table.set_column(i, table.schema.field(i), pa.array(values, table.schema.field(i).type))
+
+
+def _refusal(given: object, **kwargs) -> DataError:
+    from toolkit.ingest import read_experiments
+
+    with pytest.raises(DataError) as err:
+        read_experiments(given, **kwargs)
+    return err.value
+
+
+def test_pulse_shapes_are_checked_in_every_block_of_a_large_log() -> None:
+    """x__check_pulse_shape__mutmut_15, _19, _21, _26, _70, _80: the shapes are
+    checked 65536 rows at a time; a duration off the sample clock in the third block is found
+    and named with its own number of periods, also after a block without any sample period."""
+    block = 1 << 16
+    n = 3 * block + 8
+    bad = 2 * block + 5
+    table = _log([f"e{i}" for i in range(n)])
+    period = np.full(n, 0.001)
+    period[block : 2 * block] = np.nan  # the second block: rectangular pulses, no sample clock
+    duration = np.full(n, 0.001)
+    duration[bad] = 0.0015
+    table = table.set_column(5, "sample_period", pa.array(period, from_pandas=True))
+    table = table.set_column(2, "duration", pa.array(duration))
+    err = _refusal(table)
+    assert (err.file, err.column, err.row) == ("<Arrow table>", "duration", bad)
+    assert err.message == (
+        "duration 0.0015 s is no whole number of sample periods (0.001 s: 1.5 periods); if "
+        "'duration' is not in seconds, give its unit: --map duration=duration:ms"
+    )
+
+
+@pytest.mark.parametrize(
+    ("ids", "row", "first"),
+    [
+        (["dup", "x" * 40, "dup"], 2, 0),  # a long id between the two
+        (["a", "bb", "xyz", "cc", "xyz"], 4, 2),  # ids of several lengths
+        (["same", "same", "same"], 1, 0),  # every id the same
+        (["", "", ""], 1, 0),  # empty ids: no bytes at all
+        (["run-00001", "run-00002", "run-00001"], 2, 0),  # 9 bytes: two 8-byte words
+    ],
+)
+def test_duplicate_ids_by_hand(ids: list[str], row: int, first: int) -> None:
+    """x__first_duplicate__mutmut_5, x__hash_block__mutmut_9, _19, _38,
+    x__string_hashes__mutmut_19, _21, _34: the first id equal to an earlier one is named, with
+    the row it was first seen in, whatever the lengths of the ids."""
+    err = _refusal(_log(ids))
+    assert (err.column, err.row) == ("experiment_id", row)
+    assert err.message == (
+        f"duplicate experiment_id {ids[row]!r} (first seen in <Arrow table> row {first})"
+    )
+
+
+def test_duplicate_ids_across_hash_blocks() -> None:
+    """x__hash_block__mutmut_39, _54, x__string_hashes__mutmut_38, _40, _42: the ids are hashed
+    65536 at a time; a duplicate in another block is found, whether a block's ids are all of
+    one length or not, and at the last rows of a block."""
+    block = 1 << 16
+    # ids of 2 to 6 characters, then of 6 only; row 65540 repeats row 12345
+    ids = [f"r{i}" for i in range(block)] + [f"s{i}" for i in range(block, block + 4464)]
+    ids[block + 4] = "r12345"
+    err = _refusal(_log(ids))
+    assert err.row == block + 4
+    assert err.message == "duplicate experiment_id 'r12345' (first seen in <Arrow table> row 12345)"
+    # ids of 8 characters; the last row of the first block repeats row 7
+    ids = [f"r{i:07d}" for i in range(block + 4464)]
+    ids[block - 1] = ids[7]
+    err = _refusal(_log(ids))
+    assert err.row == block - 1
+    assert err.message == "duplicate experiment_id 'r0000007' (first seen in <Arrow table> row 7)"
+    # three blocks: the first row of the second one is long; the third block repeats row 3
+    ids = [f"r{i}" for i in range(2 * block + 10)]
+    ids[block] = "x" * 20
+    ids[2 * block + 5] = "r3"
+    err = _refusal(_log(ids))
+    assert err.row == 2 * block + 5
+    assert err.message == "duplicate experiment_id 'r3' (first seen in <Arrow table> row 3)"
+
+
+def test_a_slice_or_chunks_of_a_table_in_memory_read_as_their_rows() -> None:
+    """x__string_hashes__mutmut_9, x__one_array__mutmut_2, _5, _6: a table in memory that is a
+    slice of a larger one, or made of two or three chunks, is read as the rows it holds."""
+    from toolkit.ingest import read_experiments
+
+    good = _campaign()
+    ids = good.column("experiment_id").to_pylist()
+    err = _refusal(_with(good, "experiment_id", {7: ids[3]}).slice(2, 10))
+    assert (err.row, err.message) == (
+        5,
+        f"duplicate experiment_id {ids[3]!r} (first seen in <Arrow table> row 1)",
+    )
+    truth = good.column("final_position").to_numpy() - good.column("initial_position").to_numpy()
+    exp = read_experiments(good.slice(2, 10))
+    assert exp.table.column("experiment_id").to_pylist() == ids[2:12]
+    assert exp.displacement.tolist() == truth[2:12].tolist()
+    for cuts in ((0, 10, 24), (0, 5, 17, 24)):
+        chunked = pa.concat_tables([good.slice(a, b - a) for a, b in itertools.pairwise(cuts)])
+        assert chunked.column("experiment_id").num_chunks == len(cuts) - 1
+        exp = read_experiments(chunked)
+        assert exp.table.column("experiment_id").to_pylist() == ids
+        assert exp.displacement.tolist() == truth.tolist()
+
+
+def _csv_text(table: pa.Table, header: list[str] | None = None, sep: str = ",") -> list[str]:
+    """The lines of a table as CSV (lists as numbers separated by spaces), its header replaced."""
+    frame = table.to_pandas()
+    for f in table.schema:
+        if pa.types.is_list(f.type):
+            frame[f.name] = [None if v is None else " ".join(map(str, v)) for v in frame[f.name]]
+    lines = frame.to_csv(index=False, sep=sep).splitlines()
+    return [sep.join(header) if header else lines[0], *lines[1:]]
+
+
+def test_csv_header_lines(tmp_path) -> None:
+    """x__read_csv__mutmut_2, _12, _14 .. _21, _23, _75, _79: the header names the columns (spaces
+    around a name dropped, the last name whole, an unnamed last column kept), also when the
+    header line is longer than the 4096 bytes read first."""
+    from toolkit.ingest import read_experiments
+
+    good = _campaign()
+    names = good.column_names
+    truth = good.column("final_position").to_numpy() - good.column("initial_position").to_numpy()
+    long_name = "n" * 5000
+    wide = good.add_column(0, long_name, pa.array(np.zeros(24)))
+
+    def write(name: str, lines: list[str]) -> object:
+        path = tmp_path / name
+        path.write_text("".join(f"{line}\n" for line in lines), encoding="utf-8")
+        return path
+
+    as_rig_x = [*names[:-1], "rigX"]  # the last name ends in a letter the line end does not
+    files = {
+        "spaces.csv": (write("spaces.csv", _csv_text(good, [f" {n} " for n in names])), None),
+        "x.csv": (write("x.csv", _csv_text(good, as_rig_x)), {"rig": "rigX"}),
+        "tab.tsv": (write("tab.tsv", [f"{line}\t" for line in _csv_text(good, sep="\t")]), None),
+        "long.csv": (write("long.csv", _csv_text(wide, [long_name, *as_rig_x])), {"rig": "rigX"}),
+        "long.tsv": (write("long.tsv", [f"{x}\t" for x in _csv_text(wide, sep="\t")]), None),
+    }
+    for name, (path, mapping) in files.items():
+        exp = read_experiments(path, mapping=mapping)
+        assert exp.displacement.tolist() == truth.tolist(), name
+        assert exp.table.column("rig").to_pylist() == ["synthetic"] * 24, name
+
+
+def test_csv_cells(tmp_path) -> None:
+    """x__read_csv__mutmut_90, _93, _98, x__typed__mutmut_8, _23, x__parse_lists__mutmut_26,
+    _41, _49: the words for a missing value (also in a list column) are null, so is a cell of
+    spaces; ``[]`` is an empty list; a string column may come first; list elements are read as
+    the integers they are, beyond 2**53 too."""
+    from toolkit.ingest import read_experiments
+
+    big = 2**53 + 1  # no float64
+    good = _with(_with(_campaign(), "initial_position", {23: big}), "final_position", {23: big})
+    order = ["experiment_id", "rig", "amplitude", "duration", "initial_position",
+             "final_position", "torque", "position", "sample_period"]  # fmt: skip
+    lines = _csv_text(good.select(order))
+    words = ["NA", "N/A", "null", "NULL", "None", ""]
+    rows = []
+    for i, line in enumerate(lines[1:]):
+        cells = line.split(",")
+        cells[6] = "[]" if i == 8 else words[i % len(words)]  # torque; row 8: A = 0 N·m
+        cells[7] = " ".join([str(big)] * 30) if i == 23 else words[(i + 1) % len(words)]
+        cells[8] = "   " if i == 5 else cells[8]  # sample_period: spaces only
+        rows.append(",".join(cells))
+    path = tmp_path / "cells.csv"
+    path.write_text("\n".join([lines[0], *rows]) + "\n", encoding="utf-8")
+    exp = read_experiments(path)
+    assert exp.table.column("torque").to_pylist() == [None] * 8 + [[]] + [None] * 15
+    assert exp.table.column("position").to_pylist() == [None] * 23 + [[big] * 30]
+    assert exp.table.column("sample_period").to_pylist() == [0.001] * 5 + [None] + [0.001] * 18
+    assert exp.table.column("initial_position")[23].as_py() == big
+    assert exp.displacement[23] == 0 and exp.settled.all()
+
+
+def test_column_suggestions(tmp_path) -> None:
+    """x__guesses__mutmut_22, _27, _31, _34, _35, _43, _44, _57, _72 .. _76,
+    x__listing__mutmut_1, _6, _8, _9, x__renames__mutmut_67, _77, _78: the ``--map`` options of
+    a missing-column error, the guesses worked out by hand from the aliases and unit suffixes,
+    and the file's columns listed up to 30."""
+    import pyarrow.parquet as pq
+
+    def missing(columns: list[str], mapping: dict[str, str] | None = None) -> str:
+        path = tmp_path / "log.parquet"
+        pq.write_table(pa.table({c: [1.0] for c in columns}), path)
+        err = _refusal(path, mapping=mapping)
+        assert (err.file, err.column, err.row) == (str(path), None, None)
+        return err.message
+
+    # a unit the column does not take skips that name (t_ms is no torque); the unit of a name of
+    # three parts is its last part, the rest is the key; the canonical name without separators
+    assert missing(["t_ms", "amp", "pulse_width_ms", "theta_start_counts", "Final-Position"]) == (
+        "missing columns: experiment_id, amplitude, duration, initial_position, final_position; "
+        "the file has: t_ms, amp, pulse_width_ms, theta_start_counts, Final-Position; map them "
+        "with --map experiment_id=<column> --map amplitude=amp --map duration=pulse_width_ms:ms "
+        "--map initial_position=theta_start_counts --map final_position=Final-Position "
+        "(amplitude, duration, initial_position, final_position guessed from the column names: "
+        "check them)"
+    )
+    # two names for one column: no guess; a suffix in the schema's unit is not carried
+    base = ["experiment_id", "initial_position", "final_position"]
+    assert missing([*base, "amplitude", "dur", "tau"]) == (
+        "missing column: duration; the file has: experiment_id, initial_position, "
+        "final_position, amplitude, dur, tau; map it with --map duration=<column>"
+    )
+    assert missing([*base, "amp_nm", "dur_sec"]) == (
+        "missing columns: amplitude, duration; the file has: experiment_id, initial_position, "
+        "final_position, amp_nm, dur_sec; map them with --map amplitude=amp_nm "
+        "--map duration=dur_sec (guessed from the column names: check them)"
+    )
+    # a column mapped already is not offered for another one
+    mapped = ["experiment_id", "amplitude", "duration", "start"]
+    assert missing(mapped, {"final_position": "start"}) == (
+        "missing column: initial_position; the file has: experiment_id, amplitude, duration, "
+        "start; map it with --map initial_position=<column>"
+    )
+    # 35 columns: the first 30 and how many more; 30 columns: all of them
+    extra = [f"c{i:02d}" for i in range(31)]
+    assert missing([*base[:2], *extra, "amplitude", "duration"]) == (
+        "missing column: final_position; the file has: experiment_id, initial_position, "
+        + ", ".join(extra[:28])
+        + ", ... (5 more); map it with --map final_position=<column>"
+    )
+    assert missing([*base[:2], *extra[:26], "amplitude", "duration"]) == (
+        "missing column: final_position; the file has: experiment_id, initial_position, "
+        + ", ".join(extra[:26])
+        + ", amplitude, duration; map it with --map final_position=<column>"
+    )
+    # in memory: the mapping to pass, guesses and placeholders in the order of the columns
+    table = pa.table({c: [1.0] for c in ["run", "amplitude", "duration", "initial_position"]})
+    err = _refusal(table)
+    assert err.message == (
+        "missing columns: experiment_id, final_position; the table has: run, amplitude, "
+        "duration, initial_position; map them with mapping={'experiment_id': 'run', "
+        "'final_position': '<column>'} (experiment_id guessed from the column names: check them)"
+    )
+
+
+def test_parse_mapping_refuses_an_item_without_a_column_or_a_source() -> None:
+    """x_parse_mapping__mutmut_4, _7, _8, _12: ``CANONICAL=SOURCE`` splits at the first ``=``;
+    an item without one, without a canonical name or without a source is refused, with the
+    form to write."""
+    from toolkit.ingest import parse_mapping
+
+    assert parse_mapping(["rig=lab=A"]) == {"rig": "lab=A"}
+    for item in ("duration", "duration=", "=theta", " = "):
+        with pytest.raises(UsageError) as err:
+            parse_mapping([item])
+        assert str(err.value) == (
+            f"--map {item!r}: expected CANONICAL=SOURCE, e.g. final_position=theta"
+        )
+
+
+def test_exclusions_notes_and_settling_times() -> None:
+    """x__steady_state__mutmut_54, _92, _94 .. _97, _153, _156 (the record's rest, the note and
+    the displacement 0 of an experiment not at rest), xǁExperimentsǁexcluded__mutmut_17 .. _28
+    (the frame of the excluded, also when empty)."""
+    from toolkit.ingest import read_experiments
+
+    table = _campaign(trajectories=True)
+    positions = table.column("position").to_pylist()
+    start = table.column("initial_position").to_pylist()
+    table = _with(table, "position", {0: None, 5: [*positions[5][:-1], positions[5][-1] + 1]})
+    table = _with(table, "final_position", {0: start[0] + 7})  # row 0: no record, its end given
+    exp = read_experiments(table)
+    assert exp.settled.tolist() == [i != 5 for i in range(24)]
+    assert exp.displacement[0] == 7 and exp.displacement[5] == 0
+    assert exp.notes == [
+        "1 experiment(s) not at rest by the end of their position record were excluded"
+    ]
+    assert exp.settling_time.dtype == np.float64
+    assert np.isnan(exp.settling_time).tolist() == [i == 0 for i in range(24)]
+    excluded = exp.excluded()
+    assert list(excluded.columns) == ["experiment_id", "file", "row", "reason"]
+    assert excluded["row"].dtype == np.int64
+    assert excluded.to_dict("list") == {
+        "experiment_id": [table.column("experiment_id")[5].as_py()],
+        "file": ["<Arrow table>"],
+        "row": [5],
+        "reason": ["not at rest by the end of its position record"],
+    }
+    none = read_experiments(_campaign()).excluded()
+    assert list(none.columns) == ["experiment_id", "file", "row", "reason"]
+    assert len(none) == 0 and none["row"].dtype == np.int64
+
+
+def test_units_are_converted_and_noted_only_where_they_change_the_values() -> None:
+    """x__to_schema_units__mutmut_3, _4, _17, x__reading_notes__mutmut_11: a unit that is the
+    schema's (``Nm``, ``counts``) leaves its column as it is and is not noted; the columns after
+    it are converted (a list column from its first row on)."""
+    import pyarrow.compute as pc
+
+    from toolkit.ingest import read_experiments
+
+    good = _campaign()
+    table = _with(_with(good, "amplitude", {0: None}), "duration", {0: None})
+    table = _with(table, "torque", {0: [-9000.0, -4500.0]})  # row 0: a general pulse, mN·m
+    table = table.rename_columns(["tau_ms" if n == "duration" else n for n in good.column_names])
+    table = table.rename_columns(["q_mNm" if n == "torque" else n for n in table.column_names])
+    table = table.set_column(2, "tau_ms", pc.multiply(table.column("tau_ms"), 1000.0))
+    mapping = {
+        "amplitude": "amplitude:Nm",
+        "initial_position": "initial_position:counts",
+        "duration": "tau_ms:ms",
+        "torque": "q_mNm:mNm",
+    }
+    exp = read_experiments(table, mapping=mapping)
+    durations = good.column("duration").to_pylist()
+    assert exp.table.column("duration").to_pylist() == [None, *durations[1:]]
+    assert exp.table.column("torque").to_pylist() == [[-9.0, -4.5]] + [None] * 23
+    assert exp.table.column("initial_position").equals(good.column("initial_position"))
+    assert exp.notes == [
+        "duration read in ms from 'tau_ms', converted to s",
+        "torque read in mNm from 'q_mNm', converted to N·m",
+        "no trajectories (position): design will need --pulse-period",
+    ]
+
+
+def test_parquet_columns_are_read_by_name_and_labels_dictionary_encoded(tmp_path) -> None:
+    """x__read_ids__mutmut_3, x__read_parquet__mutmut_44 .. _48, _55, _57: the ids are read from
+    their column wherever it is; the rig column of a Parquet file comes dictionary-encoded (as
+    ``conform`` keeps it), also when mapped from another name."""
+    import pyarrow.parquet as pq
+
+    from toolkit.ingest import read_experiments
+
+    good = _campaign()
+    ids = good.column("experiment_id").to_pylist()
+    last = good.select([*good.column_names[1:], "experiment_id"])
+    setup = good.rename_columns([*good.column_names[:-1], "setup"])
+    for table, mapping in ((last, None), (setup, {"rig": "setup"})):
+        path = tmp_path / "log.parquet"
+        pq.write_table(table, path)
+        exp = read_experiments(path, mapping=mapping)
+        assert exp.table.column("experiment_id").to_pylist() == ids
+        assert pa.types.is_dictionary(exp.table.schema.field("rig").type)
+        assert exp.table.column("rig").to_pylist() == ["synthetic"] * 24
+
+
+def test_an_unreadable_parquet_file_says_what_arrow_says(tmp_path) -> None:
+    """x__read_parquet__mutmut_8, _62, x__read_ids__mutmut_10: the reason in parentheses is
+    Arrow's own, on one line: for a file whose footer does not read, a data page of the ids,
+    a data page of another column."""
+    import pyarrow.parquet as pq
+
+    from tests.test_ingest import _corrupt_page, _truncated
+
+    def arrow_says(read) -> str:
+        with pytest.raises((pa.ArrowInvalid, OSError)) as err:
+            read()
+        return " ".join(str(err.value).split())
+
+    for folder, make, read in (
+        ("footer", _truncated, lambda p: pq.ParquetFile(p)),
+        ("ids", _corrupt_page("experiment_id"),
+         lambda p: pq.ParquetFile(p).read(columns=["experiment_id"])),
+        ("amplitude", _corrupt_page("amplitude"),
+         lambda p: pq.ParquetFile(p).read(columns=["amplitude"])),
+    ):  # fmt: skip
+        (tmp_path / folder).mkdir()
+        path = make(tmp_path / folder)
+        reason = arrow_says(lambda: read(path))  # noqa: B023 (called at once)
+        assert _refusal(path).message == f"not a readable Parquet file ({reason})", folder
+
+
+def test_a_file_of_text_is_told_by_its_first_4096_bytes(tmp_path) -> None:
+    """x__read_one__mutmut_22, _23: a file that is neither Parquet nor named *.csv is said to
+    hold text when its first 4096 bytes are UTF-8, whatever follows."""
+    path = tmp_path / "log.txt"
+    path.write_bytes(b"experiment_id,amplitude\n" + b"a" * (4096 - 24) + b"\xff\xfe\n")
+    assert _refusal(path).message == (
+        "not a Parquet or CSV file (it holds text: a CSV file is read by its name, *.csv)"
+    )
