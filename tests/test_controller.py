@@ -5,6 +5,7 @@ from __future__ import annotations
 import copy
 import json
 import struct
+import warnings
 from pathlib import Path
 
 import jsonschema
@@ -13,10 +14,13 @@ import pytest
 
 from toolkit.condition import max_pulses
 from toolkit.controller import (
+    EXHAUSTIVE_BEYOND,
     INT32_MAX,
     INT32_MIN,
     SCHEMA_FILE,
     ControllerTable,
+    agreement_errors,
+    agreement_window,
     as_controller,
     load_controller,
     pulse,
@@ -476,3 +480,95 @@ def test_usage_errors_name_the_type(hand: ControllerTable) -> None:
         as_controller(1.5)
     with pytest.raises(UsageError, match="not list"):
         as_controller([1, 2])
+
+
+# --- found by fuzzing (fuzz/corpus/controller/seed-awkward.json, seed-wide.json) -----------------
+def test_blends_that_overflow_float32_are_results_not_warnings() -> None:
+    """Blends of torques near the float32 limit overflow to inf, as the runtimes' arithmetic
+    does; numpy's RuntimeWarning reached the terminal of ``toolkit plan --validate``."""
+    big = float(np.float32(3.3e38))
+    table = ControllerTable(make_doc([(-10, [-big, big]), (10, [big, -big])]))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        samples = pulse(table, 0)
+    assert samples.dtype == np.float32
+    assert np.isnan(samples).all()  # -big + 0.5 * (big - -big): inf - inf
+    assert np.isinf(pulse(table, -9)).all()
+
+
+def test_agreement_errors_take_every_integer_out_to_the_outermost_node() -> None:
+    table = ControllerTable(make_doc(HAND))  # range 12, nodes within ±10
+    assert agreement_window(table, 50) == (62, 62)
+    assert agreement_errors(table, 50) == [*range(-62, 63), INT32_MIN, INT32_MAX]
+    out = ControllerTable(make_doc([(-300, [1.0]), (0, []), (4100, [2.0])]))  # 4088 beyond
+    assert agreement_errors(out, 50) == [*range(-4150, 4151), INT32_MIN, INT32_MAX]
+
+
+def test_agreement_errors_sample_the_brackets_of_nodes_far_beyond_the_range() -> None:
+    """Nodes at ±2**23: every integer would be 2**24 errors (verify's static check took 13
+    minutes, the C export's vectors 9 minutes and 540 MB)."""
+    far = 2**23
+    table = ControllerTable(make_doc([(-far, [1.5]), (-4, [-2.0]), (0, []), (far, [3.0])]))
+    every, span = agreement_window(table, 50)
+    assert (every, span) == (12 + 50 + EXHAUSTIVE_BEYOND, far + 50)
+    errors = agreement_errors(table, 50)
+    assert errors[-2:] == [INT32_MIN, INT32_MAX]
+    inner = errors[:-2]
+    assert inner == sorted(set(inner)) and inner[0] == -span and inner[-1] == span
+    assert set(range(-every, every + 1)) <= set(inner)
+    for node in (-far, far):
+        assert set(range(node - 50, node + 51)) & set(range(-span, span + 1)) <= set(inner)
+    assert len(inner) < 2 * every + 1 + 4 * (101 + EXHAUSTIVE_BEYOND)
+    gaps = np.diff(inner)
+    assert gaps.max() <= far // (EXHAUSTIVE_BEYOND - 1) + 1  # spread evenly between nodes
+
+
+FUZZ_TABLES = Path(__file__).resolve().parents[1] / "fuzz" / "corpus" / "controller"
+
+
+@pytest.mark.parametrize(
+    ("name", "where", "message"),
+    [
+        # each a traceback before: OverflowError (export --dac-bits), ValueError (round(NaN)),
+        # OverflowError (np.asarray of the integer), RecursionError (copy.deepcopy)
+        ("regress-pulse-period-infinity.json", "pulse_period", "inf is not a finite number"),
+        ("regress-sample-period-nan.json", "sample_period", "nan is not a finite number"),
+        (
+            "regress-torque-400-digit-integer.json",
+            "nodes/0/torque/0",
+            "an integer beyond the float64 range",
+        ),
+        (
+            "regress-nested-600-deep.json",
+            "provenance/options/deep/" + "/".join(["0"] * 62),  # the 65th level
+            "nested more than 64 levels deep",
+        ),
+    ],
+)
+def test_numbers_json_allows_but_no_table_holds_are_data_errors(
+    name: str, where: str, message: str
+) -> None:
+    """Found by fuzzing: Python's json reads NaN, Infinity, 1e400 and integers of any size, and
+    the schema's bounds let NaN and Infinity pass."""
+    with pytest.raises(DataError) as err:
+        load_controller(FUZZ_TABLES / name)
+    assert err.value.column == where
+    assert str(err.value).endswith(message)
+
+
+def test_non_finite_numbers_anywhere_in_the_document_are_refused() -> None:
+    doc = make_doc(HAND)
+    doc["certificate"]["worst"] = float("-inf")
+    with pytest.raises(DataError, match="-inf is not a finite number") as err:
+        ControllerTable(doc)
+    assert err.value.column == "certificate/worst"
+    doc = make_doc(HAND)
+    doc["provenance"]["options"] = {"deep": json.loads("[" * 62 + "]" * 62)}
+    ControllerTable(doc)  # the innermost list at level 64: still a table
+    doc["provenance"]["options"] = {"deep": json.loads("[" * 63 + "]" * 63)}
+    with pytest.raises(DataError, match="nested more than 64 levels deep"):
+        ControllerTable(doc)
+    doc = make_doc(HAND)
+    doc["nodes"][1]["torque"] = [float("nan")]
+    with pytest.raises(DataError, match="torque samples must be finite"):  # the node's message
+        ControllerTable(doc)

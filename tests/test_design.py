@@ -5,6 +5,7 @@ from __future__ import annotations
 import itertools
 import json
 import math
+import warnings
 from pathlib import Path
 
 import jsonschema
@@ -644,3 +645,29 @@ def test_a_node_pulse_longer_than_the_pulse_period_is_refused(toy) -> None:
     with pytest.raises(UsageError, match="does not fit in the pulse period"):
         design(toy, alpha=0.5, range=128, pulse_period=longest / 2)
     assert design(toy, alpha=0.5, range=128, pulse_period=longest).table.pulse_period == longest
+
+
+def test_a_settling_time_beyond_any_pulse_period_is_a_data_error() -> None:
+    """Found by fuzzing (fuzz/corpus/response/regress-settling-time-beyond-any-period.parquet):
+    ceil(1e307 s / 0.01 s) overflowed (an OverflowError traceback from ``toolkit design``)."""
+    frame = synthetic_response().assign(settling_time=1e307)
+    with pytest.raises(DataError) as err:
+        design(frame, alpha=0.5, range=128, objective="fewest")
+    assert err.value.column == "settling_time"
+    assert "settling time 1e+307 s is beyond any pulse period; give --pulse-period" in str(
+        err.value
+    )
+    given = design(frame, alpha=0.5, range=128, objective="fewest", pulse_period=0.1)
+    assert given.table.pulse_period == 0.1
+
+
+def test_a_duration_of_no_whole_sample_count_is_refused_without_warnings() -> None:
+    """Found by fuzzing (fuzz/corpus/response/regress-duration-beyond-any-sample-count.parquet):
+    1e308 s / 1 ms overflowed, numpy's RuntimeWarnings on stderr beside the error line."""
+    frame = synthetic_response()
+    frame.loc[0, "duration"] = 1e308
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with pytest.raises(DataError, match=r"duration 1e\+308 s is not a multiple") as err:
+            design(frame, alpha=0.5, range=128, objective="fewest")
+    assert (err.value.column, err.value.row) == ("duration", 0)

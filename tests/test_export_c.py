@@ -10,6 +10,7 @@ from __future__ import annotations
 import ctypes
 import functools
 import hashlib
+import json
 import os
 import re
 import shutil
@@ -719,3 +720,23 @@ def test_example_loop_stops_after_max_pulses_and_runs_the_dac_table(
         [*STRICT, "-DPC_NO_FLOAT", "-I.", "-c", "-o", str(tmp_path / "m.o"), "examples/main.c"],
         awkward_c,
     )
+
+
+@needs_gcc
+def test_nodes_far_beyond_the_range_get_sampled_vectors_that_pass(tmp_path: Path) -> None:
+    """Found by fuzzing (fuzz/corpus/controller/seed-wide.json, nodes at ±2**23, range 1): the
+    vectors listed every error out to the outermost node, 16.8 million records, 540 MB and nine
+    minutes of ``toolkit export --target c``; now every error within the range plus 50 and 4096,
+    and beyond, the errors near each node and 4096 spread between neighbouring nodes."""
+    wide = Path(__file__).resolve().parents[1] / "fuzz" / "corpus" / "controller" / "seed-wide.json"
+    table = ControllerTable(json.loads(wide.read_text()))
+    out = tmp_path / "wide"
+    result = export(table, target="c", out=out, dac_bits=16, dac_full_scale=100.0)
+    errors = vector_errors(table)
+    assert len(errors) < 40_000 and errors[-2:] == [INT32_MIN, INT32_MAX]
+    assert (out / "test_vectors/pulse.txt").stat().st_size < 2_000_000
+    text = (out / "test_vectors/pulse.txt").read_text()
+    assert "every integer error from -4147 to 4147 (the range plus 50\n# and 4096)" in text
+    assert "out to ±8388658" in result.summary
+    gcc([*STRICT, "-O2", "-I.", "-o", "t", TEST, *SOURCES], out)
+    assert f"{2 * len(errors)} errors checked, 0 failures" in run(["./t", "test_vectors"], out)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 import statistics
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -765,3 +766,20 @@ def test_bounds_cover_fresh_repeats_per_family(sample_response):
     assert len(rates) == 20  # ten durations, two directions
     assert (rates <= 0.15).all().all(), rates[(rates > 0.15).any(axis=1)]
     assert rates.to_numpy().mean() <= 0.1
+
+
+# --- found by fuzzing (fuzz/corpus/response/regress-*) ------------------------------------------
+@pytest.mark.parametrize(
+    ("name", "message"),
+    [
+        ("regress-column-name-not-utf8.parquet", "a column name is not UTF-8 text"),
+        ("regress-int128-column.parquet", "not a Parquet file (Integers with more than 64 bits"),
+        ("regress-direction-beyond-int8.parquet", "value 8388609 is beyond the range of int8"),
+    ],
+)
+def test_response_files_pyarrow_reads_only_in_part_are_data_errors(name: str, message: str):
+    """UnicodeDecodeError, ArrowNotImplementedError and ArrowInvalid tracebacks before."""
+    corpus = Path(__file__).resolve().parents[1] / "fuzz" / "corpus" / "response"
+    with pytest.raises(DataError) as err:
+        R.read_response(corpus / name)
+    assert message in str(err.value) and "\n" not in str(err.value)

@@ -86,3 +86,62 @@ def test_conform_refuses_nan():
     )
     with pytest.raises(DataError, match=r"f\.parquet, column 'amplitude', row 1: value nan"):
         conform(table, EXPERIMENTS_COLUMNS, "f.parquet")
+
+
+# --- found by fuzzing (fuzz/corpus/experiments/regress-*) -------------------------------------
+def _experiments(**columns: pa.Array) -> pa.Table:
+    base = {
+        "experiment_id": pa.array(["a", "b"]),
+        "amplitude": pa.array([10.0, 12.0]),
+        "duration": pa.array([0.003, 0.003]),
+        "initial_position": pa.array([100, 200]),
+        "final_position": pa.array([90, 180]),
+    }
+    return pa.table({**base, **columns})
+
+
+def test_conform_rounds_integers_beyond_2_53_into_a_float_column():
+    """uint64 2**63 as an amplitude: Arrow's safe cast to float64 raised ArrowInvalid."""
+    table = _experiments(amplitude=pa.array([2**63, 2**53 + 1], pa.uint64()))
+    out = conform(table, EXPERIMENTS_COLUMNS, "f.parquet")
+    assert out.column("amplitude").to_pylist() == [2.0**63, 2.0**53]
+
+
+@pytest.mark.parametrize(
+    ("values", "shown"),
+    [
+        (pa.array([200, 2**64 - 15], pa.uint64()), "18446744073709551601"),  # ArrowInvalid before
+        (pa.array([200.0, 1e300]), "1e+300"),  # cast to INT64_MIN with a RuntimeWarning before
+        (pa.array([200.0, 2.0**63]), "9.223372036854776e+18"),
+    ],
+)
+def test_conform_refuses_counts_beyond_int64(values: pa.Array, shown: str) -> None:
+    table = _experiments(initial_position=values)
+    with pytest.raises(DataError) as err:
+        conform(table, EXPERIMENTS_COLUMNS, "f.parquet")
+    assert (err.value.column, err.value.row) == ("initial_position", 1)
+    assert str(err.value).endswith(f"value {shown} is beyond the int64 range of counts")
+
+
+def test_conform_keeps_the_int64_extremes_as_counts():
+    table = _experiments(
+        initial_position=pa.array([2**63 - 1, 0], pa.uint64()),
+        final_position=pa.array([-(2.0**63), 1.0]),
+    )
+    out = conform(table, EXPERIMENTS_COLUMNS, "f.parquet")
+    assert out.column("initial_position").to_pylist() == [2**63 - 1, 0]
+    assert out.column("final_position").to_pylist() == [-(2**63), 1]
+
+
+def test_conform_refuses_values_beyond_a_narrow_integer_column():
+    """A response's direction (int8) of 8388609: Arrow's cast raised ArrowInvalid."""
+    from toolkit.schemas import Column
+
+    table = pa.table({"direction": pa.array([1, None, 8388609])})
+    with pytest.raises(DataError) as err:
+        conform(table, (Column("direction", pa.int8(), None, True, True),), "r.parquet")
+    assert (err.value.column, err.value.row) == ("direction", 2)
+    assert str(err.value).endswith("value 8388609 is beyond the range of int8 (-128 to 127)")
+    out = conform(table.slice(0, 2), (Column("direction", pa.int8(), None, True, True),), "r")
+    assert out.column("direction").type == pa.int8()
+    assert out.column("direction").to_pylist() == [1, None]

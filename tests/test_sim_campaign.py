@@ -355,3 +355,17 @@ def test_condition_10_is_satisfiable_from_four_counts_with_short_pulses() -> Non
     for d in [*range(-20, -3), *range(4, 21)]:
         best = min((s + abs(c - d)) / abs(d) for c, s in rows)
         assert best < 0.5, (d, best)
+
+
+@pytest.mark.parametrize(
+    "shape",
+    [
+        PulseShape(torque=(1.0, 2.0), sample_period=1e308),  # 1e308 / 0.001 overflows to inf
+        PulseShape(amplitude=5.0, duration=1e308),
+    ],
+)
+def test_a_pulse_of_infinitely_many_samples_is_refused(shape: PulseShape) -> None:
+    """Found by fuzzing (fuzz/corpus/plan/regress-sample-period-beyond-any-pulse.parquet):
+    round(inf) raised OverflowError from ``toolkit simulate --plan``."""
+    with pytest.raises(UsageError, match="is not a whole number of sample periods"):
+        shape.samples(0.001)

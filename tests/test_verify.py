@@ -15,7 +15,7 @@ import pytest
 
 from tests.conftest import needs_gcc
 from toolkit.certify import certify, plan_validation
-from toolkit.controller import ControllerTable
+from toolkit.controller import INT32_MAX, INT32_MIN, ControllerTable
 from toolkit.design import design
 from toolkit.errors import DataError, UsageError
 from toolkit.export import export, export_kind
@@ -402,3 +402,16 @@ def test_an_episode_stops_after_exactly_the_episode_limit() -> None:
     for episode in result.episodes:
         assert episode.pulses == limit and len(episode.errors) == limit + 1
         assert not episode.converged
+
+
+def test_static_check_of_nodes_far_beyond_the_range_is_bounded() -> None:
+    """Found by fuzzing (fuzz/corpus/controller/seed-wide.json, nodes at ±2**23): the static
+    check compared every error out to the outermost node, 16.8 million per runtime, and
+    ``toolkit verify --episodes 2`` took over six minutes."""
+    wide = Path(__file__).resolve().parents[1] / "fuzz" / "corpus" / "controller" / "seed-wide.json"
+    table = ControllerTable(json.loads(wide.read_text()))
+    errors = static_errors(table)
+    assert len(errors) < 40_000 and errors[-2:] == [INT32_MIN, INT32_MAX]
+    v = verify(table, runtimes="reference", episodes=1, targets=3, pid=False)
+    assert v.runs["reference"].static_checked == len(errors)
+    assert v.runs["reference"].static_mismatch_count == 0

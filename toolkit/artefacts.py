@@ -152,9 +152,9 @@ def _parquet_kind(path: Path) -> str | None:
 
     try:
         schema = pq.read_schema(path)
-    except (pa.ArrowException, OSError):
+        return table_kind(schema)
+    except (pa.ArrowException, OSError, UnicodeDecodeError):  # a column name that is not UTF-8
         return None
-    return table_kind(schema)
 
 
 def _json_kind(path: Path) -> str | None:

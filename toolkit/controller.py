@@ -31,9 +31,11 @@ from __future__ import annotations
 
 import copy
 import hashlib
+import itertools
 import json
 import math
 import os
+import re
 from collections.abc import Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -49,6 +51,7 @@ if TYPE_CHECKING:
     import pandas as pd
 
 __all__ = [
+    "EXHAUSTIVE_BEYOND",
     "INT32_MAX",
     "INT32_MIN",
     "MAX_DISPLACEMENT",
@@ -56,6 +59,8 @@ __all__ = [
     "SCHEMA_VERSION",
     "ControllerTable",
     "TableDocument",
+    "agreement_errors",
+    "agreement_window",
     "as_controller",
     "canonical_json",
     "float32_list",
@@ -102,6 +107,37 @@ def _schema() -> dict[str, Any]:
     return json.loads(SCHEMA_FILE.read_text(encoding="utf-8"))
 
 
+_MAX_DEPTH = 64
+"""Deepest nesting of a controller document, the top object at 0 (the toolkit writes 4) [-]."""
+_TORQUE = re.compile(r"/nodes/\d+/torque/\d+")
+"""Torque samples: the semantic check refuses their non-finite values, naming the node."""
+
+
+def _check_numbers(data: Mapping[str, Any], file: str | None) -> None:
+    """Refuse a number that is no finite float64 (NaN, Infinity and 1e400, which Python's json
+    reads and the schema's bounds let pass; an integer beyond the float64 range) and nesting
+    deeper than :data:`_MAX_DEPTH` (copying the document would exhaust the recursion limit)."""
+    stack: list[tuple[Any, str, int]] = [(data, "", 0)]
+    while stack:
+        value, where, depth = stack.pop()
+        if depth > _MAX_DEPTH:
+            raise DataError(
+                f"nested more than {_MAX_DEPTH} levels deep", file=file, column=where.lstrip("/")
+            )
+        if isinstance(value, Mapping):
+            stack.extend((v, f"{where}/{k}", depth + 1) for k, v in reversed(list(value.items())))
+        elif isinstance(value, list):
+            stack.extend(
+                (v, f"{where}/{i}", depth + 1) for i, v in reversed(list(enumerate(value)))
+            )
+        elif isinstance(value, float) and not math.isfinite(value) and not _TORQUE.match(where):
+            raise DataError(f"{value} is not a finite number", file=file, column=where.lstrip("/"))
+        elif isinstance(value, int) and not isinstance(value, bool) and abs(value) > 2**1023:
+            raise DataError(
+                "an integer beyond the float64 range", file=file, column=where.lstrip("/")
+            )
+
+
 def validate_controller(data: Mapping[str, Any], *, file: str | None = None) -> None:
     """Check a controller document against its JSON Schema and its semantic rules.
 
@@ -119,6 +155,7 @@ def validate_controller(data: Mapping[str, Any], *, file: str | None = None) -> 
     """
     import jsonschema
 
+    _check_numbers(data, file)
     validator = jsonschema.Draft202012Validator(_schema())
     errors = sorted(validator.iter_errors(data), key=lambda e: list(map(str, e.absolute_path)))
     if errors:
@@ -391,6 +428,10 @@ def load_controller(path: str | os.PathLike[str]) -> ControllerTable:
     except json.JSONDecodeError as err:
         check(path, "controller")
         raise DataError(f"not JSON ({err.msg} at line {err.lineno})", file=str(path)) from None
+    except RecursionError:
+        raise DataError(
+            "not a controller document (JSON nested too deeply)", file=str(path)
+        ) from None
     if not isinstance(data, dict):
         raise DataError("not a controller document (expected a JSON object)", file=str(path))
     return ControllerTable(data, file=str(path))
@@ -482,9 +523,80 @@ def pulse(table: ControllerTable, error_counts: int) -> np.ndarray:
     right = np.zeros(n, dtype=np.float32)
     left[: len(q[j])] = q[j]
     right[: len(q[j + 1])] = q[j + 1]
-    diff = (right - left).astype(np.float32)
-    prod = (w * diff).astype(np.float32)
-    return (left + prod).astype(np.float32)
+    # Blends of torques near the float32 limit overflow to inf (and inf - inf is NaN), as the
+    # runtimes' IEEE-754 arithmetic defines: a result, not a warning on the user's terminal.
+    with np.errstate(over="ignore", invalid="ignore"):
+        diff = (right - left).astype(np.float32)
+        prod = (w * diff).astype(np.float32)
+        return (left + prod).astype(np.float32)
+
+
+EXHAUSTIVE_BEYOND = 4096
+"""How far beyond the range (plus margin) :func:`agreement_errors` takes every integer error
+[counts]; a table with nodes further out has the errors beyond that sampled."""
+
+
+def agreement_window(table: ControllerTable, margin: int) -> tuple[int, int]:
+    """The spans of :func:`agreement_errors`: (every integer within, the outermost error) [counts].
+
+    Parameters
+    ----------
+    table : ControllerTable
+        The controller table.
+    margin : int
+        Counts added beyond the range and beyond the outermost node [counts].
+
+    Returns
+    -------
+    every : int
+        Every integer error in [-every, every] is checked [counts].
+    span : int
+        The outermost errors checked (but for the int32 extremes), max(range, outermost node) +
+        margin; equal to ``every`` unless the nodes lie more than :data:`EXHAUSTIVE_BEYOND`
+        beyond the range [counts].
+    """
+    outer = int(np.max(np.abs(table.displacements)))
+    span = max(table.range, outer) + margin
+    return min(span, table.range + margin + EXHAUSTIVE_BEYOND), span
+
+
+def agreement_errors(table: ControllerTable, margin: int) -> list[int]:
+    """The errors on which a runtime is checked against :func:`pulse`: ascending, then the int32
+    extremes [counts].
+
+    Every integer within the range or the outermost node, plus ``margin``. When nodes lie more
+    than :data:`EXHAUSTIVE_BEYOND` counts beyond the range (a node may be 2**23 counts out, which
+    would take 2**24 errors), every integer within range + margin + :data:`EXHAUSTIVE_BEYOND`,
+    and beyond it the errors within ``margin`` of each node and :data:`EXHAUSTIVE_BEYOND` errors
+    spread evenly between neighbouring nodes (and between the outer nodes and the span's ends):
+    at most about (2 + nodes) * 4096 errors more, whatever the table.
+
+    Parameters
+    ----------
+    table : ControllerTable
+        The controller table.
+    margin : int
+        Counts added beyond the range and beyond the outermost node [counts].
+
+    Returns
+    -------
+    list of int
+        The errors [counts].
+    """
+    every, span = agreement_window(table, margin)
+    if every == span:
+        return [*range(-span, span + 1), INT32_MIN, INT32_MAX]
+    d = table.displacements.astype(np.int64)
+    stops = np.unique(np.concatenate([[-span, span], d[np.abs(d) <= span]]))
+    picked = [np.arange(-every, every + 1, dtype=np.int64)]
+    picked += [np.arange(v - margin, v + margin + 1, dtype=np.int64) for v in d]
+    picked += [
+        np.rint(np.linspace(a, b, EXHAUSTIVE_BEYOND)).astype(np.int64)
+        for a, b in itertools.pairwise(stops)
+    ]
+    errors = np.unique(np.concatenate(picked))
+    errors = errors[(errors >= -span) & (errors <= span)]
+    return [*(int(e) for e in errors), INT32_MIN, INT32_MAX]
 
 
 def pulses(table: ControllerTable, errors: np.ndarray | list[int]) -> list[np.ndarray]:

@@ -36,6 +36,7 @@ __all__ = [
     "MANIFEST",
     "atomic_directory",
     "atomic_path",
+    "check_column_names",
     "check_output_folder",
     "check_replaceable",
     "file_sha256",
@@ -330,9 +331,34 @@ def read_parquet_hashed(path: str | os.PathLike[str]) -> tuple[pa.Table, str]:
     raw = path.read_bytes()
     try:
         table = pq.read_table(io.BytesIO(raw))
-    except (pa.ArrowInvalid, OSError) as err:
-        raise DataError(f"not a Parquet file ({err})", file=str(path)) from None
+    except (pa.ArrowException, OSError) as err:  # ArrowNotImplementedError too (int128 ...)
+        raise DataError(f"not a Parquet file ({one_line(err)})", file=str(path)) from None
+    check_column_names(table.schema, str(path))
     return table, hashlib.sha256(raw).hexdigest()
+
+
+def check_column_names(schema: pa.Schema, file: str) -> None:
+    """Refuse a table whose column names are not UTF-8 text.
+
+    Parquet stores names as bytes; pyarrow reads any, and raises UnicodeDecodeError only when a
+    name is asked for.
+
+    Parameters
+    ----------
+    schema : pyarrow.Schema
+        The schema read.
+    file : str
+        The file, for the message.
+
+    Raises
+    ------
+    DataError
+        ``a column name is not UTF-8 text``.
+    """
+    try:
+        schema.names  # noqa: B018 (decoded on access)
+    except UnicodeDecodeError:
+        raise DataError("a column name is not UTF-8 text", file=file) from None
 
 
 def one_line(err: BaseException) -> str:

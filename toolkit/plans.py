@@ -28,7 +28,7 @@ import pyarrow.parquet as pq
 
 from toolkit.artefacts import WrongArtefactError, check, table_kind
 from toolkit.errors import DataError, MissingFileError
-from toolkit.io import jsonable, one_line, write_json, write_parquet
+from toolkit.io import check_column_names, jsonable, one_line, write_json, write_parquet
 from toolkit.schemas import PLAN, PLAN_COLUMNS, conform
 
 __all__ = ["METADATA_KEY", "Plan", "PulseSet", "plan_frame", "read_plan"]
@@ -170,6 +170,7 @@ def read_plan(path: str | os.PathLike[str]) -> Plan:
     except (pa.ArrowException, OSError) as err:  # ArrowNotImplementedError too (int128 ...)
         check(path, "plan")  # a controller table or CSV says so
         raise DataError(f"not a Parquet file ({one_line(err)})", file=file) from None
+    check_column_names(table.schema, file)
     found = table_kind(table.schema)
     if found in ("experiments", "response"):  # their columns would read as pulse shapes
         raise WrongArtefactError(file, found, "plan")
@@ -186,15 +187,30 @@ def read_plan(path: str | os.PathLike[str]) -> Plan:
     if has_torque and "sample_period" not in names:
         raise DataError("required with 'torque'", file=file, column="sample_period")
     raw = (table.schema.metadata or {}).get(METADATA_KEY.encode())
-    meta = json.loads(raw) if raw else {}
-    frame = conform(_nan_as_null(table), PLAN_COLUMNS, file).to_pandas()
-    frame["repeats"] = frame["repeats"].astype("Int64")
+    meta = _metadata(raw, file) if raw else {}
+    conformed = conform(_nan_as_null(table), PLAN_COLUMNS, file)
+    frame = conformed.to_pandas()
+    # From the int64 values: through pandas' float64 (for the nulls) 2**63 - 1 is not a whole int
+    frame["repeats"] = pd.array(conformed.column("repeats").to_pylist(), dtype="Int64")
     frame["torque"] = [
         None if t is None else np.asarray(t, dtype=np.float64) for t in frame["torque"]
     ]
     for row in range(len(frame)):
         _check_plan_row(frame, row, file)
     return Plan(frame, meta)
+
+
+def _metadata(raw: bytes, file: str) -> dict[str, Any]:
+    """The ``toolkit.plan`` metadata of a plan: a JSON object (DataError otherwise)."""
+    try:
+        meta = json.loads(raw)
+    except (ValueError, UnicodeDecodeError) as err:  # JSONDecodeError is a ValueError
+        raise DataError(
+            f"the '{METADATA_KEY}' metadata is not JSON ({one_line(err)})", file=file
+        ) from None
+    if not isinstance(meta, dict):
+        raise DataError(f"the '{METADATA_KEY}' metadata is not a JSON object", file=file)
+    return meta
 
 
 def _nan_as_null(table: pa.Table) -> pa.Table:
@@ -231,7 +247,7 @@ def _check_plan_row(frame: pd.DataFrame, row: int, file: str) -> None:
                 pd.notna(amplitude)
                 and pd.notna(duration)
                 and bool(np.all(torque == amplitude))
-                and abs(torque.size * period - duration) <= 1e-9 * max(1.0, duration)
+                and abs(torque.size * float(period) - duration) <= 1e-9 * max(1.0, duration)
             )
             if not same:
                 raise DataError(

@@ -189,6 +189,16 @@ def _cast_integral(col: pa.ChunkedArray, name: str, file: str) -> pa.ChunkedArra
     """Cast a numeric column to int64, refusing fractions, NaN and infinities."""
     t = col.type
     if pa.types.is_integer(t):
+        if pa.types.is_unsigned_integer(t) and t.bit_width == 64:
+            big = pc.fill_null(pc.greater(col, pa.scalar(2**63 - 1, t)), False).combine_chunks()
+            if pc.any(big).as_py():
+                row = _first_row(big)
+                raise DataError(
+                    f"value {col[row].as_py()} is beyond the int64 range of counts",
+                    file=file,
+                    column=name,
+                    row=row,
+                )
         return col.cast(pa.int64())
     if pa.types.is_floating(t):
         values = col.to_numpy()  # nulls become NaN
@@ -200,6 +210,14 @@ def _cast_integral(col: pa.ChunkedArray, name: str, file: str) -> pa.ChunkedArra
                 file=file,
                 column=name,
                 row=_first_row(bad),
+            )
+        big = valid & ~((values >= -(2.0**63)) & (values < 2.0**63))  # int64's range
+        if big.any():
+            raise DataError(
+                f"value {values[_first_row(big)]} is beyond the int64 range of counts",
+                file=file,
+                column=name,
+                row=_first_row(big),
             )
         frac = valid & (np.floor(values) != values)
         if frac.any():
@@ -217,12 +235,32 @@ def _cast_integral(col: pa.ChunkedArray, name: str, file: str) -> pa.ChunkedArra
     raise DataError(f"type {_type_name(t)} is not an integer count", file=file, column=name)
 
 
+def _narrowed(col: pa.ChunkedArray, column: Column, file: str) -> pa.ChunkedArray:
+    """An int64 column cast to the contract's integer type, refusing values beyond its range."""
+    if column.type == pa.int64():
+        return col
+    info = np.iinfo(column.type.to_pandas_dtype())
+    out = pc.or_(pc.less(col, info.min), pc.greater(col, info.max))
+    out = pc.fill_null(out, False).combine_chunks()
+    if pc.any(out).as_py():
+        row = _first_row(out)
+        raise DataError(
+            f"value {col[row].as_py()} is beyond the range of {column.type} "
+            f"({info.min} to {info.max})",
+            file=file,
+            column=column.name,
+            row=row,
+        )
+    return col.cast(column.type)
+
+
 def _cast_float(col: pa.ChunkedArray, name: str, file: str) -> pa.ChunkedArray:
     """Cast a numeric column to float64, refusing NaN and infinities."""
     t = col.type
     if not (pa.types.is_floating(t) or pa.types.is_integer(t) or pa.types.is_null(t)):
         raise DataError(f"type {_type_name(t)} is not a number", file=file, column=name)
-    col = col.cast(pa.float64())
+    # Integers beyond 2**53 have no exact float64: rounded to the nearest, as a CSV number is.
+    col = col.cast(pa.float64(), safe=not pa.types.is_integer(t))
     if col.null_count == 0 and all(np.isfinite(c.to_numpy()).all() for c in col.chunks):
         return col  # the common case, checked without Arrow's intermediate arrays
     bad = pc.invert(pc.is_finite(col)).combine_chunks()
@@ -314,7 +352,7 @@ def conform(table: pa.Table, columns: tuple[Column, ...], file: str) -> pa.Table
         elif column.type == pa.string():
             col = _cast_string(col, column.name, file)
         elif pa.types.is_integer(column.type):
-            col = _cast_integral(col, column.name, file).cast(column.type)
+            col = _narrowed(_cast_integral(col, column.name, file), column, file)
         else:
             col = _cast_float(col, column.name, file)
         if not column.nullable and col.null_count:

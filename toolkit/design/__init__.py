@@ -65,7 +65,7 @@ from toolkit.design.paths import (
     shortest_path,
     smallest_deadzone,
 )
-from toolkit.errors import InfeasibleDesign, UsageError
+from toolkit.errors import DataError, InfeasibleDesign, UsageError
 
 __all__ = [
     "DEFAULT_NODE_BUDGET",
@@ -101,6 +101,12 @@ def _pulse_period(model: ResponseModel, given: float | None, rows: Sequence[int]
             "--pulse-period (pulse_period=, the time between pulses [s])"
         )
     step = PULSE_PERIOD_STEP
+    if not math.isfinite(t / step):  # ~1e306 s: no pulse period (math.ceil(inf) raised)
+        raise DataError(
+            f"settling time {t:g} s is beyond any pulse period; give --pulse-period",
+            file=model.data.file,
+            column="settling_time",
+        )
     period = round(math.ceil(t / step - 1e-9) * step, 12)
     if period <= 0:
         period = step

@@ -183,9 +183,13 @@ class ResponseModel:
         if not rect:
             raise DataError("no rectangular pulse shapes in the response table", file=file)
         dur = df["duration"].to_numpy(dtype=np.float64)
-        samples = np.rint(dur / self.period).astype(np.int64)
+        with np.errstate(over="ignore", invalid="ignore"):  # 1e308 s at 1 ms: inf periods
+            steps = dur / self.period
+        whole = np.isfinite(steps) & (np.abs(steps) < 2.0**62)
+        samples = np.rint(np.where(whole, steps, 0.0)).astype(np.int64)
         for r in rect:
-            if abs(samples[r] * self.period - dur[r]) > 1e-6 * self.period or dur[r] < 0:
+            off = abs(samples[r] * self.period - dur[r]) > 1e-6 * self.period
+            if not whole[r] or off or dur[r] < 0:
                 raise DataError(
                     f"duration {dur[r]} s is not a multiple of the sample period {self.period} s",
                     file=file,

@@ -42,7 +42,16 @@ from typing import Any
 
 import numpy as np
 
-from toolkit.controller import INT32_MAX, INT32_MIN, ControllerTable, pulse, saturate_int32
+from toolkit.controller import (
+    EXHAUSTIVE_BEYOND,
+    INT32_MAX,
+    INT32_MIN,
+    ControllerTable,
+    agreement_errors,
+    agreement_window,
+    pulse,
+    saturate_int32,
+)
 from toolkit.errors import DataError, UsageError
 from toolkit.export.common import (
     Bundle,
@@ -73,6 +82,7 @@ __all__ = [
     "pulse_dac",
     "pulse_table_sources",
     "torque_direction",
+    "vector_coverage",
     "vector_errors",
     "vector_span",
 ]
@@ -273,6 +283,11 @@ def vector_span(table: ControllerTable) -> int:
 def vector_errors(table: ControllerTable) -> list[int]:
     """Every error the vectors list, in order: -R .. R, then INT32_MIN and INT32_MAX.
 
+    Beyond the range plus :data:`VECTOR_MARGIN` and
+    :data:`toolkit.controller.EXHAUSTIVE_BEYOND`, the errors between -R and R are sampled
+    (:func:`toolkit.controller.agreement_errors`): a node 2**23 counts out would otherwise take
+    2**24 records.
+
     Parameters
     ----------
     table : ControllerTable
@@ -283,8 +298,30 @@ def vector_errors(table: ControllerTable) -> list[int]:
     list of int
         The errors [counts].
     """
-    r = vector_span(table)
-    return [*range(-r, r + 1), INT32_MIN, INT32_MAX]
+    return agreement_errors(table, VECTOR_MARGIN)
+
+
+def vector_coverage(table: ControllerTable) -> str:
+    """What the vectors cover, in words: ``every error in ±178 counts`` (or, with nodes far
+    beyond the range, where the sampled errors begin).
+
+    Parameters
+    ----------
+    table : ControllerTable
+        The controller table.
+
+    Returns
+    -------
+    str
+        The phrase, for the summary and the export's README.
+    """
+    every, span = agreement_window(table, VECTOR_MARGIN)
+    if every == span:
+        return f"every error in ±{span} counts"
+    return (
+        f"every error in ±{every} counts and, out to ±{span}, those within {VECTOR_MARGIN} of "
+        f"a node and {EXHAUSTIVE_BEYOND} spread between neighbouring nodes"
+    )
 
 
 def _runs(errors: list[int], values: list[tuple[Any, ...]]) -> list[tuple[int, int, tuple]]:
@@ -309,8 +346,7 @@ _VECTOR_HEADER = """\
 #     FIRST LAST N S1 S2 ... SN
 # meaning: for every integer error e with FIRST <= e <= LAST, {call} returns
 # N samples equal to S1 .. SN. {sample}
-# The records cover every integer error from -{span} to {span} (the range or the outermost node,
-# plus {margin}) and the int32 extremes {lo} and {hi}.
+# The records cover {coverage}
 """
 
 
@@ -325,6 +361,20 @@ def _vectors(
     sample: str,
 ) -> str:
     """A test-vector file: the header, then runs of errors with the same expected samples."""
+    every, span = agreement_window(table, VECTOR_MARGIN)
+    extremes = f"the int32 extremes {INT32_MIN} and {INT32_MAX}."
+    if every == span:
+        coverage = (
+            f"every integer error from -{span} to {span} (the range or the outermost node,\n"
+            f"# plus {VECTOR_MARGIN}) and {extremes}"
+        )
+    else:
+        coverage = (
+            f"every integer error from -{every} to {every} (the range plus {VECTOR_MARGIN}\n"
+            f"# and {EXHAUSTIVE_BEYOND}); out to the outermost node plus {VECTOR_MARGIN}, "
+            f"±{span}, those within\n# {VECTOR_MARGIN} of a node and {EXHAUSTIVE_BEYOND} spread "
+            f"evenly between neighbouring nodes; and\n# {extremes}"
+        )
     head = _VECTOR_HEADER.format(
         title=title,
         version=prov.exported_with,
@@ -332,10 +382,7 @@ def _vectors(
         provenance=prov.comment("# "),
         call=call,
         sample=sample,
-        span=vector_span(table),
-        margin=VECTOR_MARGIN,
-        lo=INT32_MIN,
-        hi=INT32_MAX,
+        coverage=coverage,
     )
     runs = _runs(vector_errors(table), values)
     lines = [f"{a} {b} {len(v)}" + "".join(f" {s}" for s in v) for a, b, v in runs]
@@ -631,8 +678,8 @@ def build(
     )
     bundle.summary = (
         f"C runtime: table {symbol} with {len(table.torques)} nodes, deadzone {table.deadzone} "
-        f"counts, pulses of up to {table.capacity} samples{dac_note}; test vectors for every "
-        f"error in ±{vector_span(table)} counts and the int32 extremes; table sha256 "
+        f"counts, pulses of up to {table.capacity} samples{dac_note}; test vectors for "
+        f"{vector_coverage(table)} and the int32 extremes; table sha256 "
         f"{prov.table_sha256}"
     )
     return bundle
@@ -688,7 +735,7 @@ def _readme(table: ControllerTable, symbol: str, dac: DacTable | None, prov: Pro
             "max_pulses_macro": _macro(symbol, "MAX_PULSES"),
             "direction": torque_direction(table),
             "capacity": table.capacity,
-            "span": vector_span(table),
+            "coverage": vector_coverage(table),
             "sample_period": f"{table.sample_period!r}",
             "pulse_period": f"{table.pulse_period!r}",
             "dac_section": dac_section,

@@ -18,6 +18,7 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.compute as pc
 
+from toolkit.errors import DataError
 from toolkit.ingest.experiments import AMPLITUDE_DECIMALS, DURATION_DECIMALS, Experiments, _null
 from toolkit.keys import combine_keys
 
@@ -128,6 +129,36 @@ def _rounded_keys(values: np.ndarray, scale: float, rows: np.ndarray | None) -> 
     return scaled.astype(np.int64)
 
 
+#: Shapes are keyed by int64 ``rint(value * 10**decimals)``: |value * 10**decimals| must stay below
+#: this (with room for the key arithmetic).
+KEY_LIMIT = 2.0**62
+
+
+def _check_keyable(
+    exp: Experiments, values: np.ndarray, scale: float, rows: np.ndarray, column: str, unit: str
+) -> None:
+    """Refuse a value too large to key at its tolerance, naming its file and row (DataError)."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        bad = rows & ~(np.abs(values * scale) < KEY_LIMIT)
+    if bad.any():
+        r = int(np.flatnonzero(bad)[0])
+        _too_large(exp, r, column, float(values[r]), unit, scale)
+
+
+def _too_large(
+    exp: Experiments, r: int, column: str, value: float, unit: str, scale: float
+) -> None:
+    """The DataError of a value too large to key (row ``r`` of the table)."""
+    file, row = exp.where(r)
+    raise DataError(
+        f"{column} {value:g} {unit} is too large to match pulse shapes at this tolerance "
+        f"(|{column}| below {KEY_LIMIT / scale:g} {unit})",
+        file=file,
+        column=column,
+        row=row,
+    )
+
+
 def match_shapes(
     exp: Experiments,
     *,
@@ -162,6 +193,13 @@ def match_shapes(
     a_scale, d_scale = 10.0**amplitude_decimals, 10.0**duration_decimals
     n = t.num_rows
     rect = _null(t, "torque") | ~_null(t, "amplitude")
+    period_all = t.column("sample_period").to_numpy()
+    for column, scale, unit, rows in (
+        ("amplitude", a_scale, "N·m", rect),
+        ("duration", d_scale, "s", rect),
+        ("sample_period", d_scale, "s", ~rect),
+    ):
+        _check_keyable(exp, t.column(column).to_numpy(), scale, rows, column, unit)
     gen_keys: dict[tuple[int, tuple[int, ...]], int] = {}
     if rect.all():  # rectangular pulses only: amplitude and duration are keyed block by block
         columns = (t.column("duration").to_numpy(), t.column("amplitude").to_numpy())
@@ -175,7 +213,13 @@ def match_shapes(
         torque = t.column("torque").take(pa.array(rows)).to_pylist()
         period = t.column("sample_period").to_numpy()[rows]
         for r, samples, dt in zip(rows, torque, period, strict=True):
-            q = np.rint(np.asarray(samples, dtype=float) * a_scale).astype(np.int64)
+            values = np.asarray(samples, dtype=float)
+            peak = float(np.max(np.abs(values), initial=0.0))
+            if not peak * a_scale < KEY_LIMIT:
+                _too_large(exp, int(r), "torque", peak, "N·m", a_scale)
+            if not len(values) * dt * d_scale < KEY_LIMIT:  # the duration of a constant pulse
+                _too_large(exp, int(r), "sample_period", float(dt), "s", len(values) * d_scale)
+            q = np.rint(values * a_scale).astype(np.int64)
             nz = np.flatnonzero(q)
             q = q[: nz[-1] + 1] if len(nz) else q[:0]
             p_key = int(np.rint(dt * d_scale))
@@ -186,7 +230,6 @@ def match_shapes(
             key = (p_key, tuple(int(v) for v in q))
             general[r] = gen_keys.setdefault(key, len(gen_keys)) + 1
         codes_raw, keys = _factorize_keys(general, dur_key, amp_key)
-    period_all = t.column("sample_period").to_numpy()
     period_by_code = _group_min(codes_raw, period_all, len(keys))
     gen_list = [None, *sorted(gen_keys, key=gen_keys.__getitem__)]
     records = []

@@ -110,7 +110,7 @@ class PulseShape:
 
 def _whole_samples(span: float, sample_period: float, *, what: str) -> int:
     ratio = span / sample_period
-    n = round(ratio)
+    n = round(ratio) if math.isfinite(ratio) else 0  # round(inf) raises OverflowError
     if not math.isfinite(ratio) or abs(ratio - n) > 1e-6:
         raise UsageError(
             f"{what} {span:g} s is not a whole number of sample periods ({sample_period:g} s)"

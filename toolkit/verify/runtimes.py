@@ -27,9 +27,8 @@ from typing import Any
 import numpy as np
 
 from toolkit.controller import (
-    INT32_MAX,
-    INT32_MIN,
     ControllerTable,
+    agreement_errors,
     pulse,
     table_sha256,
 )
@@ -62,7 +61,7 @@ EXPORT_TARGETS = {"python": "python", "c": "c", "ros1": "ros1"}
 
 STATIC_MARGIN = 50
 """The static agreement check covers every error within the range (or the outermost node) plus
-this many counts, and the int32 extremes [counts]."""
+this many counts, and the int32 extremes (:func:`toolkit.controller.agreement_errors`) [counts]."""
 
 
 class ReferenceRuntime(Runtime):
@@ -296,7 +295,8 @@ def check_provenance(runtime: Runtime, table: ControllerTable) -> None:
 
 def static_errors(table: ControllerTable) -> list[int]:
     """Errors of the static agreement check: every integer within the range or the outermost
-    node plus :data:`STATIC_MARGIN`, and the int32 extremes [counts].
+    node plus :data:`STATIC_MARGIN` (sampled beyond the range for nodes far out,
+    :func:`toolkit.controller.agreement_errors`), and the int32 extremes [counts].
 
     Parameters
     ----------
@@ -308,8 +308,7 @@ def static_errors(table: ControllerTable) -> list[int]:
     list of int
         The errors, ascending, then INT32_MIN and INT32_MAX [counts].
     """
-    span = max(table.range, int(np.max(np.abs(table.displacements)))) + STATIC_MARGIN
-    return [*range(-span, span + 1), INT32_MIN, INT32_MAX]
+    return agreement_errors(table, STATIC_MARGIN)
 
 
 def static_check(runtime: Runtime, table: ControllerTable) -> tuple[int, list[int]]:
