@@ -647,6 +647,62 @@ RULES: list[Rule] = [
          "sample_period=0.001 s",
          inside=_parquet(_edit(_edit(_GOOD, "duration", {_LAST: 0.002 * (1 + 9e-7)}), "torque",
                                {_LAST: [9.0, 9.0]}))),
+    # --- more boundaries (the survivors of make mutate; tests/test_mutants.py has the rest) ----
+    Rule("torque-a-null-sample", _parquet(_edit(_GOOD, "torque", {_LAST: [9.0, None]})),
+         "torque", _LAST, "torque samples disagree with the rectangular pulse A=9.0 N·m, "
+         "duration=0.002 s at sample_period=0.001 s"),
+    # row 19: A = 9 N·m, tau = 1 ms; a record of one sample lasts 0 s, as long as a pulse of 0 s
+    Rule("pulse-longer-than-a-one-sample-record", _parquet(_record(_GOOD, 19, 1)), "duration",
+         19, "pulse of 0.001 s is longer than its own position record (1 samples every 0.001 s: "
+         "0 s); if 'duration' is not in seconds, give its unit: --map duration=duration:ms",
+         inside=_parquet(_edit(_record(_GOOD, 19, 1), "duration", {19: 0.0}))),
+    Rule("duration-not-whole-periods-in-the-first-row",
+         _parquet(_edit(_GOOD, "duration", {0: 0.0015})), "duration", 0,
+         "duration 0.0015 s is no whole number of sample periods (0.001 s: 1.5 periods); if "
+         "'duration' is not in seconds, give its unit: --map duration=duration:ms"),
+    # below one period the tolerance is 1e-6 periods, not 1e-6 of the number of periods
+    Rule("duration-a-millionth-of-a-period",
+         _parquet(_edit(_edit(_GOOD, "sample_period", {_LAST: 1.0}), "duration",
+                        {_LAST: float(np.nextafter(1e-6, 1.0))})), "duration", _LAST,
+         "duration 1e-06 s is no whole number of sample periods (1 s: 1e-06 periods); if "
+         "'duration' is not in seconds, give its unit: --map duration=duration:ms",
+         inside=_parquet(_edit(_edit(_GOOD, "sample_period", {_LAST: 1.0}), "duration",
+                               {_LAST: 1e-6}))),
+    # 2**53 + 1 is no float64: the first sample is compared as the integer it is
+    Rule("record-starts-one-count-above-a-large-initial",
+         _parquet(_edit(_edit(_edit(_GOOD, "initial_position", {_LAST: 2**53}), "final_position",
+                              {_LAST: 2**53}), "position", {_LAST: [2**53 + 1] * 30})),
+         "position", _LAST, "position record does not start at initial_position",
+         inside=_parquet(_edit(_edit(_edit(_GOOD, "initial_position", {_LAST: 2**53 + 1}),
+                                     "final_position", {_LAST: 2**53 + 1}), "position",
+                               {_LAST: [2**53 + 1] * 30}))),
+    Rule("csv-id-missing", _text(_csv_cell(_GOOD, _LAST, "experiment_id", "")),
+         "experiment_id", _LAST, "value is missing (null)"),
+    Rule("csv-ragged-row-semicolons",
+         _text([line.replace(",", ";") for line in _csv_lines(_GOOD)[:6]]
+               + [_csv_lines(_GOOD)[6].replace(",", ";").rpartition(";")[0]]
+               + [line.replace(",", ";") for line in _csv_lines(_GOOD)[7:]]),
+         None, 5, f"not a readable CSV file ({ANY})"),
+    Rule("csv-columns-duplicated-before-a-ragged-row",  # the header is checked first
+         _text([*_csv_extra(" amplitude")[:3], _csv_extra(" amplitude")[3].rpartition(",")[0],
+                *_csv_extra(" amplitude")[4:]]), "amplitude", None,
+         "the file has two columns of this name"),
+    Rule("file-a-plan",
+         _parquet(pa.table({"amplitude": [9.0], "duration": [0.001], "repeats": [3]})), None,
+         None, "{file} is a plan (Parquet); ingest expects an experiments log (Parquet): "
+         "measure it first (toolkit simulate --plan, or the rig)", error=WrongArtefactError),
+    Rule("table-a-response-table", lambda tmp: pa.table({"shape_id": ["a"], "centre": [1.0]}),
+         None, None,
+         "the table given is a response table; ingest expects an experiments log: it is "
+         "ingested already: give it to toolkit design", error=WrongArtefactError),
+    # counts beyond int64 (toolkit.schemas._cast_integral): unsigned 64-bit, and float
+    Rule("position-uint64-beyond-int64",
+         _parquet(_edit(_GOOD, "position", {_LAST: [2**63]}, pa.list_(pa.uint64()))),
+         "position", _LAST, f"value {2**63} is beyond the int64 range of counts"),
+    Rule("final-position-float-beyond-int64",
+         _parquet(_edit(_GOOD, "final_position", {_LAST: 2.0**63}, pa.float64())),
+         "final_position", _LAST, "value 9.223372036854776e+18 is beyond the int64 range of counts",
+         inside=_parquet(_edit(_GOOD, "final_position", {_LAST: float(_START)}, pa.float64()))),
 ]  # fmt: skip
 
 
@@ -835,3 +891,49 @@ def test_final_position_agrees_with_its_record_within_the_settle_band(tmp_path: 
     table = _edit(_edit(_GOOD, "position", {_LAST: moving}), "final_position", {_LAST: 2**20})
     exp = read_experiments(_write(table, tmp_path / "moving.parquet"))
     assert int(exp.displacement[_LAST]) == 2**20 - _START
+
+
+# --- found by fuzzing (fuzz/corpus/experiments/regress-amplitude-too-large-to-key.parquet) -------
+@pytest.mark.parametrize(
+    ("column", "values", "row", "message"),
+    [
+        ("amplitude", [12.0, 1e308], 1, "amplitude 1e+308 N·m is too large to match pulse shapes"),
+        ("duration", [0.003, 1e290], 1, "duration 1e+290 s is too large to match pulse shapes"),
+    ],
+)
+def test_shapes_too_large_to_match_are_data_errors(
+    column: str, values: list[float], row: int, message: str
+) -> None:
+    """rint(value * 10**decimals) overflowed int64 (an OverflowError traceback from ingest)."""
+    table = pa.table(
+        {
+            "experiment_id": ["a", "b"],
+            "amplitude": [10.0, 12.0],
+            "duration": [0.003, 0.003],
+            "initial_position": [100, 200],
+            "final_position": [90, 180],
+            column: values,
+        }
+    )
+    with pytest.raises(DataError) as err:
+        ingest(table, fit=False)
+    assert (err.value.file, err.value.column, err.value.row) == (IN_MEMORY_TABLE, column, row)
+    assert message in str(err.value)
+
+
+def test_general_pulses_too_large_to_match_are_data_errors() -> None:
+    table = pa.table(
+        {
+            "experiment_id": ["a", "b"],
+            "amplitude": pa.nulls(2, pa.float64()),
+            "duration": pa.nulls(2, pa.float64()),
+            "torque": pa.array([[1.0, 2.0], [3.0, -1e300]], pa.list_(pa.float64())),
+            "sample_period": [0.001, 0.001],
+            "initial_position": [100, 200],
+            "final_position": [90, 180],
+        }
+    )
+    with pytest.raises(DataError) as err:
+        ingest(table, fit=False)
+    assert (err.value.column, err.value.row) == ("torque", 1)
+    assert "torque 1e+300 N·m is too large to match pulse shapes" in str(err.value)

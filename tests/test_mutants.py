@@ -712,3 +712,117 @@ def test_a_file_of_text_is_told_by_its_first_4096_bytes(tmp_path) -> None:
     assert _refusal(path).message == (
         "not a Parquet or CSV file (it holds text: a CSV file is read by its name, *.csv)"
     )
+
+
+def test_the_inputs_read_experiments_takes_and_refuses(tmp_path) -> None:
+    """x__as_sources__mutmut_30, _32, _33, _38, _44, _50, _53 .. _55, _88 .. _93, _95 .. _97,
+    x_read_experiments__mutmut_3, _5, _8, _58, _63, _66: tables in memory one after the other (the
+    ids first among the columns, each input's first row in ``starts``, int64); the index of a
+    DataFrame is no column; the exact refusals of an input that is no table, of none at all, of a
+    path that does not exist and of a settle window or band out of range."""
+    import pandas as pd
+
+    from toolkit.errors import MissingFileError
+    from toolkit.ingest import read_experiments
+
+    good = _campaign()
+    ids = good.column("experiment_id").to_pylist()
+    for given, names in (
+        ([good.slice(0, 10).to_pandas(), good.slice(10)], ["<DataFrame>", "<Arrow table>"]),
+        ([good.slice(0, 10), good.slice(10).to_pandas()], ["<Arrow table>", "<DataFrame>"]),
+    ):
+        exp = read_experiments(given)
+        assert [(f.path, f.rows) for f in exp.files] == list(zip(names, [10, 14], strict=True))
+        assert exp.starts.dtype == np.int64 and exp.starts.tolist() == [0, 10]
+        assert exp.table.column_names == good.column_names  # the schema's order, ids first
+        assert exp.table.column("experiment_id").to_pylist() == ids
+    exp = read_experiments([good.slice(0, 10), good.slice(10, 7), good.slice(17)])
+    assert exp.starts.tolist() == [0, 10, 17] and exp.where(20) == ("<Arrow table>", 3)
+    err = _refusal(good.to_pandas().set_index("experiment_id"))
+    assert err.message == (
+        "missing column: experiment_id; the table has: amplitude, duration, initial_position, "
+        "final_position, torque, position, sample_period, rig; map it with "
+        "mapping={'experiment_id': '<column>'}"
+    )
+    mixed = pd.DataFrame({"experiment_id": [1, "a"], "amplitude": [9.0, 9.0]})
+    with pytest.raises(pa.ArrowException) as arrow:
+        pa.Table.from_pandas(mixed, preserve_index=False)
+    reason = " ".join(str(arrow.value).split())
+    assert _refusal(mixed).message == f"not a table of experiments ({reason})"
+    missing = tmp_path / "nowhere.parquet"
+    for given, error, message in (
+        ([42], UsageError, "experiments are Parquet or CSV files, directories of them, a pandas "
+         "DataFrame or a pyarrow Table, not int"),
+        ([], UsageError, "no experiment files given"),
+        (missing, MissingFileError, f"{missing}: no such file or directory"),
+    ):  # fmt: skip
+        with pytest.raises(error) as err:
+            read_experiments(given)
+        assert str(err.value) == message
+    for kwargs, message in (
+        ({"settle_window": 0.0}, "settle window must be positive, got 0.0 s"),
+        ({"settle_band": -1}, "settle band must be >= 0 counts, got -1"),
+    ):
+        with pytest.raises(UsageError) as err:
+            read_experiments(good, **kwargs)
+        assert str(err.value) == message
+
+
+def test_a_bag_among_the_inputs(monkeypatch, tmp_path) -> None:
+    """x__as_sources__mutmut_11 .. _27, x_read_experiments__mutmut_15, _16: an input that is a
+    ROS bag is read by ``read_bag`` (here a stand-in) with the bag options given, is named by
+    its path, and its left-out pulses are noted first, each with the bag's name; without the
+    options it is refused; the inputs after it are read too."""
+    from pathlib import Path
+
+    import toolkit.ingest.experiments as experiments
+    from toolkit.ingest import BagOptions, read_experiments
+    from toolkit.ingest.bags import BagLog
+
+    good = _campaign()
+    bag = tmp_path / "run.bag"
+    bag.write_bytes(b"a bag")
+    calls = []
+
+    def read_bag(path, options):
+        calls.append((path, options))
+        return BagLog("run.bag", good.slice(0, 10), 0.001, ["pulse at 12.5 s: cut off"])
+
+    monkeypatch.setattr(experiments, "is_bag", lambda p: Path(p) == bag)
+    monkeypatch.setattr(experiments, "read_bag", read_bag)
+    with pytest.raises(UsageError) as err:
+        read_experiments(bag)
+    assert str(err.value) == (
+        f"{bag}: a ROS bag needs the encoder's resolution to convert joint positions: give "
+        "--counts-per-rev"
+    )
+    assert calls == []
+    options = BagOptions(counts_per_rev=4096)
+    exp = read_experiments([bag, good.slice(10)], bag=options)
+    assert calls == [(bag, options)]
+    assert [(f.path, f.rows) for f in exp.files] == [(str(bag), 10), ("<Arrow table>", 14)]
+    assert exp.notes[0] == "run.bag: pulse at 12.5 s: cut off"
+    assert exp.table.column("experiment_id").to_pylist() == good.column("experiment_id").to_pylist()
+
+
+def test_a_mapping_refused_and_the_hashes_left_to_finish() -> None:
+    """x__resolve__mutmut_6, _8, _11, x_read_experiments__mutmut_84, _88: the exact refusals of
+    a mapping to no column of the schema and of a column name that is no string; with
+    ``defer=True`` the files' hashes are empty until ``finish`` has run."""
+    from toolkit.ingest import read_experiments
+
+    good = _campaign()
+    for mapping, message in (
+        ({"nope": "x"}, "--map 'nope=x': 'nope' is not a column of the experiments schema "
+         "(amplitude, duration, experiment_id, final_position, initial_position, position, rig, "
+         "sample_period, torque)"),
+        ({"duration": 5}, "--map duration: the column name must be a string, not 5"),
+    ):  # fmt: skip
+        with pytest.raises(UsageError) as err:
+            read_experiments(good, mapping=mapping)
+        assert str(err.value) == message
+    exp = read_experiments([good.slice(0, 10), good.slice(10)], defer=True)
+    assert [f.sha256 for f in exp.files] == ["", ""]
+    exp.finish()
+    assert [len(f.sha256) for f in exp.files] == [64, 64]
+    assert set(exp.files[0].sha256 + exp.files[1].sha256) <= set("0123456789abcdef")
