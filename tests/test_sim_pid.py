@@ -1,8 +1,13 @@
-"""Tests of toolkit.sim.pid: the conventional PID baseline on the bundled rig stalls tens of counts
-short of its target (the paper's ±30 counts, section 4.1)."""
+"""Tests of toolkit.sim.pid: the conventional PID baseline on the bundled rig.
+
+A PID whose integral is capped below static friction stalls tens of counts short of its target
+(the paper's ±30 counts, section 4.1); the baseline's own PID (clamping anti-windup at the
+saturation, gains searched for a time budget) is not capped so, and on the bundled rig it reaches
+the deadzone: a finding about the rig, pinned here so that a change of it is seen."""
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 
@@ -11,8 +16,8 @@ import pytest
 from scipy import stats
 
 from toolkit.errors import UsageError
-from toolkit.sim import Plant, load_rig, run_episodes
-from toolkit.sim.pid import PidResult, initial_state, run_pid, tune
+from toolkit.sim import Plant, PlantState, Rig, load_rig, run_episodes
+from toolkit.sim.pid import PidGains, PidResult, initial_state, run_pid, search, tune
 
 
 def _episodes(n: int, seed: int = 1, span: int = 100) -> tuple[np.ndarray, np.ndarray]:
@@ -25,7 +30,15 @@ def _episodes(n: int, seed: int = 1, span: int = 100) -> tuple[np.ndarray, np.nd
 @functools.lru_cache(maxsize=1)
 def paper_run() -> PidResult:
     starts, targets = _episodes(48)
-    return run_pid(load_rig("paper"), starts, targets, duration=0.3, seed=2, trace=[0, 5])
+    rig = load_rig("paper")
+    return run_pid(rig, starts, targets, duration=0.3, seed=2, trace=[0, 5], deadzone=2)
+
+
+def capped(rig: Rig) -> PidGains:
+    """The rule's gains with the integral capped at the lower Coulomb level, below static
+    friction: the PID the paper's "±30 encoder increments" describes."""
+    fc = min(rig.coulomb_friction_positive, rig.coulomb_friction_negative)
+    return dataclasses.replace(tune(rig), integral_limit=fc)
 
 
 def test_tuning_rule_on_the_paper_rig() -> None:
@@ -37,17 +50,24 @@ def test_tuning_rule_on_the_paper_rig() -> None:
     assert g.ki == pytest.approx(rig.inertia * w**3)
     b = min(rig.viscous_friction_positive, rig.viscous_friction_negative)
     assert g.kd == pytest.approx(3 * rig.inertia * w - b)
-    assert g.integral_limit == min(rig.coulomb_friction_positive, rig.coulomb_friction_negative)
-    assert g.integral_limit < min(rig.static_friction_positive, rig.static_friction_negative)
-    # about 0.19 N·m per count: static friction is broken only ~25 counts from the target
+    # clamping anti-windup at the saturation: nothing caps the integral below static friction
+    assert g.integral_limit == rig.max_torque
+    assert g.integral_limit > max(rig.static_friction_positive, rig.static_friction_negative)
+    assert g.stall_band(rig) == 0.0
+    assert tune(rig, integral_scale=0.25).ki == pytest.approx(0.25 * g.ki)
+    # about 0.19 N·m per count; capped at the Coulomb level, static friction is broken only
+    # (Fs - Fc) / 0.19 ~ 25 counts from the target
     assert g.torque_per_count(rig) == pytest.approx(0.19, abs=0.01)
-    assert 15 < g.stall_band(rig) < 35
+    cap = capped(rig)
+    fs = min(rig.static_friction_positive, rig.static_friction_negative)
+    assert cap.stall_band(rig) == pytest.approx((fs - cap.integral_limit) / g.torque_per_count(rig))
+    assert 15 < cap.stall_band(rig) < 35
     slow = tune(rig, bandwidth=w / 4)
     assert slow.kd == 0.0  # the viscous friction alone damps more than the rule asks
-    assert slow.stall_band(rig) == pytest.approx(16 * g.stall_band(rig))
-    assert "triple pole" in g.rule and g.to_dict()["kp"] == g.kp
-    with pytest.raises(UsageError):
-        tune(rig, bandwidth=-1.0)
+    assert "triple pole" in g.rule and "anti-windup" in g.rule and g.to_dict()["kp"] == g.kp
+    for bad in ({"bandwidth": -1.0}, {"integral_scale": 0.0}, {"integral_scale": math.nan}):
+        with pytest.raises(UsageError):
+            tune(rig, **bad)
 
 
 #: Seeds of the episode sets of the statistical test, 48 episodes each.
@@ -67,10 +87,11 @@ def seeded_runs() -> PidResult:
     pairs = [_episodes(EPISODES, seed=s) for s in SEEDS]
     starts = np.concatenate([a for a, _ in pairs])
     targets = np.concatenate([b for _, b in pairs])
-    return run_pid(load_rig("paper"), starts, targets, duration=0.3, seed=2)
+    rig = load_rig("paper")
+    return run_pid(rig, starts, targets, capped(rig), duration=0.3, seed=2)
 
 
-def test_pid_stalls_tens_of_counts_short() -> None:
+def test_pid_capped_below_static_friction_stalls_tens_of_counts_short() -> None:
     """Where the PID stops, episode by episode (physics) and per seed (statistics).
 
     Per seed of 48 episodes, three checks each at a false-alarm rate of at most 1 % while the
@@ -127,16 +148,111 @@ def test_traces_and_limits() -> None:
         assert position[0] == r.starts[i]
         assert position[-1] == r.targets[i] - r.final_errors[i]
         assert np.abs(torque).max() <= rig.max_torque
+        # the time to position from the trace: the first sample from which |e| <= 2 held
+        outside = np.flatnonzero(np.abs(r.targets[i] - position) > 2)
+        expected = math.nan if outside[-1] == position.size - 1 else (outside[-1] + 1)
+        assert r.time_to_position[i] == pytest.approx(expected * rig.sample_period, nan_ok=True)
     assert set(r.torque) == {0, 5}
     assert r.duration == pytest.approx(0.3)
+    # both branches checked above: one traced episode ends in position, the other outside
+    assert np.isnan(r.time_to_position[[0, 5]]).tolist() == [False, True]
+
+
+#: The fair PID's stated behaviour on the bundled paper rig, per episode of |d| <= 100 in 0.3 s
+#: at the rule's bandwidth doubled (a tenth of the sampling rate, what the search picks).
+FAIR_INSIDE = 0.9  # the chance of ending within 4 counts is at least this
+
+
+def test_fair_pid_reaches_the_deadzone_on_the_bundled_rig() -> None:
+    """A finding, not a premise: with the integral free to exceed static friction, the PID is
+    not stuck at ±30 counts on this rig. Per seed of 48 episodes, the episodes ending within 4
+    counts fall below the 1 % quantile of binomial(48, 0.9) at most as often as binomial(20,
+    0.01) exceeds with probability 1e-3."""
+    rig = load_rig("paper")
+    pairs = [_episodes(EPISODES, seed=s) for s in SEEDS]
+    starts = np.concatenate([a for a, _ in pairs])
+    targets = np.concatenate([b for _, b in pairs])
+    gains = tune(rig, bandwidth=2 * math.pi / (10 * rig.sample_period))
+    r = run_pid(rig, starts, targets, gains, duration=0.3, seed=2)
+    final = np.abs(r.final_errors).reshape(len(SEEDS), EPISODES)
+    floor = stats.binom.ppf(RATE, EPISODES, FAIR_INSIDE)
+    alarms = [s for s, f in zip(SEEDS, final, strict=True) if (f <= 4).sum() < floor]
+    allowed = int(stats.binom.isf(1e-3, len(SEEDS), RATE))
+    assert len(alarms) <= allowed, f"seeds {alarms} (at most {allowed} false alarms expected)"
+    assert np.mean(final <= 4) > FAIR_INSIDE
+
+
+def test_per_episode_gains_run_as_separate_runs() -> None:
+    """One lockstep run with a set of gains per episode gives what a run per set gives."""
+    rig = load_rig("paper")
+    starts, targets = _episodes(6, seed=5)
+    sets = [tune(rig), capped(rig), tune(rig, bandwidth=2 * math.pi / (10 * rig.sample_period))]
+    each = [sets[i % 3] for i in range(6)]
+    together = run_pid(rig, starts, targets, each, duration=0.1, seed=4, deadzone=2)
+    state = initial_state(rig, starts, seed=4)
+    for k, g in enumerate(sets):
+        rows = np.arange(k, 6, 3)
+        alone = run_pid(
+            rig,
+            starts[rows],
+            targets[rows],
+            g,
+            duration=0.1,
+            deadzone=2,
+            state=PlantState(*(getattr(state, f.name)[rows] for f in dataclasses.fields(state))),
+        )
+        assert np.array_equal(together.final_errors[rows], alone.final_errors)
+        assert np.array_equal(together.time_to_position[rows], alone.time_to_position, True)
+    with pytest.raises(UsageError, match="2 sets of PID gains for 6 episodes"):
+        run_pid(rig, starts, targets, sets[:2], duration=0.1)
+
+
+def test_search_picks_the_best_candidate_by_its_stated_objective() -> None:
+    """The search's figures are those of separate runs of each candidate on the same tuning
+    episodes, and its choice is the smallest (p95, max, mean, time) of them."""
+    rig = load_rig("benchtop")
+    fractions, scales = (1 / 40, 1 / 20), (0.5, 1.0)
+    found = search(
+        rig, 0.05, targets=60, deadzone=1, episodes=8, bandwidths=fractions, integral_scales=scales
+    )
+    assert [(c["bandwidth_fraction"], c["integral_scale"]) for c in found.candidates] == [
+        (f, m) for f in fractions for m in scales
+    ]
+    for c in found.candidates:
+        g = tune(
+            rig,
+            bandwidth=2 * math.pi * c["bandwidth_fraction"] / rig.sample_period,
+            integral_scale=c["integral_scale"],
+        )
+        rng = np.random.default_rng([0x51D, 0x9D])
+        starts = rng.integers(0, rig.counts_per_rev, size=8, dtype=np.int64)
+        goals = starts + rng.integers(-60, 61, size=8, dtype=np.int64)
+        r = run_pid(rig, starts, goals, g, duration=0.05, seed=0x51D, deadzone=1)
+        e = np.abs(r.final_errors)
+        assert c["p95"] == np.sort(e)[math.ceil(0.95 * 8) - 1]
+        assert (c["max"], c["mean"]) == (e.max(), pytest.approx(e.mean()))
+        t = r.time_to_position
+        assert c["time_to_position"] == (None if np.isnan(t).any() else pytest.approx(t.mean()))
+
+    def key(c: dict) -> tuple:
+        t = c["time_to_position"]
+        return (c["p95"], c["max"], c["mean"], t is None, t or 0.0)
+
+    best = min(found.candidates, key=key)
+    assert found.gains.bandwidth == pytest.approx(
+        2 * math.pi * best["bandwidth_fraction"] / rig.sample_period
+    )
+    assert found.gains.integral_scale == best["integral_scale"]
+    assert found.gains.rule.startswith("searched over 2 bandwidths x 2 integral scales (p95")
+    assert found.to_dict()["budget"] == pytest.approx(0.05)
 
 
 def test_stopping_at_rest_changes_no_result() -> None:
     """The shortcut for stalled joints gives the final errors of integrating to the end."""
     rig = load_rig("paper")
     starts, targets = _episodes(8, seed=4)
-    fast = run_pid(rig, starts, targets, duration=0.06, seed=3)
-    full = run_pid(rig, starts, targets, duration=0.06, seed=3, stop_at_rest=False)
+    fast = run_pid(rig, starts, targets, capped(rig), duration=0.06, seed=3)
+    full = run_pid(rig, starts, targets, capped(rig), duration=0.06, seed=3, stop_at_rest=False)
     assert np.isfinite(fast.rest_time).sum() >= 3
     assert np.isnan(full.rest_time).all()
     assert np.array_equal(fast.final_errors, full.final_errors)

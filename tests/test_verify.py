@@ -21,6 +21,7 @@ from toolkit.errors import DataError, UsageError
 from toolkit.export import export, export_kind
 from toolkit.ingest import ingest
 from toolkit.sim import load_rig, read_plan, run_episodes, simulate_campaign
+from toolkit.sim.pid import search
 from toolkit.verify import (
     RUNTIMES,
     Verification,
@@ -89,20 +90,34 @@ def test_certified_design_passes_on_every_runtime() -> None:
 
 
 @needs_gcc
-def test_pid_stalls_at_least_five_times_further_than_the_pulses() -> None:
+def test_pid_baseline_is_searched_for_the_pulse_controllers_budget() -> None:
+    """The PID gets the pulse controller's time budget and the gains a search finds for it on
+    its own tuning episodes; its figures are those of its final errors and times."""
     v = paper_verification()
+    table = certified_table()
     assert v.pid is not None
-    pulse_errors = np.abs(v.runs["c"].final_errors)
+    budget = table.max_pulses * table.pulse_period
+    assert v.pid.duration == pytest.approx(budget)
+    found = search(load_rig("paper"), budget, targets=100, deadzone=table.deadzone)
+    assert v.pid.gains == found.gains.to_dict()
+    assert v.pid.search == found.to_dict()
+    assert v.pid.stall_band == 0.0  # nothing caps the integral below static friction
     pid_errors = np.abs(v.pid.final_errors)
-    assert pid_errors.mean() >= 5 * max(pulse_errors.mean(), 1.0)
-    assert np.percentile(pid_errors, 95) >= 5 * max(np.percentile(pulse_errors, 95), 1.0)
-    # "tens of counts short", as the paper's ±30 counts
-    assert 10 <= pid_errors.max() <= 40
-    assert v.pid_ratio["mean"] >= 5 and v.pid_ratio["p95"] >= 5
+    fe = v.pid.figures["final_error"]
+    assert (fe["mean"], fe["max"]) == (pytest.approx(pid_errors.mean()), pid_errors.max())
+    assert fe["within_deadzone"] == pytest.approx(np.mean(pid_errors <= table.deadzone))
+    reach = v.pid.time_to_position
+    # in position at the end <=> a time to position, at most the budget
+    assert np.array_equal(np.isfinite(reach), pid_errors <= table.deadzone)
+    assert np.nanmax(reach) <= budget + 1e-12
+    assert v.pid.figures["time_to_position"]["max"] == pytest.approx(np.nanmax(reach))
     frame = v.to_frame()
     assert list(frame["runtime"]) == ["reference", "python", "c", "ros1", "pid"]
     pid_row = frame.set_index("runtime").loc["pid"]
     assert pid_row["final_mean"] == pytest.approx(pid_errors.mean())
+    assert pid_row["time_mean"] == pytest.approx(np.nanmean(reach))
+    mine = np.abs(v.runs["reference"].final_errors)
+    assert v.pid_ratio["mean"] == pytest.approx(pid_errors.mean() / max(mine.mean(), 1.0))
 
 
 @needs_gcc

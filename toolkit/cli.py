@@ -687,6 +687,14 @@ def verify(
         ),
     ] = None,
     pid: Annotated[bool, typer.Option(help="Run the conventional PID baseline beside it.")] = True,
+    pid_duration: Annotated[
+        float | None,
+        typer.Option(
+            metavar="<s>",
+            help="Time the PID is given per episode [s] (default: the table's max_pulses × "
+            "pulse period, the pulse controller's budget); its gains are searched for it.",
+        ),
+    ] = None,
     report: Annotated[
         Path | None, typer.Option(help="Write the HTML report (figures, JSON) to this folder.")
     ] = None,
@@ -716,6 +724,7 @@ def verify(
             exports=export or None,
             progress=progress,
             pid=pid,
+            pid_duration=pid_duration,
         )
     typer.echo(result.summary())
     if report is not None:

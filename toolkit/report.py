@@ -416,6 +416,11 @@ def _fields(rows: Sequence[tuple[str, Any]]) -> str:
     return f'<div class="scroll">\n<table class="fields">\n{body}\n</table>\n</div>'
 
 
+def _times(figures: Mapping[str, float | None]) -> str:
+    """Mean / p95 / max of a time [s] as one cell."""
+    return " / ".join(_cell(figures[k]) for k in ("mean", "p95", "max"))
+
+
 def _percent(value: float | None) -> str:
     return "–" if value is None else f"{value:.2%}"
 
@@ -617,13 +622,26 @@ def html_page(verification: Verification) -> str:
         mine = data["runtimes"][v.primary]["final_error"]
         parts += [
             "<h2>Conventional baseline: PID</h2>",
-            f"<p>{html.escape(pid['gains']['rule'])}; Kp {pid['gains']['kp']:.4g} N·m/rad, "
-            f"Ki {pid['gains']['ki']:.4g} N·m/(rad·s), Kd {pid['gains']['kd']:.4g} N·m·s/rad at "
-            f"the sample period {pid['gains']['sample_period']:g} s, {pid['duration']:g} s per "
-            f"episode. Proportional torque and integral limit cannot break static friction "
-            f"within {pid['stall_band']:.1f} counts of the target: the loop stalls there.</p>",
+            f"<p>{html.escape(pid['gains']['rule'])}. Kp {pid['gains']['kp']:.4g} N·m/rad, "
+            f"Ki {pid['gains']['ki']:.4g} N·m/(rad·s), Kd {pid['gains']['kd']:.4g} N·m·s/rad, "
+            f"integral limit {pid['gains']['integral_limit']:g} N·m, at the sample period "
+            f"{pid['gains']['sample_period']:g} s; {pid['duration']:g} s per episode, the pulse "
+            "controller's budget (max_pulses × pulse period) unless given. "
+            + (
+                f"Proportional torque and integral limit cannot break static friction within "
+                f"{pid['stall_band']:.1f} counts of the target.</p>"
+                if pid["stall_band"] > 0
+                else "Nothing caps its torque below the static friction.</p>"
+            ),
             _table(
-                ["controller", "final |e| mean", "p95", "max", "within the deadzone"],
+                [
+                    "controller",
+                    "final |e| mean",
+                    "p95",
+                    "max",
+                    "within the deadzone",
+                    "time to position mean / p95 / max [s]",
+                ],
                 [
                     [
                         f"pulse ({v.primary})",
@@ -631,8 +649,32 @@ def html_page(verification: Verification) -> str:
                         mine["p95"],
                         mine["max"],
                         _percent(mine["within_deadzone"]),
+                        _times(data["runtimes"][v.primary]["time_to_position"]),
                     ],
-                    ["PID", fe["mean"], fe["p95"], fe["max"], _percent(fe["within_deadzone"])],
+                    [
+                        "PID",
+                        fe["mean"],
+                        fe["p95"],
+                        fe["max"],
+                        _percent(fe["within_deadzone"]),
+                        _times(pid["time_to_position"]),
+                    ],
+                ],
+            ),
+            "<p>The gain search, on tuning episodes of its own "
+            f"({html.escape(pid['search']['objective'])}):</p>",
+            _table(
+                ["bandwidth / sampling rate", "integral scale", "p95", "max", "mean", "time [s]"],
+                [
+                    [
+                        f"{c['bandwidth_fraction']:.3g}",
+                        f"{c['integral_scale']:g}",
+                        c["p95"],
+                        c["max"],
+                        c["mean"],
+                        c["time_to_position"],
+                    ]
+                    for c in pid["search"]["candidates"]
                 ],
             ),
             f"<p>The PID's final error is {_cell(pid['ratio_to_pulse']['mean'])}× the pulse "

@@ -4,31 +4,33 @@ The paper's pulse controller takes over from a conventional controller which, on
 joint, "is capable of positioning the motor with an accuracy up to ±30 encoder increments"
 (section 4.1). This module is that baseline on the simulated rig, run on the same starts and
 targets as the pulse controller, through the same plant code (``toolkit.sim.plant``), one
-control sample at a time.
+control sample at a time. It is meant to be a PID a controls engineer would accept as fair, so
+nothing in it caps the torque below the friction it must overcome:
 
-Tuning rule (:func:`tune`), from the rig's inertia J, its smaller sliding viscous coefficient b
-and a desired bandwidth ω (by default 1/20 of the sampling rate, ω = 2π / (20 Ts)):
-
-- pole placement of the rigid joint J s² + b s under PID control on a triple pole at −ω:
+- pole placement (:func:`tune`) of the rigid joint J s² + b s, with J the rig's inertia, b its
+  smaller sliding viscous coefficient, on a triple pole at −ω:
   J s³ + (b + Kd) s² + Kp s + Ki = J (s + ω)³, i.e. ``Kp = 3 J ω²``, ``Ki = J ω³``,
-  ``Kd = max(3 J ω − b, 0)``;
-- a friction-aware limit on the integral term: ``|I| <= min(Fc+, Fc-)``, the lower Coulomb
-  level. The integral can hold the joint against kinetic friction, but can never break static
-  friction on its own; without the limit it winds up until the joint breaks away, overshoots
-  and sticks again (stick-slip hunting);
+  ``Kd = max(3 J ω − b, 0)``, then ``Ki`` scaled by a factor (1 for the pure rule);
+- standard clamping anti-windup: the integral is bounded by the amplifier's saturation
+  (``max_torque``), and it is held, not accumulated, while the command is saturated in the
+  direction the error pushes it (conditional integration). The integral can therefore build up
+  to whatever static friction needs;
 - derivative on the measurement (no kick on a target step), low-passed with a time constant of
   ``1 / (10 ω)``.
 
-Near the target the proportional torque Kp |e| plus the integral limit falls below the static
-friction, the joint sticks and the loop stalls: on the paper rig the rule gives 0.19 N·m per
-count and a stall band of about 25 counts, the paper's "±30 encoder increments".
+The gains are chosen by a documented search (:func:`search`): every bandwidth of
+:data:`SEARCH_BANDWIDTHS` with every integral scale of :data:`SEARCH_INTEGRAL_SCALES`, run on
+tuning episodes of their own (:data:`SEARCH_EPISODES` starts and targets drawn from
+:data:`SEARCH_SEED`, not the episodes the baseline is then compared on), each for the time budget
+it is given; the objective is the 95th percentile of the final |error| after the budget, then
+its maximum, then its mean, then the mean time to position.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -41,15 +43,22 @@ __all__ = [
     "DERIVATIVE_FILTER",
     "REST_SAMPLES",
     "REST_SPEED",
+    "SEARCH_BANDWIDTHS",
+    "SEARCH_EPISODES",
+    "SEARCH_INTEGRAL_SCALES",
+    "SEARCH_SEED",
     "PidGains",
     "PidResult",
+    "PidSearch",
     "initial_state",
     "run_pid",
+    "search",
     "tune",
 ]
 
 BANDWIDTH_FRACTION = 1.0 / 20.0
-"""Default closed-loop bandwidth as a fraction of the sampling rate [-]."""
+"""Closed-loop bandwidth of the plain rule, :func:`tune` without arguments, as a fraction of the
+sampling rate [-]."""
 
 DERIVATIVE_FILTER = 10.0
 """The derivative low-pass sits this many times above the bandwidth [-]."""
@@ -59,6 +68,19 @@ REST_SAMPLES = 20
 
 REST_SPEED = 0.01
 """Largest speed of a stalled joint [counts/s]: it moves less than 0.01 count in a second."""
+
+SEARCH_BANDWIDTHS = (1 / 40, 1 / 28, 1 / 20, 1 / 14, 1 / 10, 1 / 7, 1 / 5)
+"""Bandwidths :func:`search` tries, as fractions of the sampling rate [-]: a factor √2 apart,
+from a slow loop to one the sampling cannot hold (the search sees that and rejects it)."""
+
+SEARCH_INTEGRAL_SCALES = (0.25, 0.5, 1.0, 2.0)
+"""Factors on the pole-placement integral gain that :func:`search` tries [-]."""
+
+SEARCH_EPISODES = 48
+"""Tuning episodes per candidate in :func:`search` [-]."""
+
+SEARCH_SEED = 0x51D
+"""Seed of the tuning episodes of :func:`search`, distinct from any verification's episodes."""
 
 
 @dataclass(frozen=True)
@@ -83,6 +105,8 @@ class PidGains:
         The triple closed-loop pole ω the gains place [rad/s].
     rule : str
         How the gains were obtained, in words.
+    integral_scale : float
+        Factor on the pole-placement integral gain J ω³ [-].
     """
 
     kp: float
@@ -93,6 +117,7 @@ class PidGains:
     sample_period: float
     bandwidth: float
     rule: str
+    integral_scale: float = 1.0
 
     def torque_per_count(self, rig: Rig) -> float:
         """Proportional torque of one count of error on ``rig`` [N·m/count].
@@ -106,7 +131,8 @@ class PidGains:
 
     def stall_band(self, rig: Rig) -> float:
         """Error below which proportional torque and integral limit cannot break static
-        friction, (Fs − integral_limit) / (Kp · count angle), with the lower static level [counts].
+        friction, (Fs − integral_limit) / (Kp · count angle), with the lower static level; 0 when
+        the integral may exceed the static friction, as :func:`tune`'s may [counts].
 
         Parameters
         ----------
@@ -126,31 +152,35 @@ class PidGains:
             "derivative_time_constant": self.derivative_time_constant,
             "sample_period": self.sample_period,
             "bandwidth": self.bandwidth,
+            "integral_scale": self.integral_scale,
             "rule": self.rule,
         }
 
 
-def tune(rig: Rig, *, bandwidth: float | None = None) -> PidGains:
-    """PID gains for a rig by pole placement and a friction-aware integral limit.
+def tune(rig: Rig, *, bandwidth: float | None = None, integral_scale: float = 1.0) -> PidGains:
+    """PID gains for a rig by pole placement, with clamping anti-windup at the saturation.
 
     Parameters
     ----------
     rig : Rig
-        The rig whose inertia, viscous and Coulomb friction set the gains.
+        The rig whose inertia, viscous friction and saturation set the gains.
     bandwidth : float, optional
         The triple closed-loop pole ω [rad/s]; by default 2π / (20 Ts), a twentieth of the
         sampling rate.
+    integral_scale : float
+        Factor on the pole-placement integral gain [-].
 
     Returns
     -------
     PidGains
-        ``Kp = 3 J ω²``, ``Ki = J ω³``, ``Kd = max(3 J ω − b, 0)`` with b the smaller sliding
-        viscous coefficient, ``|I| <= min(Fc+, Fc-)``, derivative low-pass 1 / (10 ω).
+        ``Kp = 3 J ω²``, ``Ki = integral_scale · J ω³``, ``Kd = max(3 J ω − b, 0)`` with b the
+        smaller sliding viscous coefficient, ``|I| <= max_torque``, derivative low-pass
+        1 / (10 ω).
 
     Raises
     ------
     UsageError
-        For a bandwidth that is not positive and finite.
+        For a bandwidth or integral scale that is not positive and finite.
     """
     ts = rig.sample_period
     if bandwidth is None:
@@ -159,20 +189,25 @@ def tune(rig: Rig, *, bandwidth: float | None = None) -> PidGains:
         w = float(bandwidth)
         if not (math.isfinite(w) and w > 0):
             raise UsageError(f"PID bandwidth must be a positive angular frequency, got {bandwidth}")
+    m = float(integral_scale)
+    if not (math.isfinite(m) and m > 0):
+        raise UsageError(f"PID integral scale must be positive, got {integral_scale}")
     j = rig.inertia
     b = min(rig.viscous_friction_positive, rig.viscous_friction_negative)
-    limit = min(rig.coulomb_friction_positive, rig.coulomb_friction_negative)
+    scale = "" if m == 1.0 else f", integral gain x{m:g}"
     return PidGains(
         kp=3.0 * j * w * w,
-        ki=j * w**3,
+        ki=m * j * w**3,
         kd=max(3.0 * j * w - b, 0.0),
-        integral_limit=limit,
+        integral_limit=rig.max_torque,
         derivative_time_constant=1.0 / (DERIVATIVE_FILTER * w),
         sample_period=ts,
         bandwidth=w,
+        integral_scale=m,
         rule=(
-            f"triple pole at {w:.4g} rad/s on J s^2 + b s (J {j:g} kg*m^2, b {b:g} N*m*s/rad), "
-            f"integral limited to the lower Coulomb level {limit:g} N*m"
+            f"triple pole at {w:.4g} rad/s ({w * ts / (2 * math.pi):.3g} of the sampling rate) "
+            f"on J s^2 + b s (J {j:g} kg*m^2, b {b:g} N*m*s/rad){scale}, clamping anti-windup "
+            f"at the saturation {rig.max_torque:g} N*m"
         ),
     )
 
@@ -192,10 +227,13 @@ class PidResult:
     rest_time : ndarray
         Time at which each joint was found stalled for good; NaN when it still moved at the end
         of the run [s].
+    time_to_position : ndarray
+        Time from which the error stayed within ``deadzone`` to the end of the episode; NaN when
+        it ended outside [s].
     duration : float
         Length of each episode [s].
-    gains : PidGains
-        The gains.
+    gains : PidGains or tuple of PidGains
+        The gains (one per episode when given so).
     rig : Rig
         The rig the episodes ran on.
     torque : dict of int to ndarray
@@ -203,17 +241,21 @@ class PidResult:
     position : dict of int to ndarray of int64
         Encoder reading every sample period of each traced episode, element 0 at the start
         [counts].
+    deadzone : int
+        The error counted as in position [counts].
     """
 
     starts: np.ndarray
     targets: np.ndarray
     final_errors: np.ndarray
     rest_time: np.ndarray
+    time_to_position: np.ndarray
     duration: float
-    gains: PidGains
+    gains: PidGains | tuple[PidGains, ...]
     rig: Rig
     torque: dict[int, np.ndarray]
     position: dict[int, np.ndarray]
+    deadzone: int = 0
 
 
 def initial_state(rig: Rig, starts: np.ndarray, seed: int) -> PlantState:
@@ -234,24 +276,35 @@ def initial_state(rig: Rig, starts: np.ndarray, seed: int) -> PlantState:
     PlantState
         One joint per start, at rest.
     """
-    n = starts.size
+    fraction, scale = _start_draws(rig, starts.size, seed)
+    return PlantState.at_rest(rig, starts, fraction, scale)
+
+
+def _start_draws(rig: Rig, n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """Where within its count each joint rests [counts] and its friction drift factor [-]."""
     rng = np.random.default_rng([int(seed), 0xC1])
     fraction = rng.uniform(0.0, 1.0, size=n)
     scale = 1.0 + rig.drift * rng.uniform(-1.0, 1.0, size=n)
-    return PlantState.at_rest(rig, starts, fraction, scale)
+    return fraction, scale
+
+
+def _per_episode(gains: Sequence[PidGains], name: str) -> np.ndarray:
+    return np.array([getattr(g, name) for g in gains], dtype=np.float64)
 
 
 def run_pid(
     rig: Rig,
     starts: Sequence[int] | np.ndarray,
     targets: Sequence[int] | np.ndarray,
-    gains: PidGains | None = None,
+    gains: PidGains | Sequence[PidGains] | None = None,
     *,
     duration: float = 0.5,
     seed: int = 0,
+    deadzone: int = 0,
     trace: Sequence[int] = (),
     stop_at_rest: bool = True,
     progress: Callable[[int, int], None] | None = None,
+    state: PlantState | None = None,
 ) -> PidResult:
     """Run the PID position loop from each start to its target, all episodes in lockstep.
 
@@ -267,12 +320,14 @@ def run_pid(
         Encoder reading at the start of each episode, joint at rest [counts].
     targets : sequence of int
         Desired position of each episode [counts].
-    gains : PidGains, optional
-        The gains; by default :func:`tune` of ``rig``.
+    gains : PidGains or sequence of PidGains, optional
+        The gains, or one set per episode; by default :func:`tune` of ``rig``.
     duration : float
         Length of each episode [s].
     seed : int
         Seed of the sub-count start positions and friction drifts (as ``run_episodes``).
+    deadzone : int
+        Error counted as in position, for :attr:`PidResult.time_to_position` [counts].
     trace : sequence of int
         Episodes whose torque and position are recorded every sample.
     stop_at_rest : bool
@@ -283,6 +338,8 @@ def run_pid(
         whole duration (the check of this shortcut).
     progress : callable(done, total), optional
         Called as episodes stall or end.
+    state : PlantState, optional
+        The joints at rest at ``starts``, instead of :func:`initial_state` of ``seed``.
 
     Returns
     -------
@@ -291,37 +348,47 @@ def run_pid(
     Raises
     ------
     UsageError
-        For mismatched starts and targets, a duration shorter than a sample, or gains for
-        another sample period.
+        For mismatched starts, targets and gains, a duration shorter than a sample, or gains
+        for another sample period.
     """
     starts_a = np.asarray(starts, dtype=np.int64).reshape(-1)
     targets_a = np.asarray(targets, dtype=np.int64).reshape(-1)
     if starts_a.shape != targets_a.shape:
         raise UsageError(f"{starts_a.size} starts but {targets_a.size} targets")
-    g = tune(rig) if gains is None else gains
+    n = starts_a.size
+    given: PidGains | tuple[PidGains, ...] = (
+        tune(rig) if gains is None else (gains if isinstance(gains, PidGains) else tuple(gains))
+    )
+    each = [given] * n if isinstance(given, PidGains) else list(given)
+    if len(each) != n:
+        raise UsageError(f"{len(each)} sets of PID gains for {n} episodes")
     ts = rig.sample_period
-    if abs(g.sample_period - ts) > 1e-12 * ts:
-        raise UsageError(
-            f"PID gains for a sample period of {g.sample_period} s, the rig samples at {ts} s"
-        )
+    for g in each[:1] if isinstance(given, PidGains) else each:
+        if abs(g.sample_period - ts) > 1e-12 * ts:
+            raise UsageError(
+                f"PID gains for a sample period of {g.sample_period} s, the rig samples at {ts} s"
+            )
     if not math.isfinite(duration) or round(float(duration) / ts) < 1:
         raise UsageError(
             f"PID duration must be finite and at least one sample period ({ts} s), got {duration}"
         )
     total = round(float(duration) / ts)
-    n = starts_a.size
     traced = sorted({int(i) for i in trace})
     if any(i < 0 or i >= n for i in traced):
         raise UsageError(f"traced episodes {traced} outside 0..{n - 1}")
 
     plant = Plant(rig)
-    state = initial_state(rig, starts_a, seed)
+    if state is None:
+        state = initial_state(rig, starts_a, seed)
     theta, v, z, u = state.theta, state.velocity, state.bristle, state.torque
     scale = state.friction_scale
     gain = rig.encoder_direction * rig.count_angle  # counts -> motor-frame angle [rad]
-    blend = ts / (g.derivative_time_constant + ts)  # first-order derivative low-pass
+    kp, ki, kd = (_per_episode(each, k) for k in ("kp", "ki", "kd"))
+    limit = _per_episode(each, "integral_limit")
+    tau = _per_episode(each, "derivative_time_constant")
+    blend = ts / (tau + ts)  # first-order derivative low-pass
     rest_speed = REST_SPEED * rig.count_angle
-    limit, top = g.integral_limit, rig.max_torque
+    top = rig.max_torque
 
     active = np.arange(n)
     target = targets_a.astype(np.float64)
@@ -332,6 +399,7 @@ def run_pid(
     quiet = np.zeros(n, dtype=np.int64)  # samples with unchanged reading and command
     final = np.empty(n, dtype=np.int64)
     rest_time = np.full(n, np.nan)
+    inside_since = np.where(np.abs(targets_a - starts_a) <= deadzone, 0.0, np.nan)
     torque_trace = {i: np.zeros(total) for i in traced}
     position_trace = {i: np.zeros(total + 1, dtype=np.int64) for i in traced}
     for i in traced:
@@ -344,8 +412,11 @@ def run_pid(
         measured = (reading - previous) * (gain / ts)
         rate += blend * (measured - rate)
         # derivative on the measurement: for a fixed target d(error)/dt = -d(position)/dt
-        new = np.clip(g.kp * error + integral - g.kd * rate, -top, top)
-        integral = np.clip(integral + g.ki * ts * error, -limit, limit)
+        wanted = kp * error + integral - kd * rate
+        new = np.clip(wanted, -top, top)
+        # clamping anti-windup: no integration while saturated in the direction of the error
+        winding = (wanted != new) & (np.sign(error) == np.sign(wanted))
+        integral = np.where(winding, integral, np.clip(integral + ki * ts * error, -limit, limit))
         same = (reading == previous) & (np.abs(new - command) <= 1e-12 * top)
         quiet = np.where(same, quiet + 1, 0)
         previous = reading
@@ -356,6 +427,11 @@ def run_pid(
         after = encoder_reading(rig, theta)
         for i, row in rows.items():
             position_trace[i][k + 1] = after[row]
+        inside = np.abs(targets_a[active] - after) <= deadzone
+        since = inside_since[active]
+        inside_since[active] = np.where(
+            inside, np.where(np.isnan(since), (k + 1) * ts, since), np.nan
+        )
         if k == total - 1:
             final[active] = targets_a[active] - after
             break
@@ -376,6 +452,7 @@ def run_pid(
             theta, v, z, u, scale = theta[keep], v[keep], z[keep], u[keep], scale[keep]
             target, previous, integral = target[keep], previous[keep], integral[keep]
             rate, command, quiet = rate[keep], command[keep], quiet[keep]
+            kp, ki, kd, limit, blend = kp[keep], ki[keep], kd[keep], limit[keep], blend[keep]
             position = {int(e): r for r, e in enumerate(active)}
             rows = {i: position[i] for i in rows if i in position}
             done += int(stalled.sum())
@@ -390,9 +467,159 @@ def run_pid(
         targets=targets_a,
         final_errors=final,
         rest_time=rest_time,
+        time_to_position=inside_since,
         duration=total * ts,
-        gains=g,
+        gains=given,
         rig=rig,
         torque=torque_trace,
         position=position_trace,
+        deadzone=int(deadzone),
+    )
+
+
+@dataclass(frozen=True)
+class PidSearch:
+    """The result of :func:`search`: the gains chosen and every candidate's figures.
+
+    Parameters
+    ----------
+    gains : PidGains
+        The best candidate, its ``rule`` naming the search.
+    candidates : tuple of dict
+        Per candidate: ``bandwidth_fraction`` and ``integral_scale`` [-], and the final |error|
+        ``p95``, ``max``, ``mean`` [counts] and ``time_to_position`` mean [s] (None when an
+        episode ended outside the deadzone), in search order.
+    budget : float
+        Length of each tuning episode [s].
+    episodes : int
+        Tuning episodes per candidate.
+    objective : str
+        The objective, in words.
+    """
+
+    gains: PidGains
+    candidates: tuple[dict[str, float | None], ...]
+    budget: float
+    episodes: int
+    objective: str
+
+    def to_dict(self) -> dict[str, object]:
+        """The search as a plain dictionary (for the JSON summary)."""
+        return {
+            "budget": self.budget,
+            "episodes": self.episodes,
+            "objective": self.objective,
+            "candidates": [dict(c) for c in self.candidates],
+        }
+
+
+def search(
+    rig: Rig,
+    budget: float,
+    *,
+    targets: int,
+    deadzone: int = 0,
+    episodes: int = SEARCH_EPISODES,
+    seed: int = SEARCH_SEED,
+    bandwidths: Sequence[float] = SEARCH_BANDWIDTHS,
+    integral_scales: Sequence[float] = SEARCH_INTEGRAL_SCALES,
+) -> PidSearch:
+    """The PID gains that position best within a time budget, by a search over :func:`tune`.
+
+    Every pair of bandwidth (a fraction of the sampling rate) and integral scale runs the same
+    tuning episodes (starts over one revolution, targets within ±``targets`` counts, drawn from
+    ``seed``; the same sub-count starts and friction drifts for every candidate), all in one
+    lockstep run of :func:`run_pid` for ``budget``. The objective, smallest first: the 95th
+    percentile of the final |error|, then its maximum, then its mean, then the mean time to
+    position (a candidate with an episode ending outside the deadzone ranks after those without).
+
+    Parameters
+    ----------
+    rig : Rig
+        The rig the gains are tuned on.
+    budget : float
+        Length of each tuning episode, the time the PID is given [s].
+    targets : int
+        Largest |target − start| of the tuning episodes [counts].
+    deadzone : int
+        Error counted as in position, for the time to position [counts].
+    episodes : int
+        Tuning episodes per candidate.
+    seed : int
+        Seed of the tuning episodes.
+    bandwidths : sequence of float
+        Bandwidths to try, as fractions of the sampling rate [-].
+    integral_scales : sequence of float
+        Factors on the pole-placement integral gain to try [-].
+
+    Returns
+    -------
+    PidSearch
+
+    Raises
+    ------
+    UsageError
+        For no candidates, fewer than one episode or a bad budget.
+    """
+    pairs = [(f, m) for f in bandwidths for m in integral_scales]
+    if not pairs or episodes < 1:
+        raise UsageError("the PID search needs at least one candidate and one episode")
+    ts = rig.sample_period
+    rng = np.random.default_rng([int(seed), 0x9D])
+    starts = rng.integers(0, rig.counts_per_rev, size=episodes, dtype=np.int64)
+    goals = starts + rng.integers(-targets, targets + 1, size=episodes, dtype=np.int64)
+    fraction, scale = _start_draws(rig, episodes, seed)
+    c = len(pairs)
+    state = PlantState.at_rest(rig, np.tile(starts, c), np.tile(fraction, c), np.tile(scale, c))
+    candidates = [tune(rig, bandwidth=2.0 * math.pi * f / ts, integral_scale=m) for f, m in pairs]
+    res = run_pid(
+        rig,
+        np.tile(starts, c),
+        np.tile(goals, c),
+        [g for g in candidates for _ in range(episodes)],
+        duration=budget,
+        deadzone=deadzone,
+        state=state,
+    )
+    final = np.abs(res.final_errors).reshape(c, episodes).astype(np.float64)
+    reach = res.time_to_position.reshape(c, episodes)
+    figures = []
+    for (f, m), e, t in zip(pairs, final, reach, strict=True):
+        figures.append(
+            {
+                "bandwidth_fraction": f,
+                "integral_scale": m,
+                "p95": float(np.percentile(e, 95, method="inverted_cdf")),
+                "max": float(e.max()),
+                "mean": float(e.mean()),
+                "time_to_position": None if np.isnan(t).any() else float(t.mean()),
+            }
+        )
+
+    def rank(i: int) -> tuple[float, float, float, bool, float]:
+        fig = figures[i]
+        t = fig["time_to_position"]
+        return (fig["p95"], fig["max"], fig["mean"], t is None, t or 0.0)
+
+    best = min(range(c), key=rank)
+    objective = (
+        f"p95 of the final |error| after {res.duration:g} s, then max, mean and time to "
+        f"position within {deadzone} counts, on {episodes} tuning episodes (seed {seed}, "
+        f"targets within ±{targets} counts)"
+    )
+    f, m = pairs[best]
+    chosen = candidates[best]
+    chosen = replace(
+        chosen,
+        rule=(
+            f"searched over {len(bandwidths)} bandwidths x {len(integral_scales)} integral "
+            f"scales ({objective}): {chosen.rule}"
+        ),
+    )
+    return PidSearch(
+        gains=chosen,
+        candidates=tuple(figures),
+        budget=res.duration,
+        episodes=episodes,
+        objective=objective,
     )

@@ -40,7 +40,7 @@ from toolkit.export.c import find_compiler
 from toolkit.export.common import Runtime
 from toolkit.io import json_text, jsonable
 from toolkit.sim import Rig, load_rig, run_episodes
-from toolkit.sim.pid import run_pid, tune
+from toolkit.sim.pid import run_pid, search
 from toolkit.sim.rig import PERTURBED
 from toolkit.verify.episodes import (
     RigGroup,
@@ -67,7 +67,6 @@ if TYPE_CHECKING:
 __all__ = [
     "MAX_EPISODE_PULSES",
     "PERTURBED_RIGS",
-    "PID_DURATION",
     "RUNTIMES",
     "PidRun",
     "RigGroup",
@@ -87,8 +86,6 @@ MAX_EPISODE_PULSES = 20
 PERTURBED_RIGS = 4
 """Rigs drawn for ``perturb > 0``; the episodes are shared out among them [-]."""
 
-PID_DURATION = 0.3
-"""Length of a PID baseline episode [s]."""
 
 Progress = Callable[[int, int], None]
 
@@ -214,21 +211,31 @@ class PidRun:
     rest_time : ndarray
         Time at which each joint was found stalled for good; NaN when it still moved at the end
         of the episode [s].
+    time_to_position : ndarray
+        Time from which each episode's error stayed within the deadzone; NaN when it ended
+        outside [s].
     duration : float
-        Length of each episode [s].
+        Length of each episode: by default the pulse controller's budget, max_pulses × pulse
+        period [s].
     gains : dict
-        The gains tuned on the nominal rig (:meth:`toolkit.sim.pid.PidGains.to_dict`).
+        The gains searched on the nominal rig (:meth:`toolkit.sim.pid.PidGains.to_dict`).
+    search : dict
+        The search (:meth:`toolkit.sim.pid.PidSearch.to_dict`): budget, objective, candidates.
     stall_band : float
-        Error below which the PID cannot break static friction on the nominal rig [counts].
+        Error below which proportional torque and integral limit cannot break static friction
+        on the nominal rig; 0 when the integral may exceed it [counts].
     figures : dict
-        ``episodes`` and ``final_error``: mean, p95, max of |e| [counts], the fraction within the
-        deadzone and the histogram of the signed final errors.
+        ``episodes``; ``final_error``: mean, p95, max of |e| [counts], the fraction within the
+        deadzone and the histogram of the signed final errors; ``time_to_position``: mean, p95,
+        max [s] over the episodes that ended in the deadzone.
     """
 
     final_errors: np.ndarray
     rest_time: np.ndarray
+    time_to_position: np.ndarray
     duration: float
     gains: dict[str, Any]
+    search: dict[str, Any]
     stall_band: float
     figures: dict[str, Any]
 
@@ -355,10 +362,14 @@ class Verification:
             )
         if self.pid is not None:
             fe = self.pid.figures["final_error"]
+            tt = self.pid.figures["time_to_position"]
             rows.append(
                 {
                     "runtime": "pid",
                     "episodes": self.pid.figures["episodes"],
+                    "time_mean": tt["mean"],
+                    "time_p95": tt["p95"],
+                    "time_max": tt["max"],
                     "final_mean": fe["mean"],
                     "final_p95": fe["p95"],
                     "final_max": fe["max"],
@@ -402,10 +413,15 @@ class Verification:
             )
         if self.pid is not None:
             fe = self.pid.figures["final_error"]
+            tt = self.pid.figures["time_to_position"]
+            g = self.pid.gains
             ratio = self.pid_ratio
             lines.append(
-                f"  pid       final |e| mean {_fmt(fe['mean'])} p95 {_fmt(fe['p95'])} max "
-                f"{_fmt(fe['max'])} counts (stall band {self.pid.stall_band:.1f} counts): "
+                f"  pid       {self.pid.duration:g} s per episode, searched gains (bandwidth "
+                f"{g['bandwidth'] * g['sample_period'] / (2 * math.pi):.3g} of the sampling rate, "
+                f"integral x{g['integral_scale']:g}); within the deadzone "
+                f"{_fmt(fe['within_deadzone'], '%')}; time p95 {_fmt(tt['p95'], 's')}; final |e| "
+                f"mean {_fmt(fe['mean'])} p95 {_fmt(fe['p95'])} max {_fmt(fe['max'])} counts: "
                 f"{_fmt(ratio['mean'])}x the pulse controller's mean, {_fmt(ratio['p95'])}x its p95"
             )
         verdict = "PASSED" if self.passed else "FAILED"
@@ -475,6 +491,7 @@ class Verification:
             out["pid"] = {
                 "gains": self.pid.gains,
                 "stall_band": self.pid.stall_band,
+                "search": self.pid.search,
                 "duration": self.pid.duration,
                 "stalled": int(np.isfinite(self.pid.rest_time).sum()),
                 **self.pid.figures,
@@ -598,7 +615,7 @@ def verify(
     progress: Progress | None = None,
     pid: bool = True,
     rigs: int = PERTURBED_RIGS,
-    pid_duration: float = PID_DURATION,
+    pid_duration: float | None = None,
     max_episode_pulses: int = MAX_EPISODE_PULSES,
 ) -> Verification:
     """Closed-loop Monte Carlo of a controller's runtimes on the bundled rig.
@@ -631,8 +648,10 @@ def verify(
         Run the PID baseline on the same rigs, starts and targets.
     rigs : int
         Number of perturbed rigs [-].
-    pid_duration : float
-        Length of a PID episode [s].
+    pid_duration : float, optional
+        Length of a PID episode, the time the PID is given [s]; by default the pulse
+        controller's budget, ``max_pulses`` × ``pulse_period`` of the table. The PID's gains
+        are searched for it (:func:`toolkit.sim.pid.search`).
     max_episode_pulses : int
         Pulses after which an episode stops [-].
 
@@ -658,6 +677,8 @@ def verify(
     n_rigs = check_int(rigs, "rigs", 1)
     need = check_fraction(min_success, "min_success", interval="[0, 1]")
     perturbation = check_fraction(perturb, "perturb", interval="[0, 1)")
+    if pid_duration is None:
+        pid_duration = table.max_pulses * table.pulse_period
     if pid and not (
         isinstance(pid_duration, int | float)
         and math.isfinite(pid_duration)
@@ -747,7 +768,7 @@ def verify(
     pid_run = None
     if pid:
         pid_run = _run_pid(
-            the_rig, groups, starts, goals, trace_index, traces, pid_duration, tick, table
+            the_rig, groups, starts, goals, trace_index, traces, pid_duration, tick, table, span
         )
     settings = {
         "episodes": n,
@@ -784,12 +805,16 @@ def _run_pid(
     duration: float,
     tick: Callable[[int], None],
     table: ControllerTable,
+    targets: int,
 ) -> PidRun:
-    """The PID baseline, tuned on the nominal rig, run on every rig of the run."""
-    gains = tune(rig)
+    """The PID baseline, its gains searched on the nominal rig for the episodes' budget, run on
+    every rig of the run."""
+    found = search(rig, duration, targets=targets, deadzone=table.deadzone)
+    gains = found.gains
     n = starts.size
     final = np.zeros(n, dtype=np.int64)
     rest = np.full(n, np.nan)
+    reach = np.full(n, np.nan)
     by_episode = {t.episode: t for t in traces}
     length = duration
     for g in groups:
@@ -807,12 +832,14 @@ def _run_pid(
             gains,
             duration=duration,
             seed=g.seed,
+            deadzone=table.deadzone,
             trace=local_trace,
             progress=on_progress,
         )
         length = res.duration
         final[g.episodes] = res.final_errors
         rest[g.episodes] = res.rest_time
+        reach[g.episodes] = res.time_to_position
         for k in local_trace:
             t = by_episode.get(int(g.episodes[k]))
             if t is not None:
@@ -827,12 +854,15 @@ def _run_pid(
             "within_deadzone": float((abs_final <= table.deadzone).mean()),
             "histogram": histogram(final),
         },
+        "time_to_position": stats(reach[np.isfinite(reach)]),
     }
     return PidRun(
         final_errors=final,
         rest_time=rest,
+        time_to_position=reach,
         duration=length,
         gains=gains.to_dict(),
+        search=found.to_dict(),
         stall_band=gains.stall_band(rig),
         figures=figures,
     )
