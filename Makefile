@@ -29,10 +29,16 @@ $(VENV)/.installed-fuzz: pyproject.toml | $(BIN)/python
 	$(BIN)/python -m pip install --quiet -e '.[test,fuzz]'
 	touch $(VENV)/.installed $(VENV)/.installed-test $@
 
+# The paper's Table 2 (sample_data/paper_table2.csv) at the paper's settings, certified on the paper
+# grid with raw extremes (as its Fig. 7b).
+TABLE2 := --nodes sample_data/paper_table2.csv --alpha 0.5 --range 128 --deadzone 4 --statistics raw --pulse-period 0.1
+
 # The whole pipeline on the committed sample campaigns (sample_data/), outputs under out/demo/.
 demo: $(VENV)/.installed
 	@mkdir -p $(OUT)
 	$(TK) ingest sample_data/paper_campaign.parquet sample_data/fine_campaign.parquet --out $(OUT)/response_rect.parquet > $(OUT)/ingest_rect.txt
+	$(TK) ingest sample_data/paper_campaign.parquet --out $(OUT)/response_paper.parquet > $(OUT)/ingest_paper.txt
+	$(TK) design $(OUT)/response_paper.parquet $(TABLE2) --out $(OUT)/paper_table2.json --plot $(OUT)/paper_table2.png | tee $(OUT)/paper_table2.txt
 	$(TK) campaign sample_data/paper_campaign.parquet sample_data/fine_campaign.parquet --alpha 0.5 --range 128 --rig paper --out $(OUT)/campaign | tee $(OUT)/campaign.txt
 	$(TK) export $(OUT)/campaign/certified.json --target c --out $(OUT)/export/c --force
 	$(TK) export $(OUT)/campaign/certified.json --target python --out $(OUT)/export/python --force
@@ -42,6 +48,7 @@ demo: $(VENV)/.installed
 	@echo
 	@echo "demo outputs in $(OUT)/:"
 	@echo "  response_rect.parquet  statistics per pulse shape of the sample campaigns ($(OUT)/ingest_rect.txt)"
+	@echo "  paper_table2.json      the paper's Table 2 as a controller table, its certificate on the paper grid"
 	@echo "  campaign/              every round: plans, experiments, responses, controllers, certificates"
 	@echo "  campaign/certified.json  the table whose out-of-sample certificate equals its design"
 	@echo "  export/                the C, Python, ROS 1 and ROS 2 runtimes of certified.json"
@@ -84,6 +91,9 @@ fuzz: $(VENV)/.installed-fuzz
 sample-data: $(VENV)/.installed
 	$(TK) simulate --rig paper --grid paper --reps 10 --seed 1 --trajectories --out sample_data/paper_campaign.parquet
 	$(TK) simulate --rig paper --grid fine --reps 10 --seed 2 --trajectories --out sample_data/fine_campaign.parquet
+	@mkdir -p $(OUT)
+	$(TK) ingest sample_data/paper_campaign.parquet --out $(OUT)/response_paper.parquet > /dev/null
+	$(TK) design $(OUT)/response_paper.parquet $(TABLE2) --out sample_data/paper_table2.json
 
 # The README's figures, from the sample campaigns through the notebook's library calls.
 figures: $(VENV)/.installed

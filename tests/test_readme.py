@@ -12,12 +12,15 @@ def demo_commands() -> list[str]:
     """The toolkit commands of the Makefile's demo target, as a user types them."""
     text = (ROOT / "Makefile").read_text(encoding="utf-8")
     recipe = text[text.index("demo: $(VENV)/.installed\n") :].split("\n\n", 1)[0]
+    # the Makefile's simple variables (NAME := value), e.g. TABLE2's options
+    names = dict(re.findall(r"^([A-Z0-9_]+) +:= +(.*)$", text, flags=re.MULTILINE))
+    names.update(TK="toolkit", OUT="out/demo")
     commands = []
     for line in recipe.splitlines():
         line = line.strip()
         if line.startswith("$(TK)"):
             line = re.split(r" (?:>|\| tee) ", line)[0]  # what the Makefile keeps of the output
-            commands.append(line.replace("$(TK)", "toolkit").replace("$(OUT)", "out/demo"))
+            commands.append(re.sub(r"\$\((\w+)\)", lambda m: names[m.group(1)], line))
     return commands
 
 

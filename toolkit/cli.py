@@ -351,12 +351,38 @@ def design(
     plot: Annotated[
         Path | None, typer.Option(help="Write the margin curve (like Fig. 7b) to this PNG.")
     ] = None,
+    nodes: Annotated[
+        Path | None,
+        typer.Option(
+            metavar="<csv>",
+            help="Given nodes instead of computed ones (a hand design such as the paper's "
+            "Table 2): CSV of amplitude [N·m], duration [s], displacement [counts]; needs an "
+            "integer --deadzone. The table is written with its certificate on the data, which "
+            "says where (10) fails or was never measured.",
+        ),
+    ] = None,
 ) -> None:
     """Compute the node set that satisfies condition (10) with a reserve, with its certificate."""
     from toolkit.design import design as run
 
     refuse_overwrite("--out", out, [response])
     refuse_overwrite("--plot", plot, [response])
+    if nodes is not None:
+        refuse_overwrite("--out", out, [nodes])
+        _given(
+            response,
+            nodes,
+            out,
+            plot,
+            alpha,
+            range_,
+            deadzone,
+            statistics,
+            between,
+            pulse_period,
+            sample_period,
+        )
+        return
     result = run(
         response,
         alpha=alpha,
@@ -377,6 +403,45 @@ def design(
     result.write(out)
     if plot is not None:
         result.save_plot(plot)
+    typer.echo(result.table_text())
+    typer.echo(result.summary())
+    typer.echo(f"wrote {out}" + (f" and {plot}" if plot is not None else ""))
+
+
+def _given(
+    response: Path,
+    nodes: Path,
+    out: Path,
+    plot: Path | None,
+    alpha: float,
+    range_: int,
+    deadzone: str,
+    statistics: str,
+    between: str,
+    pulse_period: float | None,
+    sample_period: float | None,
+) -> None:
+    """``toolkit design --nodes``: the table of given nodes and its certificate on the data."""
+    from toolkit.design.given import given_nodes, read_nodes
+
+    if str(deadzone).strip().lower() == "auto":
+        raise UsageError("--nodes needs an integer --deadzone (no deadzone is chosen for them)")
+    result = given_nodes(
+        response,
+        read_nodes(nodes),
+        alpha=alpha,
+        range=range_,
+        deadzone=deadzone,
+        statistics=statistics,
+        between=between,
+        pulse_period=pulse_period,
+        sample_period=sample_period,
+    )
+    result.write(out)
+    if plot is not None:
+        from toolkit.plots import margin_curve, save_png
+
+        save_png(margin_curve(result.table), plot, dpi=120)
     typer.echo(result.table_text())
     typer.echo(result.summary())
     typer.echo(f"wrote {out}" + (f" and {plot}" if plot is not None else ""))

@@ -55,6 +55,14 @@ from toolkit._version import __version__
 from toolkit.condition import design_alpha, lhs_bounds, max_pulses, worst
 from toolkit.controller import SCHEMA_VERSION, ControllerTable, TableDocument, float32_list
 from toolkit.design.diagnosis import Diagnosis, diagnose
+from toolkit.design.document import (
+    PULSE_PERIOD_STEP,
+    metadata_digest,
+    nodes_text,
+    pulse_period_rule,
+    recheck,
+)
+from toolkit.design.given import GivenTable, given_nodes
 from toolkit.design.graph import BLEND, RECT, TERMINAL, NodeGraph, _rect_pairs, build_graph
 from toolkit.design.model import BLEND_TOLERANCE, ResponseModel, response_model
 from toolkit.design.paths import (
@@ -65,7 +73,7 @@ from toolkit.design.paths import (
     shortest_path,
     smallest_deadzone,
 )
-from toolkit.errors import DataError, InfeasibleDesign, UsageError
+from toolkit.errors import InfeasibleDesign, UsageError
 
 __all__ = [
     "DEFAULT_NODE_BUDGET",
@@ -73,7 +81,10 @@ __all__ = [
     "PULSE_PERIOD_STEP",
     "TIE_BREAKS",
     "Design",
+    "GivenTable",
     "design",
+    "given_nodes",
+    "nodes_text",
     "recheck",
 ]
 
@@ -85,32 +96,9 @@ table, not the work.
 """
 TIE_BREAKS = ("margin", "none")
 """Among minimal node sets: the largest worst-case margin, or the first found."""
-PULSE_PERIOD_STEP = 0.01
-"""Rounding step of the pulse period derived from the settling times [s]."""
+
 
 _f32 = np.float32
-
-
-def _pulse_period(model: ResponseModel, given: float | None, rows: Sequence[int]) -> tuple:
-    if given is not None:
-        return given, {"source": "given", "longest_settling_time": None, "step": None}
-    t = model.settling_time(rows)
-    if t is None:
-        raise UsageError(
-            f"{model.data.file}: no settling_time in the response table; give "
-            "--pulse-period (pulse_period=, the time between pulses [s])"
-        )
-    step = PULSE_PERIOD_STEP
-    if not math.isfinite(t / step):  # ~1e306 s: no pulse period (math.ceil(inf) raised)
-        raise DataError(
-            f"settling time {t:g} s is beyond any pulse period; give --pulse-period",
-            file=model.data.file,
-            column="settling_time",
-        )
-    period = round(math.ceil(t / step - 1e-9) * step, 12)
-    if period <= 0:
-        period = step
-    return period, {"source": "settling_time", "longest_settling_time": t, "step": step}
 
 
 def _certificate_from_graph(
@@ -196,46 +184,6 @@ def _node_shape(model: ResponseModel, graph: NodeGraph, node: int) -> int | None
     return int(model.cand_shape[c])
 
 
-def recheck(table: ControllerTable, model: ResponseModel) -> pd.DataFrame:
-    """Condition (10) for every integer d in range, from the emitted pulses of a table.
-
-    Independent of the graph: each pulse comes from the reference runtime
-    (:func:`toolkit.controller.pulse`) and is looked up in the response table as a sample vector
-    (:meth:`ResponseModel.pulse_bounds`).
-
-    Parameters
-    ----------
-    table : ControllerTable
-        The controller table: its nodes, deadzone and range.
-    model : ResponseModel
-        The response model the pulses are looked up in (the design's statistics and
-        ``between`` rule).
-
-    Returns
-    -------
-    pandas.DataFrame
-        displacement d [counts], lhs (left-hand side of (10); NaN inside the deadzone, inf when
-        the pulse is unknown), lower, upper [counts], amplitude [N·m] (NaN for two-level
-        pulses), duration [s], evidence (shape id measured exactly as emitted, or None).
-    """
-    rows = []
-    for d in range(-table.range, table.range + 1):
-        if abs(d) <= table.deadzone:
-            rows.append((d, np.nan, np.nan, np.nan, np.nan, np.nan, None))
-            continue
-        pb = model.pulse_bounds(table.pulse(d))
-        if pb is None:
-            rows.append((d, np.inf, np.nan, np.nan, np.nan, np.nan, None))
-            continue
-        lhs = float(lhs_bounds(pb.lower, pb.upper, d))
-        amp = np.nan if pb.amplitude is None else pb.amplitude
-        rows.append((d, lhs, pb.lower, pb.upper, amp, pb.duration, pb.evidence))
-    return pd.DataFrame(
-        rows,
-        columns=["displacement", "lhs", "lower", "upper", "amplitude", "duration", "evidence"],
-    )
-
-
 def _none_if_nan(x: float) -> float | None:
     return None if x is None or not math.isfinite(x) else float(x)
 
@@ -302,22 +250,7 @@ class Design(TableDocument):
 
     def table_text(self) -> str:
         """The nodes as text, like the paper's Table 2 (durations in ms)."""
-        f = self.nodes
-        cells = [
-            ["Node"] + [str(n) for n in f["node"]],
-            ["Δθ [counts]"] + [str(int(d)) for d in f["displacement"]],
-            ["A [N·m]"] + [f"{a:g}" for a in f["amplitude"]],
-            ["τ [ms]"] + [f"{t * 1000:g}" for t in f["duration"]],
-        ]
-        widths = [max(len(r[i]) for r in cells) for i in range(len(cells[0]))]
-        lines = [
-            "  ".join(
-                c.rjust(w) if i else c.ljust(w)
-                for i, (c, w) in enumerate(zip(r, widths, strict=True))
-            )
-            for r in cells
-        ]
-        return "\n".join(lines)
+        return nodes_text(self.nodes)
 
     @property
     def objective(self) -> dict[str, Any]:
@@ -595,27 +528,6 @@ def _infeasible(
     return err
 
 
-def _metadata_digest(meta: dict[str, Any] | None) -> dict[str, Any] | None:
-    """The parts of the response metadata a controller's provenance keeps: the schema version,
-    the input files (names, rows, hashes), the centre rule, the bounds' coverage and confidence,
-    the matching tolerances and the number of experiments (not the long rule texts, fits,
-    checks or exclusion lists)."""
-    if meta is None:
-        return None
-    out: dict[str, Any] = {}
-    for key in ("schema_version", "files", "matching", "experiments"):
-        if key in meta:
-            out[key] = meta[key]
-    if isinstance(meta.get("centre"), dict) and "rule" in meta["centre"]:
-        out["centre"] = {"rule": meta["centre"]["rule"]}
-    if isinstance(meta.get("bounds"), dict):
-        b = meta["bounds"]
-        out["bounds"] = {
-            k: b[k] for k in ("coverage", "confidence", "window", "computed") if k in b
-        }
-    return out
-
-
 def _over_budget(
     graphs: dict[int, NodeGraph], deadzone: int, budget: int, tie: str
 ) -> InfeasibleDesign:
@@ -709,7 +621,7 @@ def _assemble(
             if (i, k) == (int(graphs[s].src[e]), int(graphs[s].dst[e]))
         }
     )
-    pp, rule = _pulse_period(model, pulse_period, general_rows)
+    pp, rule = pulse_period_rule(model, pulse_period, general_rows)
     longest = max(int(g.samples[n]) for g, n in chain) * period
     if longest > pp + 1e-12:
         raise UsageError(
@@ -750,7 +662,7 @@ def _assemble(
             "input": model.data.source,
             "toolkit_version": __version__,
             "options": options,
-            "response_metadata": _metadata_digest(model.data.metadata),
+            "response_metadata": metadata_digest(model.data.metadata),
         },
     }
     table = ControllerTable(doc)

@@ -1,0 +1,137 @@
+"""The controller document of a design, computed or given: what both write the same way.
+
+The pulse period rule, the provenance digest of the response metadata, the re-check of condition
+(10) through the reference runtime (:func:`recheck`) and the nodes as text like the paper's Table 2.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from toolkit.condition import lhs_bounds
+from toolkit.controller import ControllerTable
+from toolkit.design.model import ResponseModel
+from toolkit.errors import DataError, UsageError
+
+__all__ = ["PULSE_PERIOD_STEP", "metadata_digest", "nodes_text", "pulse_period_rule", "recheck"]
+
+PULSE_PERIOD_STEP = 0.01
+"""Rounding step of the pulse period derived from the settling times [s]."""
+
+
+def pulse_period_rule(model: ResponseModel, given: float | None, rows: Sequence[int]) -> tuple:
+    if given is not None:
+        return given, {"source": "given", "longest_settling_time": None, "step": None}
+    t = model.settling_time(rows)
+    if t is None:
+        raise UsageError(
+            f"{model.data.file}: no settling_time in the response table; give "
+            "--pulse-period (pulse_period=, the time between pulses [s])"
+        )
+    step = PULSE_PERIOD_STEP
+    if not math.isfinite(t / step):  # ~1e306 s: no pulse period (math.ceil(inf) raised)
+        raise DataError(
+            f"settling time {t:g} s is beyond any pulse period; give --pulse-period",
+            file=model.data.file,
+            column="settling_time",
+        )
+    period = round(math.ceil(t / step - 1e-9) * step, 12)
+    if period <= 0:
+        period = step
+    return period, {"source": "settling_time", "longest_settling_time": t, "step": step}
+
+
+def metadata_digest(meta: dict[str, Any] | None) -> dict[str, Any] | None:
+    """The parts of the response metadata a controller's provenance keeps: the schema version,
+    the input files (names, rows, hashes), the centre rule, the bounds' coverage and confidence,
+    the matching tolerances and the number of experiments (not the long rule texts, fits,
+    checks or exclusion lists)."""
+    if meta is None:
+        return None
+    out: dict[str, Any] = {}
+    for key in ("schema_version", "files", "matching", "experiments"):
+        if key in meta:
+            out[key] = meta[key]
+    if isinstance(meta.get("centre"), dict) and "rule" in meta["centre"]:
+        out["centre"] = {"rule": meta["centre"]["rule"]}
+    if isinstance(meta.get("bounds"), dict):
+        b = meta["bounds"]
+        out["bounds"] = {
+            k: b[k] for k in ("coverage", "confidence", "window", "computed") if k in b
+        }
+    return out
+
+
+def recheck(table: ControllerTable, model: ResponseModel) -> pd.DataFrame:
+    """Condition (10) for every integer d in range, from the emitted pulses of a table.
+
+    Independent of the graph: each pulse comes from the reference runtime
+    (:func:`toolkit.controller.pulse`) and is looked up in the response table as a sample vector
+    (:meth:`ResponseModel.pulse_bounds`).
+
+    Parameters
+    ----------
+    table : ControllerTable
+        The controller table: its nodes, deadzone and range.
+    model : ResponseModel
+        The response model the pulses are looked up in (the design's statistics and
+        ``between`` rule).
+
+    Returns
+    -------
+    pandas.DataFrame
+        displacement d [counts], lhs (left-hand side of (10); NaN inside the deadzone, inf when
+        the pulse is unknown), lower, upper [counts], amplitude [N·m] (NaN for two-level
+        pulses), duration [s], evidence (shape id measured exactly as emitted, or None).
+    """
+    rows = []
+    for d in range(-table.range, table.range + 1):
+        if abs(d) <= table.deadzone:
+            rows.append((d, np.nan, np.nan, np.nan, np.nan, np.nan, None))
+            continue
+        pb = model.pulse_bounds(table.pulse(d))
+        if pb is None:
+            rows.append((d, np.inf, np.nan, np.nan, np.nan, np.nan, None))
+            continue
+        lhs = float(lhs_bounds(pb.lower, pb.upper, d))
+        amp = np.nan if pb.amplitude is None else pb.amplitude
+        rows.append((d, lhs, pb.lower, pb.upper, amp, pb.duration, pb.evidence))
+    return pd.DataFrame(
+        rows,
+        columns=["displacement", "lhs", "lower", "upper", "amplitude", "duration", "evidence"],
+    )
+
+
+def nodes_text(nodes: pd.DataFrame) -> str:
+    """Nodes as text, like the paper's Table 2 (durations in ms).
+
+    Parameters
+    ----------
+    nodes : pandas.DataFrame
+        node, displacement [counts], amplitude [N·m], duration [s].
+
+    Returns
+    -------
+    str
+        Four lines: node, Δθ, A and τ.
+    """
+    f = nodes
+    cells = [
+        ["Node"] + [str(n) for n in f["node"]],
+        ["Δθ [counts]"] + [str(int(d)) for d in f["displacement"]],
+        ["A [N·m]"] + [f"{a:g}" for a in f["amplitude"]],
+        ["τ [ms]"] + [f"{t * 1000:g}" for t in f["duration"]],
+    ]
+    widths = [max(len(r[i]) for r in cells) for i in range(len(cells[0]))]
+    lines = [
+        "  ".join(
+            c.rjust(w) if i else c.ljust(w) for i, (c, w) in enumerate(zip(r, widths, strict=True))
+        )
+        for r in cells
+    ]
+    return "\n".join(lines)
