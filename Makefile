@@ -45,6 +45,12 @@ demo: $(VENV)/.installed
 	$(TK) export $(OUT)/campaign/certified.json --target ros1 --counts-per-rev 1024000 --out $(OUT)/export/ros1 --force
 	$(TK) export $(OUT)/campaign/certified.json --target ros2 --counts-per-rev 1024000 --out $(OUT)/export/ros2 --force
 	$(TK) verify $(OUT)/campaign/certified.json --rig paper --runtime python,c,ros1 --episodes 1000 --seed 1 --export $(OUT)/export/python --export $(OUT)/export/c --export $(OUT)/export/ros1 --report $(OUT)/report --force
+	@mkdir -p $(OUT)/paper_design
+	$(TK) design $(OUT)/response_paper.parquet --durations 0.001,0.003,0.005,0.009 --alpha 0.5 --range 128 --out $(OUT)/paper_design/controller.json | tee $(OUT)/paper_design.txt
+	$(TK) plan $(OUT)/paper_design/controller.json --validate --out $(OUT)/paper_design/validation_plan.parquet > /dev/null
+	$(TK) simulate --rig paper --plan $(OUT)/paper_design/validation_plan.parquet --seed 3 --out $(OUT)/paper_design/validation.parquet > /dev/null
+	$(TK) certify $(OUT)/paper_design/controller.json $(OUT)/paper_design/validation.parquet --out $(OUT)/paper_design/certified.json | tee -a $(OUT)/paper_design.txt
+	$(TK) compare $(OUT)/campaign/certified.json $(OUT)/paper_design/certified.json $(OUT)/paper_table2.json --names computed,paper-data,paper-table-2 --rig paper --episodes 1000 --seed 1 | tee $(OUT)/comparison.md
 	@echo
 	@echo "demo outputs in $(OUT)/:"
 	@echo "  response_rect.parquet  statistics per pulse shape of the sample campaigns ($(OUT)/ingest_rect.txt)"
@@ -53,6 +59,8 @@ demo: $(VENV)/.installed
 	@echo "  campaign/certified.json  the table whose out-of-sample certificate equals its design"
 	@echo "  export/                the C, Python, ROS 1 and ROS 2 runtimes of certified.json"
 	@echo "  report/index.html      closed-loop verification of every runtime against the guarantee"
+	@echo "  paper_design/          the design restricted to the paper's data (its grid, four durations, no blends), certified"
+	@echo "  comparison.md          computed design, paper-data design, the paper's Table 2 and the PID on the same episodes"
 
 test: $(VENV)/.installed-test
 	$(BIN)/ruff check .

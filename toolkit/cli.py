@@ -798,6 +798,54 @@ def verify(
         raise typer.Exit(1)
 
 
+@app.command()
+@_handles_errors
+def compare(
+    controllers: Annotated[
+        list[Path],
+        typer.Argument(help="Controller tables to compare, the first sets the PID's budget."),
+    ],
+    names: Annotated[
+        str | None, typer.Option(help="Their names, comma-separated (default: the file names).")
+    ] = None,
+    rig: Annotated[str, typer.Option(help="Rig preset name or TOML path.")] = "paper",
+    episodes: Annotated[int, typer.Option(help="Closed-loop episodes per controller.")] = 1000,
+    seed: Annotated[int, typer.Option(help="Seed of starts, targets and rig draws.")] = 1,
+    targets: Annotated[
+        int, typer.Option(help="Targets within ± this many counts of the start [counts].")
+    ] = 100,
+    accuracy: Annotated[
+        int, typer.Option(help="Every row is also measured within ± this many counts [counts].")
+    ] = 4,
+    pid: Annotated[
+        bool, typer.Option(help="Add the PID baseline (the first table's budget).")
+    ] = True,
+    as_json: Annotated[bool, typer.Option("--json", help="Print the comparison as JSON.")] = False,
+) -> None:
+    """Controllers side by side on the same episodes: nodes, deadzones, pulses, errors, times."""
+    from toolkit.verify.compare import compare as run
+
+    if names is None:
+        tables: dict[str, Path] | list[Path] = controllers
+    else:
+        given = [n.strip() for n in names.split(",")]
+        if len(given) != len(controllers) or len(set(given)) != len(given):
+            raise UsageError(
+                f"--names gives {len(given)} distinct names for {len(controllers)} controllers"
+            )
+        tables = dict(zip(given, controllers, strict=True))
+    result = run(
+        tables,
+        rig=rig,
+        episodes=episodes,
+        seed=seed,
+        targets=targets,
+        accuracy=accuracy,
+        pid=pid,
+    )
+    typer.echo(result.to_json() if as_json else result.to_markdown())
+
+
 def main() -> None:
     """Console-script entry point."""
     app(prog_name="toolkit")

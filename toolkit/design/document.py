@@ -24,7 +24,34 @@ PULSE_PERIOD_STEP = 0.01
 """Rounding step of the pulse period derived from the settling times [s]."""
 
 
-def pulse_period_rule(model: ResponseModel, given: float | None, rows: Sequence[int]) -> tuple:
+def pulse_period_rule(
+    model: ResponseModel, given: float | None, rows: Sequence[int]
+) -> tuple[float, dict[str, Any]]:
+    """The pulse period and its rule: as given, or the longest settling time rounded up.
+
+    Parameters
+    ----------
+    model : ResponseModel
+        The response model: the settling times of its rectangular pulses.
+    given : float or None
+        The pulse period asked for [s]; None derives it.
+    rows : sequence of int
+        Rows of the general (blend) pulses the design uses, whose settling times count too.
+
+    Returns
+    -------
+    (float, dict)
+        The pulse period [s] and the ``pulse_period_rule`` document: ``source`` (``given`` or
+        ``settling_time``), the longest settling time [s] and the rounding step
+        :data:`PULSE_PERIOD_STEP` [s].
+
+    Raises
+    ------
+    UsageError
+        No settling times and no pulse period given.
+    DataError
+        A settling time beyond any pulse period.
+    """
     if given is not None:
         return given, {"source": "given", "longest_settling_time": None, "step": None}
     t = model.settling_time(rows)
@@ -50,7 +77,18 @@ def metadata_digest(meta: dict[str, Any] | None) -> dict[str, Any] | None:
     """The parts of the response metadata a controller's provenance keeps: the schema version,
     the input files (names, rows, hashes), the centre rule, the bounds' coverage and confidence,
     the matching tolerances and the number of experiments (not the long rule texts, fits,
-    checks or exclusion lists)."""
+    checks or exclusion lists).
+
+    Parameters
+    ----------
+    meta : dict or None
+        The response table's ``toolkit.response`` metadata.
+
+    Returns
+    -------
+    dict or None
+        The digest; None without metadata.
+    """
     if meta is None:
         return None
     out: dict[str, Any] = {}
