@@ -30,33 +30,7 @@ CHECKS: dict[str, Callable[[bytes], None]] = {
     "plan": fuzz_plan.check,
     "controller": fuzz_controller.check,
 }
-_EXPERIMENTS = "toolkit/ingest/experiments.py"
-OPEN: dict[str, str] = {
-    "experiments/open-int128-column.parquet": (
-        f"{_EXPERIMENTS} _read_parquet catches ArrowInvalid and OSError only: a column of "
-        "Parquet's INT(128) type raises ArrowNotImplementedError, a traceback"
-    ),
-    "experiments/open-column-name-not-utf8.parquet": (
-        f"{_EXPERIMENTS} _read_parquet: pq.ParquetFile raises UnicodeDecodeError on a column "
-        "name that is not UTF-8 (caught: ArrowInvalid and OSError only), a traceback"
-    ),
-    "experiments/open-tiny-sample-period.parquet": (
-        f"{_EXPERIMENTS} _check_pulse_shape: duration / sample_period overflows to inf "
-        "(RuntimeWarnings on stderr) and inf periods pass the whole-number check (exit 0)"
-    ),
-    "experiments/open-null-inside-a-position-record.parquet": (
-        f"{_EXPERIMENTS} _list_first: a position record [100, null, 90, 90] passes conform and "
-        "arr.values.to_numpy() raises ArrowInvalid (zero_copy_only with nulls), a traceback"
-    ),
-    "experiments/open-tiny-period-position-record.parquet": (
-        f"{_EXPERIMENTS} _trajectory_rest: window / sample_period overflows and the cast of inf "
-        "to int64 gives a garbage window (RuntimeWarnings on stderr, exit 0 on a wrong window)"
-    ),
-    "experiments/open-huge-sample-period-record.parquet": (
-        f"{_EXPERIMENTS} _check_pulse_shape: (len(position) - 1) * sample_period overflows "
-        "(a RuntimeWarning on stderr beside the error line)"
-    ),
-}
+OPEN: dict[str, str] = {}
 """Corpus files of findings not fixed yet -> why (the file and the change that fixes them)."""
 
 

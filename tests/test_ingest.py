@@ -6,6 +6,7 @@ import ast
 import json
 import math
 import re
+import warnings
 from collections.abc import Callable
 from pathlib import Path
 from typing import NamedTuple
@@ -272,6 +273,9 @@ _START = _GOOD.column("initial_position")[_LAST].as_py()
 _TRAJ = _small(trajectories=True)  # the same with position records, no final_position
 _OTHER = _small(seed=1)  # another file of the campaign: its ids are syn-1-...
 _COLUMNS = ", ".join(_GOOD.column_names)
+_FUZZ_PLANS = Path(__file__).resolve().parents[1] / "fuzz" / "corpus" / "plan"
+#: The largest sample period of _TRAJ's 100-sample records: 99 periods are the largest float64.
+_HUGE = float(np.finfo(np.float64).max / 99)
 
 
 def _edit(table: pa.Table, name: str, cells: dict[int, object], type_=None) -> pa.Table:
@@ -335,6 +339,11 @@ def _text(content: str | bytes | list[str], name: str = "log.csv") -> Callable[[
         return path
 
     return make
+
+
+def _chunks(table: pa.Table, cut: int) -> pa.Table:
+    """The table in memory as two chunks, its rows cut before row ``cut``."""
+    return pa.concat_tables([table.slice(0, cut), table.slice(cut)])
 
 
 def _files(*tables: pa.Table) -> Callable[[Path], list[Path]]:
@@ -649,8 +658,8 @@ RULES: list[Rule] = [
                                {_LAST: [9.0, 9.0]}))),
     # --- more boundaries (the survivors of make mutate; tests/test_mutants.py has the rest) ----
     Rule("torque-a-null-sample", _parquet(_edit(_GOOD, "torque", {_LAST: [9.0, None]})),
-         "torque", _LAST, "torque samples disagree with the rectangular pulse A=9.0 N·m, "
-         "duration=0.002 s at sample_period=0.001 s"),
+         "torque", _LAST, "a null sample inside the torque samples",
+         inside=_parquet(_edit(_GOOD, "torque", {_LAST: [9.0, 9.0]}))),
     # row 19: A = 9 N·m, tau = 1 ms; a record of one sample lasts 0 s, as long as a pulse of 0 s
     Rule("pulse-longer-than-a-one-sample-record", _parquet(_record(_GOOD, 19, 1)), "duration",
          19, "pulse of 0.001 s is longer than its own position record (1 samples every 0.001 s: "
@@ -703,6 +712,55 @@ RULES: list[Rule] = [
          _parquet(_edit(_GOOD, "final_position", {_LAST: 2.0**63}, pa.float64())),
          "final_position", _LAST, "value 9.223372036854776e+18 is beyond the int64 range of counts",
          inside=_parquet(_edit(_GOOD, "final_position", {_LAST: float(_START)}, pa.float64()))),
+    # --- found by fuzzing (fuzz/corpus/experiments/) and by review -----------------------------
+    # Parquet that pyarrow opens only in part (the plan corpus keeps the fuzzer's files)
+    Rule("parquet-int128-column", _text((_FUZZ_PLANS / "regress-int128-column.parquet")
+                                        .read_bytes(), "log.parquet"), None, None,
+         "not a readable Parquet file (Integers with more than 64 bits not implemented)"),
+    Rule("parquet-column-name-not-utf8",
+         _text((_FUZZ_PLANS / "regress-column-name-not-utf8.parquet").read_bytes(),
+               "log.parquet"), None, None, "a column name is not UTF-8 text"),
+    # a null inside a list is a sample not logged (a null list is no record, and allowed); the
+    # null lists before it count no samples, and a null first sample is its own row's
+    Rule("torque-a-null-sample-of-a-general-pulse",
+         _parquet(_general(_general(_GOOD, 2, [9.0]), 5, [None, -9.0, -9.0])), "torque", 5,
+         "a null sample inside the torque samples",
+         inside=_parquet(_general(_general(_GOOD, 2, [9.0]), 5, [0.0, -9.0, -9.0]))),
+    Rule("position-a-null-sample",
+         _parquet(_edit(_record(_GOOD, 0, 3), "position", {_LAST: [_START, None, _START]})),
+         "position", _LAST, "a null sample inside the position record",
+         inside=_parquet(_edit(_record(_GOOD, 0, 3), "position", {_LAST: [_START] * 3}))),
+    Rule("position-a-null-sample-in-a-later-chunk",
+         lambda tmp: _chunks(_edit(_TRAJ, "position",
+                                   {13: [*_TRAJ["position"][13].as_py()[:5], None]}), 10),
+         "position", 13, "a null sample inside the position record",
+         inside=lambda tmp: _chunks(_TRAJ, 10)),
+    # sample periods at the ends of float64: no overflow, no warning (tests below)
+    Rule("duration-beyond-float64-periods",
+         _parquet(_edit(_GOOD, "sample_period", {_LAST: 5e-324})), "duration", _LAST,
+         "duration 0.002 s is no whole number of sample periods (4.94066e-324 s: inf periods); "
+         "if 'duration' is not in seconds, give its unit: --map duration=duration:ms",
+         inside=_parquet(_edit(_edit(_GOOD, "sample_period", {_LAST: 5e-324}), "duration",
+                               {_LAST: 0.0}))),
+    Rule("record-span-beyond-float64",
+         _parquet(_edit(_TRAJ, "sample_period", {_LAST: float(np.nextafter(_HUGE, np.inf))})),
+         "sample_period", _LAST,
+         "sample_period too large: the position record's span, (len(position) - 1) * "
+         "sample_period, is beyond the float64 range",
+         inside=_parquet(_edit(_TRAJ, "sample_period", {_LAST: _HUGE}))),
+    # a pulse of 2e297 periods beside 2 torque samples: compared without 2e297 samples
+    Rule("torque-beside-a-pulse-of-2e297-periods",
+         _parquet(_edit(_edit(_GOOD, "sample_period", {_LAST: 1e-300}), "torque",
+                        {_LAST: [9.0, 9.0]})), "torque", _LAST,
+         "torque samples disagree with the rectangular pulse A=9.0 N·m, duration=0.002 s at "
+         "sample_period=1e-300 s",
+         inside=_parquet(_edit(_edit(_edit(_GOOD, "sample_period", {_LAST: 1e-300}), "torque",
+                                     {_LAST: [0.0, 0.0]}), "amplitude", {_LAST: 0.0}))),
+    # an old Mac's CSV file: lines ended by \r alone; here the first line is empty
+    Rule("csv-no-header-line-old-mac",
+         _text("\r".join(["", *_csv_lines(_GOOD)]).encode()), None, None,
+         "file holds no experiments (no header line)",
+         inside=_text("\r".join(_csv_lines(_GOOD)).encode())),
 ]  # fmt: skip
 
 
@@ -937,3 +995,144 @@ def test_general_pulses_too_large_to_match_are_data_errors() -> None:
         ingest(table, fit=False)
     assert (err.value.column, err.value.row) == ("torque", 1)
     assert "torque 1e+300 N·m is too large to match pulse shapes" in str(err.value)
+
+
+# --- found by fuzzing (fuzz/corpus/experiments/) and by review: beyond RULES ------------------
+def test_a_duplicate_id_is_found_across_hash_blocks_of_different_widths() -> None:
+    """The ids are hashed 65536 at a time; a block's longest id (20 bytes: 3 words) made every
+    id of that block hash over 3 words, so ``r7`` hashed one way in the first block and another
+    in the second (of 1 word), and its duplicate there was missed."""
+    block = 1 << 16
+    n = 70_000
+    ids = [f"r{i}" for i in range(n)]
+    ids[5] = "x" * 20
+    ids[block + 10] = "r7"
+    table = pa.table(
+        {
+            "experiment_id": ids,
+            "amplitude": np.full(n, 9.0),
+            "duration": np.full(n, 0.001),
+            "initial_position": np.zeros(n, np.int64),
+            "final_position": np.full(n, 3, np.int64),
+        }
+    )
+    with pytest.raises(DataError) as err:
+        read_experiments(table)
+    assert (err.value.file, err.value.column, err.value.row) == (
+        IN_MEMORY_TABLE,
+        "experiment_id",
+        block + 10,
+    )
+    assert err.value.message == "duplicate experiment_id 'r7' (first seen in <Arrow table> row 7)"
+
+
+@pytest.mark.parametrize("long", [0, 1, 7, 8, 9, 20, 64])
+def test_an_id_hashes_the_same_in_any_block(long: int) -> None:
+    """The hash of an id is a function of its bytes only, not of the longest id beside it."""
+    ids = ["", "a", "run-0001", "run-00001", "é" * 5, "x" * 17, "0" * 24]
+    alone = [experiments_module._string_hashes(pa.array([i]))[0] for i in ids]
+    beside = experiments_module._string_hashes(pa.array([*ids, "y" * long]))
+    assert beside[: len(ids)].tolist() == alone
+    assert len(set(alone)) == len(ids)
+
+
+#: The rows of RULES whose sample periods sit at the ends of float64.
+_FLOAT64_ENDS = (
+    "duration-beyond-float64-periods",
+    "record-span-beyond-float64",
+    "torque-beside-a-pulse-of-2e297-periods",
+)
+
+
+def _no_warning(run: Callable[[], object]) -> object:
+    """``run()`` with every warning an error (a RuntimeWarning of NumPy is a finding)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        return run()
+
+
+@pytest.mark.parametrize(
+    "rule",
+    [r for r in RULES if r.name in _FLOAT64_ENDS],
+    ids=lambda r: r.name,
+)
+def test_sample_periods_at_the_ends_of_float64_raise_no_warning(tmp_path: Path, rule) -> None:
+    """duration / sample_period and (len(position) - 1) * sample_period overflowed: inf periods
+    passed the whole-number check, and RuntimeWarnings were printed beside the result."""
+    (tmp_path / "bad").mkdir()
+    (tmp_path / "inside").mkdir()
+    with pytest.raises(DataError):
+        _no_warning(lambda: read_experiments(rule.bad(tmp_path / "bad")))
+    assert rule.inside is not None
+    exp = _no_warning(lambda: read_experiments(rule.inside(tmp_path / "inside")))
+    assert exp.settled.all()
+
+
+def test_a_record_shorter_in_time_than_the_settle_window_is_not_at_rest() -> None:
+    """window / sample_period overflowed for a period of 1e-310 s, and inf cast to int64 gave a
+    window of a garbage number of samples: a record of 3e-310 s was found at rest."""
+    positions = pa.array([[100, 95, 90, 90]] * 3, pa.list_(pa.int64()))
+    # a window of 0.02 s: 2e308 periods of 1e-310 s (overflows), 2e298 of 1e-300 s (beyond
+    # int64), 1 period of 0.02 s (the last 2 samples, at rest)
+    for period, at_rest in ((1e-310, False), (5e-324, False), (1e-300, False), (0.02, True)):
+        rest, settled, settling = _no_warning(
+            lambda p=period: experiments_module._trajectory_rest(positions, np.full(3, p), 0.02, 0)
+        )
+        assert rest.tolist() == [90] * 3 and settled.tolist() == [at_rest] * 3, period
+        assert settling.tolist() == [2 * period] * 3
+    table = _edit(_edit(_TRAJ, "sample_period", {0: 1e-310}), "duration", {0: 0.0})
+    exp = _no_warning(lambda: read_experiments(table))
+    assert exp.settled.tolist() == [False] + [True] * (_TRAJ.num_rows - 1)
+    assert exp.excluded()["row"].tolist() == [0]
+
+
+@pytest.mark.parametrize("end", ["\n", "\r\n", "\r"])
+def test_csv_lines_may_end_with_a_newline_a_crlf_or_an_old_macs_cr(
+    tmp_path: Path, end: str
+) -> None:
+    """A CSV file of lines ended by \\r alone (old Mac) raised _csv.Error from the header line."""
+    lines = _csv_lines(_TRAJ)
+    path = tmp_path / "log.csv"
+    path.write_bytes(end.join(lines).encode() + end.encode())
+    exp = read_experiments(path)
+    truth = read_experiments(_TRAJ)
+    assert exp.table.equals(truth.table)
+    assert exp.displacement.tolist() == truth.displacement.tolist()
+    # a header line longer than the 4096 bytes read first: read on to its end
+    long_name = "x" * 5000
+    header, *rows = lines
+    path.write_bytes(end.join([f"{header},{long_name}", *(f"{r},1" for r in rows)]).encode())
+    exp = read_experiments(path)
+    assert exp.table.num_rows == _TRAJ.num_rows
+    assert exp.displacement.tolist() == truth.displacement.tolist()
+
+
+def test_text_is_told_when_the_4096_bytes_end_inside_a_character(tmp_path: Path) -> None:
+    """The first 4096 bytes of a text file may cut a UTF-8 character in two: still text. A file
+    that ends there is not."""
+    text = "experiment_id;amplitude;durée\n".encode()
+    path = tmp_path / "log.txt"
+    cut = text + b"a" * (4095 - len(text)) + "é".encode() + b"\n"  # é: bytes 4095, 4096 (from 0)
+    path.write_bytes(cut)
+    with pytest.raises(DataError) as err:
+        read_experiments(path)
+    assert err.value.message == (
+        "not a Parquet or CSV file (it holds text: a CSV file is read by its name, *.csv)"
+    )
+    path.write_bytes(cut[:4096])  # the file itself ends inside the character
+    with pytest.raises(DataError) as err:
+        read_experiments(path)
+    assert err.value.message == "not a Parquet or CSV file"
+
+
+@pytest.mark.parametrize(
+    ("given", "kind"), [(42, "int"), (4.2, "float"), (b"log.parquet", "bytes")]
+)
+def test_read_experiments_refuses_what_is_no_input(given: object, kind: str) -> None:
+    """``read_experiments(42)`` raised a bare TypeError ('int' object is not iterable)."""
+    with pytest.raises(UsageError) as err:
+        read_experiments(given)  # type: ignore[arg-type]
+    assert str(err.value) == (
+        "experiments are Parquet or CSV files, directories of them, a pandas DataFrame or a "
+        f"pyarrow Table, not {kind}"
+    )

@@ -12,10 +12,11 @@ sign convention.
 
 from __future__ import annotations
 
+import codecs
 import csv
 import os
 import re
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from concurrent.futures import Future
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -270,7 +271,8 @@ def _as_sources(paths: object, bag: BagOptions | None, notes: list[str]) -> list
     """Inputs to read: files, directories of them (recursively, sorted), tables in memory, and
     ROS bags (cut into experiments by :func:`toolkit.ingest.bags.read_bag`; the pulses left
     out are appended to ``notes``)."""
-    single = isinstance(paths, (str, os.PathLike, pd.DataFrame, pa.Table, Mapping))
+    single = isinstance(paths, (str, bytes, os.PathLike, pd.DataFrame, pa.Table, Mapping))
+    single = single or not isinstance(paths, Iterable)  # 42: refused below, as [42] is
     items = [paths] if single else list(paths)  # type: ignore[call-overload]
     out: list[_Source] = []
     for p in items:
@@ -345,7 +347,8 @@ def _read_one(source: _Source, mapping: _Mapping) -> tuple[pa.Table, Future[pa.A
         return _read_table(source.table, mapping, source.name)
     path = source.path
     assert path is not None
-    if path.stat().st_size == 0:
+    size = path.stat().st_size
+    if size == 0:
         raise DataError("file is empty", file=source.name)
     with path.open("rb") as f:
         head = f.read(4096)
@@ -357,8 +360,8 @@ def _read_one(source: _Source, mapping: _Mapping) -> tuple[pa.Table, Future[pa.A
     if other is not None:
         raise other
     hint = ""
-    try:
-        head.decode("utf-8")
+    try:  # the 4096 bytes read may end inside a character: not an error unless the file does
+        codecs.getincrementaldecoder("utf-8")().decode(head, final=len(head) == size)
         hint = " (it holds text: a CSV file is read by its name, *.csv)"
     except UnicodeDecodeError:
         pass
@@ -374,7 +377,9 @@ def _read_parquet(path: Path, mapping: _Mapping) -> tuple[pa.Table, Future[pa.Ar
     try:
         parquet = pq.ParquetFile(path)
         names = parquet.schema_arrow.names
-    except (pa.ArrowInvalid, OSError) as err:
+    except UnicodeDecodeError:  # pyarrow decodes the names as it opens the file
+        raise DataError("a column name is not UTF-8 text", file=str(path)) from None
+    except (pa.ArrowException, OSError) as err:  # ArrowNotImplementedError too (INT(128) ...)
         raise DataError(f"not a readable Parquet file ({_one_line(err)})", file=str(path)) from None
     if parquet.metadata.num_rows == 0:
         raise DataError("file holds no experiments (0 rows)", file=str(path))
@@ -387,7 +392,7 @@ def _read_parquet(path: Path, mapping: _Mapping) -> tuple[pa.Table, Future[pa.Ar
         others = [n for n in names if n != id_source]
         try:
             table = pq.ParquetFile(path, read_dictionary=labels).read(columns=others)
-        except (pa.ArrowInvalid, OSError) as err:
+        except (pa.ArrowException, OSError) as err:
             raise DataError(
                 f"not a readable Parquet file ({_one_line(err)})", file=str(path)
             ) from None
@@ -402,7 +407,7 @@ def _read_ids(path: Path, source: str) -> pa.Array:
     """The experiment ids of a file (column ``source``), checked, as one string array."""
     try:
         column = pq.ParquetFile(path).read(columns=[source]).column(0)
-    except (pa.ArrowInvalid, OSError) as err:
+    except (pa.ArrowException, OSError) as err:
         raise DataError(f"not a readable Parquet file ({_one_line(err)})", file=str(path)) from None
     return _conform_ids(column, str(path))
 
@@ -425,7 +430,34 @@ def _conform_others(table: pa.Table, mapping: _Mapping, file: str) -> pa.Table:
         if name in table.column_names and name != _ID_COLUMN.name:
             i = table.column_names.index(name)
             table = table.set_column(i, name, _integers_as_strings(table.column(i)))
-    return _to_schema_units(conform(table, _OTHER_COLUMNS, file), mapping)
+    table = conform(table, _OTHER_COLUMNS, file)
+    row = _null_inside(table, "torque")
+    if row is not None:
+        raise DataError(
+            "a null sample inside the torque samples", file=file, column="torque", row=row
+        )
+    row = _null_inside(table, "position")
+    if row is not None:
+        raise DataError(
+            "a null sample inside the position record", file=file, column="position", row=row
+        )
+    return _to_schema_units(table, mapping)
+
+
+def _null_inside(table: pa.Table, name: str) -> int | None:
+    """The first row whose list in column ``name`` holds a null element (None: no such row).
+
+    A null list is a missing record and allowed; a null inside one is a sample not logged.
+    """
+    if name not in table.column_names:
+        return None
+    lists = _one_array(table.column(name))  # one chunk: conform joins a list column's chunks
+    values = lists.flatten()  # the elements of the lists but the null ones, in order
+    if not values.null_count:
+        return None
+    first = int(np.flatnonzero(values.is_null().to_numpy(zero_copy_only=False))[0])
+    ends = np.cumsum(pc.list_value_length(lists).fill_null(0).to_numpy())
+    return int(np.searchsorted(ends, first, side="right"))
 
 
 def _read_table(
@@ -539,10 +571,11 @@ def _guesses(missing: Sequence[str], free: Sequence[str]) -> dict[str, str]:
 def _read_csv(path: Path, head: bytes) -> pa.Table:
     """A CSV file, every column as strings: the header names the columns (spaces around a
     name are dropped), the delimiter is the header's (``,``, ``;`` or tab)."""
-    first = head.split(b"\n", 1)[0].rstrip(b"\r")
+    # The header line ends at the first line end: \n, \r\n, or \r alone (an old Mac's).
+    first = re.split(rb"[\r\n]", head, maxsplit=1)[0]
     if len(first) == len(head) and len(head) == 4096:
         with path.open("rb") as f:
-            first = f.readline().rstrip(b"\r\n")
+            first = re.split(rb"[\r\n]", f.readline(), maxsplit=1)[0]
     try:
         line = first.decode("utf-8-sig")
     except UnicodeDecodeError:
@@ -787,13 +820,15 @@ def read_experiments(
     MissingFileError
         A path that is neither a file nor a directory.
     UsageError
-        A mapping to a column the schema does not have, or with a unit its column does not take.
+        A mapping to a column the schema does not have, or with a unit its column does not take;
+        an input that is neither a path nor a table (``42``).
     DataError
         For the first contract violation, naming the file, the column and the row: among them
-        every required column missing (all at once, with the ``--map`` options to add), a
-        duration that is no whole number of sample periods (within 1e-6 of the number of
-        periods, relative), and a rectangular pulse longer than its own position record
-        (``(len(position) - 1) * sample_period``).
+        every required column missing (all at once, with the ``--map`` options to add), a null
+        sample inside a ``torque`` or ``position`` list, a duration that is no whole number of
+        sample periods (within 1e-6 of the number of periods, relative), and a rectangular pulse
+        longer than its own position record (``(len(position) - 1) * sample_period``, which
+        must be within the float64 range).
     """
     if settle_window <= 0:
         raise UsageError(f"settle window must be positive, got {settle_window} s")
@@ -969,6 +1004,17 @@ def _check_other_rows(exp: Experiments, mapping: _Mapping) -> None:
     _fail(exp, ~pos_null & period_null, "sample_period", "a position record needs a sample_period")
     period = t.column("sample_period").to_numpy()
     _fail(exp, ~period_null & ~(period > 0), "sample_period", "sample_period must be positive")
+    if not pos_null.all():  # the time a record spans [s]: within float64, so are its times
+        samples = pc.list_value_length(t.column("position")).fill_null(0).to_numpy()
+        with np.errstate(over="ignore"):
+            span = np.maximum(samples - 1, 0) * period
+        _fail(
+            exp,
+            ~pos_null & np.isinf(span),
+            "sample_period",
+            "sample_period too large: the position record's span, (len(position) - 1) * "
+            "sample_period, is beyond the float64 range",
+        )
     _check_pulse_shape(exp, mapping, duration, period, ~dur_null & ~period_null, ~pos_null)
     _fail(
         exp,
@@ -1022,9 +1068,10 @@ def _check_pulse_shape(
         rows = known[block]
         if not rows.any():
             continue
-        with np.errstate(invalid="ignore", divide="ignore"):
+        with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
             steps = np.where(rows, duration[block] / period[block], 0.0)
-        off = np.abs(steps - np.rint(steps)) > _WHOLE_TOLERANCE * np.maximum(steps, 1.0)
+            off = np.abs(steps - np.rint(steps)) > _WHOLE_TOLERANCE * np.maximum(steps, 1.0)
+        off |= np.isinf(steps)  # more periods than float64 holds: no whole number of them
         if off.any():
             r = start + int(np.flatnonzero(off)[0])
             file, row = exp.where(r)
@@ -1039,8 +1086,9 @@ def _check_pulse_shape(
         if lengths is None:
             continue
         with_record = rows & recorded[block]
-        record = np.maximum(lengths[block] - 1, 0) * period[block]
-        long = with_record & (duration[block] > record * (1.0 + _WHOLE_TOLERANCE))
+        record = np.maximum(lengths[block] - 1, 0) * period[block]  # finite: checked before
+        with np.errstate(over="ignore"):  # a record near 1.8e308 s, plus the tolerance: inf
+            long = with_record & (duration[block] > record * (1.0 + _WHOLE_TOLERANCE))
         if long.any():
             r = start + int(np.flatnonzero(long)[0])
             file, row = exp.where(r)
@@ -1082,13 +1130,18 @@ def _string_hashes(ids: pa.StringArray) -> np.ndarray:
 
 
 def _hash_block(data: np.ndarray, offsets: np.ndarray) -> np.ndarray:
-    """Hashes of the strings ``data[offsets[i]:offsets[i + 1]]``: 8-byte words, mixed in turn."""
+    """Hashes of the strings ``data[offsets[i]:offsets[i + 1]]``: 8-byte words, mixed in turn.
+
+    Each string's hash mixes its own words only (at least one, zero-padded), never the padding
+    up to the block's longest string: a string hashes the same in every block.
+    """
     n = len(offsets) - 1
     lengths = np.diff(offsets)
     longest = int(lengths.max(initial=0))
     width = max(-(-longest // 8) * 8, 8)
     matrix = np.zeros((n, width), dtype=np.uint8)
-    if longest and (lengths == longest).all():  # fixed width: the buffer is already a matrix
+    fixed = bool((lengths == longest).all())
+    if longest and fixed:  # fixed width: the buffer is already a matrix
         matrix[:, :longest] = data[offsets[0] : offsets[-1]].reshape(n, longest)
     elif longest:
         index = offsets[:-1, None] + np.arange(longest)
@@ -1097,8 +1150,12 @@ def _hash_block(data: np.ndarray, offsets: np.ndarray) -> np.ndarray:
     words = matrix.view(np.uint64)
     h = lengths.astype(np.uint64) * np.uint64(0x9E3779B97F4A7C15)
     for w in range(words.shape[1]):
-        h = (h ^ words[:, w]) * np.uint64(0xBF58476D1CE4E5B9)
-        h ^= h >> np.uint64(29)
+        mixed = (h ^ words[:, w]) * np.uint64(0xBF58476D1CE4E5B9)
+        mixed ^= mixed >> np.uint64(29)
+        if fixed or w == 0:  # every string of the block has this word
+            h = mixed
+        else:  # the strings longer than w words only
+            np.copyto(h, mixed, where=lengths > 8 * w)
     return h
 
 
@@ -1151,12 +1208,16 @@ def _check_agree(exp: Experiments, rows: np.ndarray) -> None:
         samples = np.asarray(torque[int(r)].as_py(), dtype=float)
         steps = duration[r] / period[r]
         k = round(steps)
-        expected = np.zeros(max(k, len(samples)))
-        expected[:k] = amplitude[r]
-        got = np.zeros(len(expected))
-        got[: len(samples)] = samples
-        # k is the whole number of periods _check_pulse_shape found, within its tolerance
-        if not np.allclose(got, expected, rtol=0, atol=tol):
+        # k is the whole number of periods _check_pulse_shape found, within its tolerance, and
+        # may be far more than the samples (2e297 at a period of 1e-300 s): the pulse is k
+        # samples of the amplitude then zeros, compared without building it (the samples are
+        # zero past the last one logged)
+        agree = (
+            np.allclose(samples[:k], amplitude[r], rtol=0, atol=tol)
+            and np.allclose(samples[k:], 0.0, rtol=0, atol=tol)
+            and (k <= len(samples) or abs(amplitude[r]) <= tol)
+        )
+        if not agree:
             file, row = exp.where(int(r))
             raise DataError(
                 f"torque samples disagree with the rectangular pulse A={amplitude[r]} N·m, "
@@ -1248,7 +1309,11 @@ def _trajectory_rest(
     lengths = np.diff(offsets)
     ends = offsets[1:]
     n = len(lengths)
-    need = np.maximum(np.ceil(window / period - 1e-9).astype(np.int64), 1) + 1
+    with np.errstate(over="ignore"):
+        periods = window / period  # inf for a period below window / 1.8e308
+    # a window longer than the record needs more samples than it has: capped there, it still does
+    periods = np.minimum(periods - 1e-9, lengths)
+    need = np.maximum(np.ceil(periods).astype(np.int64), 1) + 1
     long_enough = lengths >= need
     rest = np.where(lengths > 0, flat[np.maximum(ends - 1, 0)], 0)
     at_rest = long_enough.copy()
