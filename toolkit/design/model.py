@@ -363,8 +363,14 @@ class ResponseModel:
         for n in np.unique(nsamp):
             m = nsamp == n
             lo[m], hi[m], shape[m] = self.grids[int(n)].lookup(amp32[m], self.between)
-        disp = round_half_away((lo + hi) / 2)
-        keep = (disp != 0) & np.isfinite(lo) & np.isfinite(hi)
+        # NaN: no bounds at that amplitude; a centre beyond int64 counts (an inflated bound of
+        # 1e306 in an edited table) can serve no error either, and has no whole count
+        with np.errstate(over="ignore", invalid="ignore"):
+            mid = (lo + hi) / 2
+            known = np.isfinite(lo) & np.isfinite(hi) & (np.abs(mid) < 2.0**62)
+        disp = np.zeros(amp32.size, dtype=np.int64)
+        disp[known] = round_half_away(mid[known])
+        keep = (disp != 0) & known
         self.cand_amplitude = amp32[keep]
         self.cand_samples = nsamp[keep]
         self.cand_lower = lo[keep]
