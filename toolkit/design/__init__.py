@@ -51,13 +51,12 @@ from toolkit._checks import (
     check_positive,
 )
 from toolkit._stage import callable_as
-from toolkit._version import __version__
-from toolkit.condition import design_alpha, lhs_bounds, max_pulses, worst
-from toolkit.controller import SCHEMA_VERSION, ControllerTable, TableDocument, float32_list
+from toolkit.condition import design_alpha, lhs_bounds, worst
+from toolkit.controller import ControllerTable, TableDocument, float32_list
 from toolkit.design.diagnosis import Diagnosis, diagnose
 from toolkit.design.document import (
     PULSE_PERIOD_STEP,
-    metadata_digest,
+    controller_document,
     nodes_text,
     pulse_period_rule,
     recheck,
@@ -645,26 +644,17 @@ def _assemble(
         "worst_displacement": None if worst_d is None else int(worst_d),
         "objective": objective,
     }
-    doc = {
-        "schema_version": SCHEMA_VERSION,
-        "alpha": alpha,
-        "range": range,
-        "deadzone": deadzone,
-        "max_pulses": max_pulses(alpha, deadzone, range),
-        "sample_period": period,
-        "pulse_period": pp,
-        "pulse_period_rule": rule,
-        "statistics": model.statistics,
-        "nodes": nodes_doc,
-        "certificate": certificate,
-        "provenance": {
-            "input_sha256": model.data.sha256,
-            "input": model.data.source,
-            "toolkit_version": __version__,
-            "options": options,
-            "response_metadata": metadata_digest(model.data.metadata),
-        },
-    }
+    doc = controller_document(
+        model,
+        alpha=alpha,
+        range=range,
+        deadzone=deadzone,
+        pulse_period=pp,
+        rule=rule,
+        nodes=nodes_doc,
+        certificate=certificate,
+        options=options,
+    )
     table = ControllerTable(doc)
     frame = pd.DataFrame(
         {

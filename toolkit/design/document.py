@@ -13,12 +13,20 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from toolkit.condition import lhs_bounds
-from toolkit.controller import ControllerTable
+from toolkit._version import __version__
+from toolkit.condition import lhs_bounds, max_pulses
+from toolkit.controller import SCHEMA_VERSION, ControllerTable
 from toolkit.design.model import ResponseModel
 from toolkit.errors import DataError, UsageError
 
-__all__ = ["PULSE_PERIOD_STEP", "metadata_digest", "nodes_text", "pulse_period_rule", "recheck"]
+__all__ = [
+    "PULSE_PERIOD_STEP",
+    "controller_document",
+    "metadata_digest",
+    "nodes_text",
+    "pulse_period_rule",
+    "recheck",
+]
 
 PULSE_PERIOD_STEP = 0.01
 """Rounding step of the pulse period derived from the settling times [s]."""
@@ -173,3 +181,65 @@ def nodes_text(nodes: pd.DataFrame) -> str:
         for r in cells
     ]
     return "\n".join(lines)
+
+
+def controller_document(
+    model: ResponseModel,
+    *,
+    alpha: float,
+    range: int,
+    deadzone: int,
+    pulse_period: float,
+    rule: dict[str, Any],
+    nodes: list[dict[str, Any]],
+    certificate: dict[str, Any],
+    options: dict[str, Any],
+) -> dict[str, Any]:
+    """The controller document (``controller.json``) of a design on a response model.
+
+    Parameters
+    ----------
+    model : ResponseModel
+        The model the design was computed on: sample period, statistics, provenance.
+    alpha : float
+        Convergence rate α of condition (10) [-].
+    range : int
+        Θ* [counts].
+    deadzone : int
+        Δo [counts].
+    pulse_period : float
+        Time between pulses [s].
+    rule : dict
+        How the pulse period was found (:func:`pulse_period_rule`).
+    nodes : list of dict
+        The node documents, ascending in displacement.
+    certificate : dict
+        The certificate document.
+    options : dict
+        The design options, as given.
+
+    Returns
+    -------
+    dict
+        The document; ``max_pulses`` from Corollary 2.1.
+    """
+    return {
+        "schema_version": SCHEMA_VERSION,
+        "alpha": alpha,
+        "range": range,
+        "deadzone": deadzone,
+        "max_pulses": max_pulses(alpha, deadzone, range),
+        "sample_period": model.period,
+        "pulse_period": pulse_period,
+        "pulse_period_rule": rule,
+        "statistics": model.statistics,
+        "nodes": nodes,
+        "certificate": certificate,
+        "provenance": {
+            "input_sha256": model.data.sha256,
+            "input": model.data.source,
+            "toolkit_version": __version__,
+            "options": options,
+            "response_metadata": metadata_digest(model.data.metadata),
+        },
+    }

@@ -23,10 +23,9 @@ import numpy as np
 import pandas as pd
 
 from toolkit._checks import check_alpha, check_count, check_deadzone, check_positive
-from toolkit._version import __version__
-from toolkit.condition import max_pulses, worst
-from toolkit.controller import SCHEMA_VERSION, ControllerTable, TableDocument, float32_list
-from toolkit.design.document import metadata_digest, nodes_text, pulse_period_rule, recheck
+from toolkit.condition import worst
+from toolkit.controller import ControllerTable, TableDocument, float32_list
+from toolkit.design.document import controller_document, nodes_text, pulse_period_rule, recheck
 from toolkit.design.model import BLEND_TOLERANCE, response_model
 from toolkit.errors import DataError, MissingFileError
 from toolkit.io import one_line
@@ -233,18 +232,15 @@ def given_nodes(
         )
     span = [*np.arange(-range, range + 1).tolist()]
     empty: list[None] = [None] * len(span)
-    doc: dict[str, Any] = {
-        "schema_version": SCHEMA_VERSION,
-        "alpha": alpha,
-        "range": range,
-        "deadzone": deadzone,
-        "max_pulses": max_pulses(alpha, deadzone, range),
-        "sample_period": period,
-        "pulse_period": pp,
-        "pulse_period_rule": rule,
-        "statistics": model.statistics,
-        "nodes": nodes_doc,
-        "certificate": {
+    doc = controller_document(
+        model,
+        alpha=alpha,
+        range=range,
+        deadzone=deadzone,
+        pulse_period=pp,
+        rule=rule,
+        nodes=nodes_doc,
+        certificate={
             "statistics": model.statistics,
             "between": model.between,
             "alpha": alpha,
@@ -255,23 +251,17 @@ def given_nodes(
             "worst_displacement": None,
             "objective": {"name": "given"},
         },
-        "provenance": {
-            "input_sha256": model.data.sha256,
-            "input": model.data.source,
-            "toolkit_version": __version__,
-            "options": {
-                "nodes": [[float(a), float(t), int(d)] for a, t, d in nodes],
-                "alpha": alpha,
-                "range": range,
-                "deadzone": deadzone,
-                "statistics": statistics,
-                "between": between,
-                "pulse_period": given_period,
-                "sample_period": sample_period,
-            },
-            "response_metadata": metadata_digest(model.data.metadata),
+        options={
+            "nodes": [[float(a), float(t), int(d)] for a, t, d in nodes],
+            "alpha": alpha,
+            "range": range,
+            "deadzone": deadzone,
+            "statistics": statistics,
+            "between": between,
+            "pulse_period": given_period,
+            "sample_period": sample_period,
         },
-    }
+    )
 
     frame = recheck(ControllerTable(doc), model)
     cert = doc["certificate"]
