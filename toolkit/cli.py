@@ -113,6 +113,12 @@ def _durations(text: str | None) -> list[float] | None:
 
 
 Alpha = Annotated[float, typer.Option(help="Convergence rate alpha of condition (10), in (0, 1).")]
+VerifyRig = Annotated[str, typer.Option("--rig", help="Rig preset name or TOML path.")]
+EpisodeSeed = Annotated[int, typer.Option("--seed", help="Seed of starts, targets and rig draws.")]
+Targets = Annotated[
+    int,
+    typer.Option("--targets", help="Targets within ± this many counts of the start [counts]."),
+]
 Range = Annotated[int, typer.Option("--range", help="Largest error the guarantee covers [counts].")]
 Deadzone = Annotated[
     str, typer.Option(help="Deadzone [counts], or 'auto' for the smallest that has a design.")
@@ -728,15 +734,13 @@ def export(
 @_handles_errors
 def verify(
     controller: Annotated[Path, typer.Argument(help="The (certified) controller table.")],
-    rig: Annotated[str, typer.Option(help="Rig preset name or TOML path.")] = "paper",
+    rig: VerifyRig = "paper",
     runtime: Annotated[
         str, typer.Option(help="Runtimes, comma-separated: reference, python, c, ros1.")
     ] = "python",
     episodes: Annotated[int, typer.Option(help="Closed-loop episodes per runtime.")] = 1000,
-    seed: Annotated[int, typer.Option(help="Seed of starts, targets and rig draws.")] = 1,
-    targets: Annotated[
-        int, typer.Option(help="Targets within ± this many counts of the start [counts].")
-    ] = 100,
+    seed: EpisodeSeed = 1,
+    targets: Targets = 100,
     min_success: Annotated[
         float, typer.Option(help="Exit 1 when the success rate is below this.")
     ] = 0.99,
@@ -808,12 +812,10 @@ def compare(
     names: Annotated[
         str | None, typer.Option(help="Their names, comma-separated (default: the file names).")
     ] = None,
-    rig: Annotated[str, typer.Option(help="Rig preset name or TOML path.")] = "paper",
+    rig: VerifyRig = "paper",
     episodes: Annotated[int, typer.Option(help="Closed-loop episodes per controller.")] = 1000,
-    seed: Annotated[int, typer.Option(help="Seed of starts, targets and rig draws.")] = 1,
-    targets: Annotated[
-        int, typer.Option(help="Targets within ± this many counts of the start [counts].")
-    ] = 100,
+    seed: EpisodeSeed = 1,
+    targets: Targets = 100,
     accuracy: Annotated[
         int, typer.Option(help="Every row is also measured within ± this many counts [counts].")
     ] = 4,
