@@ -322,6 +322,15 @@ class ResponseModel:
                 f"{self.data.file}: the response table has no sample_period; give "
                 "--sample-period (sample_period=, the control sample period [s])"
             )
+        positive = values > 0
+        if not positive.all():
+            row = int(df.index[df["sample_period"].notna()][np.flatnonzero(~positive)[0]])
+            raise DataError(
+                f"sample_period {values[~positive][0]} s must be positive",
+                file=self.data.file,
+                column="sample_period",
+                row=row,
+            )
         ref = float(values[0])
         bad = np.flatnonzero(np.abs(values - ref) > 1e-9 * ref)
         if bad.size:

@@ -388,7 +388,13 @@ def _read_parquet(path: Path, mapping: _Mapping) -> tuple[pa.Table, Future[pa.Ar
     id_source = names[canonical.index(_ID_COLUMN.name)]
     ids = background.submit(_read_ids, path, id_source)
     try:
-        labels = [n for n in names if rename.get(n, n) in _LABEL_COLUMNS]
+        # read as dictionaries: label columns of text (a nested one has no such leaf: KeyError)
+        text = (pa.types.is_string, pa.types.is_large_string)
+        labels = [
+            n
+            for n, t in zip(names, parquet.schema_arrow.types, strict=True)
+            if rename.get(n, n) in _LABEL_COLUMNS and any(is_text(t) for is_text in text)
+        ]
         others = [n for n in names if n != id_source]
         try:
             table = pq.ParquetFile(path, read_dictionary=labels).read(columns=others)
