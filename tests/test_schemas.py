@@ -12,6 +12,7 @@ from toolkit.schemas import (
     EXPERIMENTS_VERSION,
     RESPONSE_COLUMNS,
     RESPONSE_VERSION,
+    Column,
     conform,
     load_schema_file,
     type_name,
@@ -145,3 +146,25 @@ def test_conform_refuses_values_beyond_a_narrow_integer_column():
     out = conform(table.slice(0, 2), (Column("direction", pa.int8(), None, True, True),), "r")
     assert out.column("direction").type == pa.int8()
     assert out.column("direction").to_pylist() == [1, None]
+
+
+def test_conform_names_the_row_of_a_string_that_is_not_utf8(tmp_path):
+    """Parquet stores strings as bytes and pyarrow decodes them only when asked (a fuzz finding:
+    a traceback at the duplicate-id check); conform names the row, plain or dictionary-encoded."""
+    import pyarrow.parquet as pq
+
+    ids = pa.array([b"a", b"b", b"\x8a\x00", b"d"], pa.binary())
+    path = tmp_path / "ids.parquet"
+    pq.write_table(pa.table({"id": ids.cast(pa.string(), safe=False)}), path)
+    read = pq.read_table(path)
+    column = Column("id", pa.string(), None, True, False)
+    with pytest.raises(DataError, match=r"column 'id', row 2: a value that is not UTF-8 text"):
+        conform(read, (column,), "ids.parquet")
+    words = pa.array([b"x", b"\x8a\x00"], pa.binary()).cast(pa.string(), safe=False)
+    labels = pa.DictionaryArray.from_arrays(pa.array([0, 0, 1, 1], pa.int32()), words)
+    encoded = pa.table({"id": labels})  # the bad entry first used by row 2
+    with pytest.raises(DataError, match=r"column 'id', row 2: a value that is not UTF-8 text"):
+        conform(encoded, (column,), "ids.parquet")
+    fine = pa.table({"id": pa.array(["a", None, "é"])})
+    labels = (Column("id", pa.string(), None, True, True),)
+    assert conform(fine, labels, "f").column(0).to_pylist() == ["a", None, "é"]

@@ -307,10 +307,43 @@ def _is_string(t: pa.DataType) -> bool:
 def _cast_string(col: pa.ChunkedArray, name: str, file: str) -> pa.ChunkedArray:
     t = col.type
     if _is_string(t) or pa.types.is_null(t):
+        _check_utf8(col, name, file)
         return col.cast(pa.string())
     if pa.types.is_dictionary(t) and _is_string(t.value_type):
+        _check_utf8(col, name, file)
         return col  # a dictionary-encoded string column stays encoded (cheap for labels)
     raise DataError(f"type {_type_name(t)} is not a string", file=file, column=name)
+
+
+def _check_utf8(col: pa.ChunkedArray, name: str, file: str) -> None:
+    """Refuse a string value that is not UTF-8 (Parquet stores bytes; pyarrow decodes them only
+    when a value is asked for), naming its row."""
+    offset = 0
+    for chunk in col.chunks:
+        encoded = pa.types.is_dictionary(chunk.type)
+        values = chunk.dictionary if encoded else chunk
+        try:
+            values.validate(full=True)
+        except pa.ArrowInvalid:
+            raw = values.cast(pa.large_binary()).to_pylist()
+            bad = next(i for i, v in enumerate(raw) if v is not None and not _decodes(v))
+            if encoded:  # the first row that uses the bad dictionary entry
+                uses = pc.equal(chunk.indices, pa.scalar(bad, chunk.indices.type))
+                bad = int(
+                    np.flatnonzero(pc.fill_null(uses, False).to_numpy(zero_copy_only=False))[0]
+                )
+            raise DataError(
+                "a value that is not UTF-8 text", file=file, column=name, row=offset + bad
+            ) from None
+        offset += len(chunk)
+
+
+def _decodes(raw: bytes) -> bool:
+    try:
+        raw.decode("utf-8")
+    except UnicodeDecodeError:
+        return False
+    return True
 
 
 def conform(table: pa.Table, columns: tuple[Column, ...], file: str) -> pa.Table:

@@ -55,6 +55,8 @@ SNAP = 1e-6
 """Relative tolerance at which an emitted float32 amplitude is a measured amplitude."""
 
 _f32 = np.float32
+FLOAT32_MAX = float(np.finfo(np.float32).max)
+"""Largest torque sample a controller table holds [N·m]."""
 
 
 @dataclass
@@ -196,6 +198,16 @@ class ResponseModel:
                     column="duration",
                     row=r,
                 )
+        amplitude = df["amplitude"].to_numpy(dtype=np.float64, na_value=np.nan)
+        beyond = [r for r in rect if not abs(amplitude[r]) <= FLOAT32_MAX]
+        if beyond:
+            raise DataError(
+                f"amplitude {amplitude[beyond[0]]:g} N·m is beyond what a torque sample holds "
+                f"(float32, at most {FLOAT32_MAX:g} N·m)",
+                file=file,
+                column="amplitude",
+                row=beyond[0],
+            )
         rect = [r for r in rect if samples[r] > 0]
         lo_all = df[lo_col].to_numpy(dtype=np.float64, na_value=np.nan)
         hi_all = df[hi_col].to_numpy(dtype=np.float64, na_value=np.nan)
