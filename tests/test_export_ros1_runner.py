@@ -160,7 +160,7 @@ def test_runner_executes_a_plan_and_its_bag_gives_the_same_experiments(tmp_path:
         _wait(second, 120, "the resumed runner", ros.log("runner2"))
         assert second.returncode == 0, ros.log("runner2")
         assert f"9 experiments in {plan_json}, {stopped} already in {out}" in ros.log("runner2")
-        time.sleep(0.5)
+        time.sleep(2.0)  # the recorder has the rest after the last pulse (more than settle)
         stop_recorder(ros, recorder, bag)
     rows = _rows(out)
     records = _records(rig_log)
@@ -175,9 +175,12 @@ def test_runner_executes_a_plan_and_its_bag_gives_the_same_experiments(tmp_path:
     # the bag holds the same nine experiments
     options = BagOptions(counts_per_rev=RIG.counts_per_rev, sample_period=PERIOD)
     saved = tmp_path / "from_bag.parquet"
-    from_bag = ingest(bag, bag=options, fit=False, save_experiments=saved).to_frame()
+    response = ingest(bag, bag=options, fit=False, save_experiments=saved)
+    from_bag = response.to_frame()
     cut = pq.read_table(saved)
-    assert cut.column("torque").to_pylist() == [r["samples"] for r in records]
+    assert cut.column("torque").to_pylist() == [r["samples"] for r in records], (
+        response.summary(verbose=True)  # what the cut left out, and why
+    )
     disp = np.subtract(cut.column("final_position"), cut.column("initial_position"))
     assert disp.tolist() == [r["reading_after"] - r["reading_before"] for r in records]
     from_csv = ingest(out, fit=False).to_frame()
@@ -330,7 +333,7 @@ def test_controller_at_work_recorded_in_a_bag_is_field_checked(
             time.sleep(8 * paper_table.pulse_period)  # settled: no pulse follows
             ros.stop(pub)
         ros.stop(node)
-        time.sleep(0.5)
+        time.sleep(2.0)  # the recorder has the rest after the last pulse (more than settle)
         stop_recorder(ros, recorder, bag)
     records = _records(rig_log)
     assert len(records) >= len(targets)
