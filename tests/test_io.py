@@ -227,7 +227,17 @@ def _writing_commands(tmp: Path) -> list[tuple[str, Path, list[str], list[str], 
     sim, resp, des = tmp / "sim.parquet", tmp / "resp.parquet", tmp / "des.json"
     exp, rep = tmp / "export", tmp / "report"
     simulate = [TOOLKIT, "simulate", "--rig", "paper", "--grid", "paper", "--reps", "1"]
-    verify = [TOOLKIT, "verify", "--rig", "paper", "--runtime", "python", "--episodes", "10"]
+    verify = [
+        TOOLKIT,
+        "verify",
+        "--rig",
+        "paper",
+        "--runtime",
+        "python",
+        "--episodes",
+        "10",
+        "--no-pid",
+    ]
     return [
         ("simulate", sim, [*simulate, "--seed", "1", "--out", str(sim)],
          [*simulate, "--seed", "2", "--trajectories", "--out", str(sim)], ".tmp"),
