@@ -37,8 +37,8 @@ LAYERS: tuple[tuple[str, ...], ...] = (
 HOOKS: frozenset[tuple[str, str, str]] = frozenset(
     {
         ("toolkit.response", "Response.plot", "toolkit.plots"),
-        ("toolkit.design", "Design.plot", "toolkit.plots"),
-        ("toolkit.design", "Design.save_plot", "toolkit.plots"),
+        ("toolkit.design.document", "MarginPlot.plot", "toolkit.plots"),
+        ("toolkit.design.document", "MarginPlot.save_plot", "toolkit.plots"),
         ("toolkit.export", "ExportResult.plot", "toolkit.plots"),
         ("toolkit.verify", "Verification.plot", "toolkit.report"),
         ("toolkit.verify", "Verification.write_report", "toolkit.report"),

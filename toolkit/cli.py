@@ -406,6 +406,11 @@ def design(
         pulse_period=pulse_period,
         sample_period=sample_period,
     )
+    _write_design(result, out, plot)
+
+
+def _write_design(result: Any, out: Path, plot: Path | None) -> None:
+    """Write a design (computed or given) and its margin curve; print its nodes and summary."""
     result.write(out)
     if plot is not None:
         result.save_plot(plot)
@@ -443,14 +448,7 @@ def _given(
         pulse_period=pulse_period,
         sample_period=sample_period,
     )
-    result.write(out)
-    if plot is not None:
-        from toolkit.plots import margin_curve, save_png
-
-        save_png(margin_curve(result.table), plot, dpi=120)
-    typer.echo(result.table_text())
-    typer.echo(result.summary())
-    typer.echo(f"wrote {out}" + (f" and {plot}" if plot is not None else ""))
+    _write_design(result, out, plot)
 
 
 @app.command()

@@ -35,7 +35,6 @@ written (:func:`recheck`).
 from __future__ import annotations
 
 import math
-import os
 from collections.abc import Sequence
 from dataclasses import replace
 from typing import Any
@@ -56,6 +55,7 @@ from toolkit.controller import ControllerTable, TableDocument, float32_list
 from toolkit.design.diagnosis import Diagnosis, diagnose
 from toolkit.design.document import (
     PULSE_PERIOD_STEP,
+    MarginPlot,
     controller_document,
     nodes_text,
     pulse_period_rule,
@@ -187,7 +187,7 @@ def _none_if_nan(x: float) -> float | None:
     return None if x is None or not math.isfinite(x) else float(x)
 
 
-class Design(TableDocument):
+class Design(MarginPlot, TableDocument):
     """A certified controller design: the nodes, the certificate, the table.
 
     Attributes
@@ -277,34 +277,6 @@ class Design(TableDocument):
             f"{self.worst:.4f} ({how}; {self.statistics} statistics, {self.candidates} "
             f"candidates, {self.segments} segments); pulse period {self.table.pulse_period:g} s"
         )
-
-    def plot(self, ax: Any = None) -> Any:
-        """The margin curve like the paper's Fig. 7b: (10) against d, the α line, the nodes.
-
-        Parameters
-        ----------
-        ax : matplotlib Axes, optional
-            Where to draw; a new Agg figure when None.
-
-        Returns
-        -------
-        matplotlib Axes
-        """
-        from toolkit.plots import margin_curve
-
-        return margin_curve(self.table, ax)
-
-    def save_plot(self, path: str | os.PathLike[str]) -> None:
-        """Write the margin curve as PNG, atomically and without a timestamp.
-
-        Parameters
-        ----------
-        path : path-like
-            The PNG file to write (120 dots per inch).
-        """
-        from toolkit.plots import save_png
-
-        save_png(self.plot(), path, dpi=120)
 
     def __repr__(self) -> str:
         return f"Design({self.summary()})"

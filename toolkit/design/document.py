@@ -7,6 +7,7 @@ The pulse period rule, the provenance digest of the response metadata, the re-ch
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Sequence
 from typing import Any
 
@@ -21,6 +22,7 @@ from toolkit.errors import DataError, UsageError
 
 __all__ = [
     "PULSE_PERIOD_STEP",
+    "MarginPlot",
     "controller_document",
     "metadata_digest",
     "nodes_text",
@@ -243,3 +245,37 @@ def controller_document(
             "response_metadata": metadata_digest(model.data.metadata),
         },
     }
+
+
+class MarginPlot:
+    """The margin curve of a design's table (``self.table``), computed or given."""
+
+    table: ControllerTable
+
+    def plot(self, ax: Any = None) -> Any:
+        """The margin curve like the paper's Fig. 7b: (10) against d, the α line, the nodes.
+
+        Parameters
+        ----------
+        ax : matplotlib Axes, optional
+            Where to draw; a new Agg figure when None.
+
+        Returns
+        -------
+        matplotlib Axes
+        """
+        from toolkit.plots import margin_curve
+
+        return margin_curve(self.table, ax)
+
+    def save_plot(self, path: str | os.PathLike[str]) -> None:
+        """Write the margin curve as PNG, atomically and without a timestamp.
+
+        Parameters
+        ----------
+        path : path-like
+            The PNG file to write (120 dots per inch).
+        """
+        from toolkit.plots import save_png
+
+        save_png(self.plot(), path, dpi=120)

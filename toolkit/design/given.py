@@ -25,7 +25,13 @@ import pandas as pd
 from toolkit._checks import check_alpha, check_count, check_deadzone, check_positive
 from toolkit.condition import worst
 from toolkit.controller import ControllerTable, TableDocument, float32_list
-from toolkit.design.document import controller_document, nodes_text, pulse_period_rule, recheck
+from toolkit.design.document import (
+    MarginPlot,
+    controller_document,
+    nodes_text,
+    pulse_period_rule,
+    recheck,
+)
 from toolkit.design.model import BLEND_TOLERANCE, response_model
 from toolkit.errors import DataError, MissingFileError
 from toolkit.io import one_line
@@ -33,7 +39,7 @@ from toolkit.io import one_line
 __all__ = ["NODE_COLUMNS", "GivenTable", "given_nodes", "read_nodes"]
 
 
-class GivenTable(TableDocument):
+class GivenTable(MarginPlot, TableDocument):
     """The controller table of given nodes and its certificate on a response table.
 
     Attributes
