@@ -7,6 +7,7 @@ mutants that no test can kill (equivalent: no observable change).
 from __future__ import annotations
 
 import itertools
+import math
 
 import numpy as np
 import pyarrow as pa
@@ -38,6 +39,320 @@ def test_shape_statistics_names_the_centre_rules() -> None:
     with pytest.raises(UsageError) as err:
         shape_statistics(np.array([0]), np.array([1]), 1, centre="mode")
     assert str(err.value).startswith(f"centre must be one of {', '.join(CENTRE_RULES)}, not 'mode'")
+
+
+def test_shape_statistics_by_hand() -> None:
+    """x__statistics_from_runs__mutmut_4 (a shape of one experiment has statistics), _8, _15,
+    _18, _33, _36 (no experiment at all, or one), _45, _52 (codes without experiments), _54 (the
+    midrange rule by name), _129 (the mean rule with the last code empty), _155, _156, _158 (no
+    warning for a centre of 0), x__runs_by_code__mutmut_8, _10 (whole displacements given as
+    floats are counts), _41 (no warning without experiments).
+
+    [0, 1, 5]: midrange 2.5 (the mean would be 2), scatter 2.5, relative 1; [7]: centre 7,
+    scatter 0. A code without experiments has n = 0, NaN statistics and min = max = 0 (the int64
+    columns; the docstring's "NaN elsewhere" covers the float ones)."""
+    from toolkit.response.statistics import shape_statistics
+
+    out = shape_statistics(np.array([0, 0, 0, 2]), np.array([0, 1, 5, 7]), 4, centre="midrange")
+    assert out["n"].tolist() == [3, 0, 1, 0]
+    assert out["min"].tolist() == [0, 0, 7, 0] and out["max"].tolist() == [5, 0, 7, 0]
+    np.testing.assert_array_equal(out["centre"], [2.5, np.nan, 7.0, np.nan])
+    np.testing.assert_array_equal(out["scatter"], [2.5, np.nan, 0.0, np.nan])
+    np.testing.assert_array_equal(out["relative_scatter"], [1.0, np.nan, 0.0, np.nan])
+    mean = shape_statistics(np.array([0, 0, 0, 2]), np.array([0, 1, 5, 7]), 4, centre="mean")
+    np.testing.assert_array_equal(mean["centre"], [2.0, np.nan, 7.0, np.nan])
+    import warnings
+
+    with warnings.catch_warnings():  # centres of 0: scatter / 0 and 0 / 0, quietly NaN
+        warnings.simplefilter("error")
+        zero = shape_statistics(np.array([0, 0, 1, 1]), np.array([-1, 1, 0, 0]), 2)
+    np.testing.assert_array_equal(zero["relative_scatter"], [np.nan, np.nan])
+    assert zero["scatter"].tolist() == [1.0, 0.0]
+    floats = shape_statistics(np.array([0, 0, 0, 2]), np.array([0.0, 1.0, 5.0, 7.0]), 4)
+    assert floats["min"].tolist() == [0, 0, 7, 0] and floats["max"].tolist() == [5, 0, 7, 0]
+    assert floats["min"].dtype == np.int64 and floats["centre"].tolist()[0] == 2.5
+    one = shape_statistics(np.array([0]), np.array([7]), 2)
+    assert one["n"].tolist() == [1, 0] and one["min"].tolist() == [7, 0]
+    np.testing.assert_array_equal(one["centre"], [7.0, np.nan])
+    for rule in ("midrange", "mean"):
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            none = shape_statistics(np.zeros(0, np.int64), np.zeros(0, np.int64), 2, centre=rule)
+        assert none["n"].tolist() == [0, 0] and none["min"].tolist() == [0, 0]
+        assert none["max"].tolist() == [0, 0] and none["centre"].isna().all()
+
+
+@pytest.mark.xfail(
+    strict=True,
+    raises=IndexError,
+    reason="defect: the median rule reads runs.values[-1] of an empty run list (no experiment)",
+)
+def test_shape_statistics_median_of_no_experiment() -> None:
+    """shape_statistics(centre="median") of no experiment at all raises IndexError; midrange and
+    mean give n = 0 and NaN centres. build_response refuses an empty log first, so only a direct
+    call meets it."""
+    from toolkit.response.statistics import shape_statistics
+
+    none = shape_statistics(np.zeros(0, np.int64), np.zeros(0, np.int64), 2, centre="median")
+    assert none["n"].tolist() == [0, 0] and none["centre"].isna().all()
+
+
+def test_shape_statistics_of_keys_beyond_int64() -> None:
+    """x__runs_by_code__mutmut_50, _53, _131, _134, _135 (the lexsort's runs), _85, _86 (int32
+    keys only below 2**31): 16 codes times a span of about 2**61 counts do not fit
+    one int64 key, so the runs come from the lexsort; per code the extremes and the median are
+    those of the code's own displacements."""
+    import statistics
+
+    from toolkit.response.statistics import shape_statistics
+
+    rng = np.random.default_rng(4)
+    codes = rng.integers(0, 16, 600)
+    x = rng.integers(-(2**60), 2**60, 600)
+    got = shape_statistics(codes, x, 16, centre="median")
+    for c in range(16):
+        v = x[codes == c]
+        assert (got.loc[c, "n"], got.loc[c, "min"], got.loc[c, "max"]) == (len(v), v.min(), v.max())
+        assert got.loc[c, "centre"] == pytest.approx(statistics.median(v.tolist()), rel=1e-12)
+    # The first value again in another code, after a smaller one: its own run.
+    edge = shape_statistics(np.array([0, 1, 1, 15]), np.array([2**60, -(2**60), 2**60, 0]), 16)
+    assert edge["min"].tolist()[:2] == [2**60, -(2**60)] and edge["max"].tolist()[:2] == [2**60] * 2
+    same = shape_statistics(np.array([0, 1, 15]), np.array([2**60, 2**60, -(2**60)]), 16)
+    assert same["min"].tolist()[:2] == [2**60] * 2 and same["max"].tolist()[:2] == [2**60] * 2
+    # Two codes over 2**31 - 1 counts: keys above int32 in the sort of the keys.
+    wide = shape_statistics(np.array([0, 0, 1, 1]), np.array([0, 2**31 - 2, 5, 2**31 - 2]), 2)
+    assert wide["min"].tolist() == [0, 5] and wide["max"].tolist() == [2**31 - 2] * 2
+
+
+def test_estimate_xi_by_hand() -> None:
+    """x_estimate_xi__mutmut_7 (|centre| = min_centre counts), _11 .. _28 (the keys and the rule),
+    _33 .. _36, _66 .. _69 (no warning for a centre of 0), _42, _50, _54 .. _57 (the largest
+    relative scatter and its shape), _80, _94 .. _97 (the inflated one and its shape).
+
+    Eligible (|centre| >= 10): c (centre 10: scatter 3, 0.3; bounds 5, 16: 6 / 10), d (-20: 8,
+    0.4; -30, -12: 10 / 20) and e (50: 5, 0.1; 40, 95: 45 / 50). f (9.5, relative 0.95) is not;
+    a and b (centre 0) divide by 0."""
+    import warnings
+
+    import pandas as pd
+
+    from toolkit.response.statistics import estimate_xi
+
+    table = pd.DataFrame(
+        {
+            "shape_id": ["a", "b", "c", "d", "e", "f"],
+            "centre": [0.0, 0.0, 10.0, -20.0, 50.0, 9.5],
+            "scatter": [2.0, 0.0, 3.0, 8.0, 5.0, 9.0],
+            "lower": [-3.0, 0.0, 5.0, -30.0, 40.0, 0.0],
+            "upper": [3.0, 0.0, 16.0, -12.0, 95.0, 19.0],
+        }
+    )
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        out = estimate_xi(table)
+    assert out == {
+        "value": 0.4,
+        "shape_id": "d",
+        "inflated": 0.9,
+        "inflated_shape_id": "e",
+        "shapes": 3,
+        "min_centre": 10.0,
+        "rule": (
+            "largest scatter / |centre| over shapes with |centre| >= min_centre counts; "
+            "`inflated`: the same with max(upper - centre, centre - lower) as the scatter"
+        ),
+    }
+
+
+def test_noise_scale_by_hand() -> None:
+    """x_noise_scale__mutmut_44 .. _51 (the keys of the fit), _61 (c0 at least 1 count, not 2),
+    _68, _74 (a scale of 1 where the centre is NaN).
+
+    Scatters on s0 + k |centre| exactly, so the weighted non-negative fit is exact: 1 + 0.1 |c|
+    (c0 = 10), 0.15 + 0.1 |c| (c0 = 1.5) and 0.05 + 0.1 |c| (c0 = 0.5, raised to 1)."""
+    from toolkit.response.statistics import noise_scale
+
+    centre, n = np.array([10.0, -30.0, np.nan]), np.array([2, 5, 0])
+    for s0, c0 in ((1.0, 10.0), (0.15, 1.5), (0.05, 1.0)):
+        scale, info = noise_scale(centre, s0 + 0.1 * np.abs(centre), n)
+        assert set(info) == {"s0", "k", "c0", "shapes"} and info["shapes"] == 2
+        assert info["s0"] == pytest.approx(s0, rel=1e-9) and info["k"] == pytest.approx(0.1)
+        assert info["c0"] == pytest.approx(c0, rel=1e-9)
+        np.testing.assert_allclose(scale, [10.0 + c0, 30.0 + c0, 1.0], rtol=1e-9)
+
+
+def _bounds(codes, x, centre, key, **kwargs) -> dict:
+    """inflated_bounds in one group (a shape per order_key), the lists of its figures."""
+    from toolkit.response.statistics import inflated_bounds
+
+    out = inflated_bounds(
+        np.array(codes, dtype=np.int64),
+        np.array(x, dtype=np.int64),
+        np.array(centre, dtype=np.float64),
+        np.zeros(len(centre), dtype=np.int64),
+        np.array(key, dtype=np.float64),
+        **kwargs,
+    )
+    for name in ("pool", "rank"):
+        assert out[name].dtype == np.int64, name
+    return {k: (v if k == "excluded" else v.tolist()) for k, v in out.items()}
+
+
+def test_inflated_bounds_of_one_shape_by_hand() -> None:
+    """x__members__mutmut_22, _34 (members outside the pools read past the runs),
+    x__loo_centre__mutmut_38 (the last shape's lone minimum left in its own leave-one-out
+    centre), x_inflated_bounds__mutmut_1, _2 (the default centre rule), _313, _315, _319, _321
+    (pool and rank as float).
+
+    One shape, default window 2 (the pool is the shape alone) and no noise fit (one shape): scale
+    1. [3, 7]: leave-one-out residuals 3 - 7 = -4 and 7 - 3 = +4; N = 2, no rank reaches 90 %
+    confidence, so m = 2 (the pooled extreme, q = 1): bounds 5 -/+ 4, confidence
+    P(Binomial(2, 0.9) <= 1) = 1 - 0.81. [0, 1, 2, 9], midrange 4.5: the midrange of the others
+    of 0 is (1 + 9) / 2 = 5 (their mean would be 4), of 9 it is 1: bounds 4.5 - 5 and 4.5 + 8.
+    """
+    out = _bounds([0, 0], [3, 7], [5.0], [0.0])
+    assert out["lower"] == [1.0] and out["upper"] == [9.0]
+    assert out["pool"] == [2] and out["rank"] == [2] and out["excluded"] == 0
+    assert out["confidence"] == [pytest.approx(0.19, rel=1e-12)]
+    out = _bounds([0, 0, 0, 0], [0, 1, 2, 9], [4.5], [0.0])
+    assert out["lower"] == [-0.5] and out["upper"] == [12.5]
+    assert out["pool"] == [4] and out["rank"] == [4]
+    assert out["confidence"] == [pytest.approx(1 - 0.9**4, rel=1e-12)]
+
+
+def test_inflated_bounds_regime_rule_by_hand() -> None:
+    """x_inflated_bounds__mutmut_192 (the floor of one count), _195 (a neighbour at exactly
+    regime_ratio times the median stays), _198, _199 (the count of pairs left out), _209 (a
+    neighbour of one experiment adds nothing to the pool).
+
+    Window 1, scale 1, q = 1 everywhere (pools of 2 to 6: no rank reaches 90 % confidence).
+    Ranges 0, 0, 4: the middle shape's neighbourhood has median range 0, floored to one count, so
+    3 counts is the most a neighbour may span; the third (4) is left out of the middle pool (one
+    pair) but not of its own (median 2). Ranges 1, 1, 3 and a shape of one experiment: 3 is
+    exactly 3 times the median 1, so it stays; the lone shape takes its neighbour's deviations
+    (+/- 3) and adds none.
+    """
+    out = _bounds([0, 0, 1, 1, 2, 2], [10, 10, 20, 20, 30, 34], [10, 20, 32], [0, 1, 2],
+                  window=1, scale=np.ones(3))  # fmt: skip
+    assert out["lower"] == [10.0, 20.0, 28.0] and out["upper"] == [10.0, 20.0, 36.0]
+    assert out["pool"] == [4, 4, 4] and out["excluded"] == 1
+    out = _bounds([0, 0, 1, 1, 2, 2, 3], [10, 11, 20, 21, 30, 33, 50], [10.5, 20.5, 31.5, 50],
+                  [0, 1, 2, 3], window=1, scale=np.ones(4))  # fmt: skip
+    assert out["lower"] == [9.5, 17.5, 28.5, 47.0] and out["upper"] == [11.5, 23.5, 34.5, 53.0]
+    assert out["pool"] == [4, 6, 4, 2] and out["rank"] == [4, 6, 4, 2] and out["excluded"] == 0
+    assert out["confidence"] == pytest.approx([1 - 0.9**4, 1 - 0.9**6, 1 - 0.9**4, 0.19])
+
+
+def test_inflated_bounds_ties_are_ordered_by_the_tiebreak() -> None:
+    """x_inflated_bounds__mutmut_52: shapes of one order_key are neighbours in tiebreak order.
+
+    Four shapes of key 0, window 1, no regime rule (ratio 1e9), tiebreak 0, 2, 1, 3: the pools
+    are {0, 2}, {0, 2, 1}, {2, 1, 3}, {1, 3}; shape 1 (all at 10) takes shape 3's +/- 10, not
+    shape 0's +/- 2 as in code order.
+    """
+    out = _bounds([0, 0, 1, 1, 2, 2, 3, 3], [0, 2, 10, 10, 20, 20, 30, 40], [1, 10, 20, 35],
+                  [0, 0, 0, 0], window=1, scale=np.ones(4), regime_ratio=1e9,
+                  tiebreak=np.array([0, 2, 1, 3]))  # fmt: skip
+    assert out["lower"] == [-1.0, 0.0, 18.0, 25.0] and out["upper"] == [3.0, 20.0, 22.0, 45.0]
+    assert out["pool"] == [4, 6, 6, 4]
+
+
+def test_inflated_bounds_default_scale_is_the_noise_fit() -> None:
+    """x_inflated_bounds__mutmut_89, _94, _95, _98: without ``scale`` the deviations are
+    normalised by noise_scale of the shapes' own scatter.
+
+    [8, 12] (centre 10, scatter 2) and [26, 34] (30, 4) lie on scatter = 1 + 0.1 |centre|, so
+    c0 = 10 and the scales are 20 and 40: both shapes' normalised deviations are +/- 0.2 and
+    their pooled bounds (window 1) are 10 -/+ 4 and 30 -/+ 8. With scale 1 the first would take
+    the second's +/- 8 counts.
+    """
+    out = _bounds([0, 0, 1, 1], [8, 12, 26, 34], [10, 30], [0, 1], window=1)
+    assert out["lower"] == pytest.approx([6.0, 22.0], rel=1e-12)
+    assert out["upper"] == pytest.approx([14.0, 38.0], rel=1e-12)
+
+
+def test_inflated_bounds_mean_rule_with_a_single_experiment_is_quiet() -> None:
+    """x__loo_centre__mutmut_122, _124: the 0 / 0 of a shape of one experiment (mean rule) raises
+    no warning. Its leave-one-out centre is NaN; it takes its neighbour's deviations: [1, 3]
+    about the mean of the other, -/+ 2."""
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        out = _bounds([0, 1, 1], [5, 1, 3], [5, 2], [0, 1], centre_rule="mean")
+    assert out["lower"] == [3.0, 0.0] and out["upper"] == [7.0, 4.0]
+    assert out["pool"] == [2, 2]
+
+
+def test_inflated_bounds_of_a_pool_of_none_and_of_rank_one() -> None:
+    """x__order_index__mutmut_73 (rank 1 is allowed), _77, _91 (the confidence of an empty pool
+    is 0). A shape of one experiment pools nothing: its bounds are its one value, rank 0,
+    confidence 0. [3, 7] at coverage 0.5, confidence 0.2: P(Binomial(2, 0.5) <= 0) = 0.25 already
+    reaches 0.2, so m = 1 (q = 2): the second largest residual, -4, and the second smallest, +4,
+    fall inside the raw extremes, which are the bounds."""
+    out = _bounds([0], [5], [5.0], [0.0])
+    assert (out["lower"], out["upper"], out["pool"], out["rank"]) == ([5.0], [5.0], [0], [0])
+    assert out["confidence"] == [0.0]
+    out = _bounds([0, 0], [3, 7], [5.0], [0.0], coverage=0.5, confidence=0.2)
+    assert (out["lower"], out["upper"], out["pool"], out["rank"]) == ([3.0], [7.0], [2], [1])
+    assert out["confidence"] == [0.25]
+
+
+@pytest.mark.parametrize(
+    ("coverage", "confidence", "n"),
+    [
+        (0.75, 6.193943531973723e-161, 287),  # binom.ppf one below the rank
+        (0.3, 6.09017489020978e-71, 1431),
+        (0.75, 5.519120920317817e-63, 639),
+        (0.75, 1.3949072267509175e-77, 348),  # binom.ppf one above the rank
+        (0.5, 1.1917540784142115e-54, 1264),
+        (0.9140121127761205, 4.517390109927228e-248, 563),
+        (0.2, 0.9999999999999999, 675),  # one above, on a CDF that equals the confidence
+    ],
+)
+def test_order_index_settles_the_rank_where_the_ppf_is_off(coverage, confidence, n) -> None:
+    """x__order_index__mutmut_19, _20, _28, _32, _38, _40, _51, _52, _54, _60 (the loops that
+    settle the rank on the CDF): at these
+    confidences scipy's binom.ppf is one off, and the rank is still the smallest m with
+    P(Binomial(n, coverage) <= m - 1) >= confidence, found here by walking the CDF."""
+    from scipy import stats
+
+    from toolkit.response.statistics import _order_index
+
+    cdf = stats.binom.cdf(np.arange(n), n, coverage)
+    want = int(np.argmax(cdf >= confidence)) + 1 if (cdf >= confidence).any() else n
+    m, achieved = _order_index(np.array([n]), coverage, confidence)
+    assert int(np.nan_to_num(stats.binom.ppf(confidence, n, coverage))) + 1 != want
+    assert m.tolist() == [want] and achieved.tolist() == [cdf[want - 1]]
+
+
+def test_inflated_bounds_do_not_pool_across_the_sign() -> None:
+    """x__pool_positions__mutmut_82: a negative shape first in its group (position 0) does not
+    pool with the positive one after it. [-10, -6] keeps its own -/+ 4; [10, 30] its -/+ 20."""
+    out = _bounds([0, 0, 1, 1], [-10, -6, 10, 30], [-8, 20], [-1, 1], window=1,
+                  scale=np.ones(2), direction=np.array([-1, 1]))  # fmt: skip
+    assert out["lower"] == [-12.0, 0.0] and out["upper"] == [-4.0, 40.0]
+    assert out["pool"] == [2, 2]
+
+
+def test_inflated_bounds_refusals_name_the_argument() -> None:
+    """x_inflated_bounds__mutmut_4 .. _14 (the names in check_fraction's messages), _15, _20
+    (window), _24 .. _28 (regime_ratio: infinity refused, 1 and 1.5 accepted)."""
+    args = ([0, 0], [3, 7], [5.0], [0.0])
+    for name in ("coverage", "confidence"):
+        with pytest.raises(UsageError, match=rf"^{name} must be a number in \(0, 1\), got 1\.5$"):
+            _bounds(*args, **{name: 1.5})
+    for window in (1.5, -1):
+        with pytest.raises(
+            UsageError, match=rf"^window must be a non-negative integer, not {window}$"
+        ):
+            _bounds(*args, window=window)
+    for ratio in (math.inf, 0.5):
+        with pytest.raises(UsageError, match=rf"^regime_ratio must be at least 1, not {ratio}$"):
+            _bounds(*args, regime_ratio=ratio)
+    for ratio in (1.0, 1.5):
+        out = _bounds(*args, regime_ratio=ratio)
+        assert out["lower"] == [1.0] and out["upper"] == [9.0]
 
 
 # --- toolkit/verify/episodes.py --------------------------------------------------------------
@@ -262,6 +577,529 @@ def test_certified_summary_names_a_shrunk_range() -> None:
         f"max_pulses {table.max_pulses}"
     )
     assert ", range" not in Certified(table, frame, 1, []).summary()
+
+
+def _hand_log(table, shift: dict[int, np.ndarray] | None = None):
+    """The validation plan of ``table`` as a response table (tests/toy.py ``stats_row``): row i,
+    shape ``p<i>``, serves the d in ``ds``; its two repeats moved min(ds) and max(ds) + 1 (d > 0),
+    min(ds) - 1 and max(ds) (d < 0). Beside it the expected raw bounds per d."""
+    import pandas as pd
+
+    from tests.toy import stats_row
+    from toolkit.certify import plan_validation
+
+    plan = plan_validation(table, repeats=2)
+    rows, bounds = [], {}
+    for i, (torque, ds) in enumerate(zip(plan.frame["torque"], plan.metadata["desired"],
+                                         strict=True)):  # fmt: skip
+        lo, hi = (min(ds), max(ds) + 1) if ds[0] > 0 else (min(ds) - 1, max(ds))
+        if len(torque):
+            rows.append(stats_row(f"p{i}", np.asarray(torque), np.array([lo, hi])))
+        else:  # the zero pulse: a rectangular row of one period without an amplitude
+            rows.append(stats_row(f"p{i}", np.zeros(1), np.array([lo, hi])) | {"amplitude": None})
+        bounds.update({d: (lo, hi, f"p{i}", rows[-1]) for d in ds})
+    return pd.DataFrame(rows), bounds
+
+
+def test_certify_on_a_hand_made_response_table() -> None:
+    """x__response_shapes__mutmut_3 (the inflated bounds read), _27 .. _43 (the torque of a
+    general row), _61 (a null amplitude is no torque), _84, _87 (the nearest row and its
+    shape_id), xǁ_Shapesǁmatch__mutmut_33 (a row exactly the tolerance off matches), _38 (the
+    nearest, not the first, of the rows that match), x__fresh_bounds__mutmut_26, _28 (n as
+    int64), _35 (nothing inside the deadzone), x_certify__mutmut_347 .. _350 (the
+    certificate's columns), and the certificate by hand.
+
+    The hand table (deadzone 1, range 12, alpha 0.5; general pulses between its nodes): every
+    pulse measured twice, so that the left-hand side of (10) at d is max(hi - d, d - lo) / |d|,
+    1 / |d| for the d served alone: exactly alpha at d = +/-2, which breaks (10) (lhs >= alpha).
+    The deadzone rises to 2 (the range choice, range 1, is infeasible)."""
+    import pandas as pd
+
+    from toolkit.certify import certify
+    from toolkit.condition import max_pulses
+
+    table = _table()
+    log, bounds = _hand_log(table)
+    assert set(log["kind"]) == {"general", "rectangular"}
+    # A second row of the pulse for 7, 5e-5 N·m off on each sample (within the tolerance 1e-4)
+    # and wild: the nearest row, the exact one, is the measurement of that pulse.
+    near = log[log["shape_id"] == bounds[7][2]].iloc[0].to_dict()
+    near.update(shape_id="near7", torque=[v + 5e-5 for v in near["torque"]], min=-50, max=90,
+                lower=-60.0, upper=100.0)  # fmt: skip
+    # First, a rectangular row of one period without an amplitude: the zero pulse, which serves
+    # no d (the pulse for 2 is 1 N·m for one period).
+    zero = log[log["shape_id"] == bounds[2][2]].iloc[0].to_dict()
+    zero.update(shape_id="zero", amplitude=None, min=-40, max=40, lower=-50.0, upper=50.0)
+    log = pd.concat([pd.DataFrame([zero, near]), log], ignore_index=True)
+    cert = certify(table, log)
+    d_all = list(range(-12, 13))
+    lhs = {d: max(bounds[d][1] - d, d - bounds[d][0]) / abs(d) for d in d_all if abs(d) > 1}
+    assert lhs[2] == lhs[-2] == 0.5 and lhs[12] == 2 / 12 and lhs[-10] == 3 / 10
+    oos = cert.table.out_of_sample
+    assert cert.broken == oos["broken"] == [-2, 2]
+    assert (cert.deadzone, cert.range, cert.kept, oos["deadzone"]) == (2, 12, "deadzone", 2)
+    assert cert.max_pulses == max_pulses(0.5, 2, 12)
+    assert cert.choices == [
+        {"keep": "deadzone", "deadzone": 2, "range": 12, "max_pulses": max_pulses(0.5, 2, 12),
+         "feasible": True},
+        {"keep": "range", "deadzone": 1, "range": 1, "max_pulses": None, "feasible": False},
+    ]  # fmt: skip
+    assert oos["displacement"] == d_all
+    assert oos["lhs"] == [lhs.get(d) for d in d_all]
+    assert oos["lower"] == [None if abs(d) <= 1 else float(bounds[d][0]) for d in d_all]
+    assert oos["upper"] == [None if abs(d) <= 1 else float(bounds[d][1]) for d in d_all]
+    assert oos["n"] == [None if abs(d) <= 1 else 2 for d in d_all]
+    assert oos["shape_id"] == [None if abs(d) <= 1 else bounds[d][2] for d in d_all]
+    worst = max(v for d, v in lhs.items() if abs(d) > 2)  # at d = -3 and 3: the first is named
+    assert (oos["worst"], oos["worst_displacement"]) == (worst, -3) and worst == 1 / 3
+    assert [None if pd.isna(s) else s for s in cert.certificate["shape_id"]] == oos["shape_id"]
+    assert cert.certificate["n"].dtype == np.int64
+    assert cert.certificate.columns.tolist() == [
+        "displacement", "lhs_design", "lhs", "lower", "upper", "n", "shape_id"
+    ]  # fmt: skip
+    assert cert.certificate["n"].tolist() == [0 if abs(d) <= 1 else 2 for d in d_all]
+    # Without the row of the pulse for 2 (1 N·m), and a tolerance of 0.5 N·m: the pulse for 3
+    # (1.5 N·m), exactly 0.5 off, is the nearest measurement of it.
+    served = certify(table, log[log["shape_id"] != bounds[2][2]], tolerance=0.5)
+    assert served.table.out_of_sample["shape_id"][d_all.index(2)] == bounds[3][2]
+    # The index of a table in memory is not part of it: the same hash under another index.
+    moved = certify(table, log.set_axis(range(100, 100 + len(log))))
+    assert moved.table.provenance["validation_sha256"] == cert.table.provenance["validation_sha256"]
+    # The inflated bounds of the same rows: their lower and upper columns.
+    inflated = certify(table, log, statistics="inflated", max_deadzone=12).table.out_of_sample
+    for d, lower, upper in zip(d_all, inflated["lower"], inflated["upper"], strict=True):
+        row = bounds[d][3] if abs(d) > 1 else None
+        assert (lower, upper) == ((None, None) if row is None else (row["lower"], row["upper"]))
+
+
+def test_certify_the_zero_pulse() -> None:
+    """xǁ_Shapesǁmatch__mutmut_11, _21, _29, _30, x__group__mutmut_12 (an emitted pulse of no
+    torque matched to the rows of no torque), x__response_shapes__mutmut_59 (a null amplitude is
+    0 N·m, not NaN).
+
+    A table with a node of 0 N·m at d = 4: the pulses for 2, 3 and 4 are zero, and the zero pulse
+    (a rectangular row of null amplitude, or an experiment of one 0 N·m sample) measures them."""
+    from tests.test_controller import make_doc
+    from toolkit.certify import certify
+    from toolkit.controller import ControllerTable
+
+    table = ControllerTable(make_doc([(-10, [-3.0, -3.0]), (0, []), (4, [0.0]), (10, [3.0, 3.0])]))
+    assert [table.pulse(d).tolist() for d in (2, 3, 4)] == [[0.0], [0.0], [0.0, 0.0]]
+    log, bounds = _hand_log(table)
+    assert bounds[2][2] == bounds[4][2] and log.loc[log["shape_id"] == bounds[2][2],
+                                                    "amplitude"].isna().all()  # fmt: skip
+    cert = certify(table, log)
+    oos = cert.table.out_of_sample
+    shape = dict(zip(oos["displacement"], oos["shape_id"], strict=True))
+    assert [shape[d] for d in (2, 3, 4)] == [bounds[2][2]] * 3
+    lhs = dict(zip(oos["displacement"], oos["lhs"], strict=True))
+    assert [lhs[d] for d in (2, 3, 4)] == [3 / 2, 2 / 3, 2 / 4]
+    assert cert.broken == [-2, 2, 3, 4] and cert.deadzone == 4
+    # The same zero pulse as an experiment: one sample of 0 N·m, moving 2 and 5.
+    runs = [(t, 0, x, 1e-3) for t, x in (([0.0], 2), ([0.0], 5))]
+    for d in [d for d in range(-12, 13) if abs(d) > 1 and d not in (2, 3, 4)]:
+        runs.append(([float(v) for v in table.pulse(d)], 0, d, 1e-3))
+    cert = certify(table, _hand_experiments(runs))
+    lhs = dict(zip(cert.table.out_of_sample["displacement"], cert.table.out_of_sample["lhs"],
+                   strict=True))  # fmt: skip
+    assert [lhs[d] for d in (2, 3, 4)] == [3 / 2, 2 / 3, 2 / 4] and cert.broken == [2, 3, 4]
+    assert cert.certificate["n"].tolist()[12 + 2 : 12 + 5] == [2, 2, 2]
+
+
+def test_certify_reads_experiments_of_amplitude_and_duration(tmp_path) -> None:
+    """x__experiment_shapes__mutmut_61 .. _75 (a rectangular experiment without torque samples),
+    x__fresh_bounds__mutmut_55, _56, _59 (an experiments log names no shape),
+    x__load_validation__mutmut_30 (the file named), _38, _39 (a DataFrame named as the log)."""
+    import pyarrow.parquet as pq
+
+    from toolkit.certify import certify
+
+    table = _table()
+    runs = _field_runs(table, {d: [d, d + (1 if d > 0 else -1)] for d in range(-12, 13)
+                               if abs(d) > 1})  # fmt: skip
+    log = _hand_experiments(runs)
+    rect = [len(set(r[0])) == 1 for r in runs]
+    assert any(rect) and not all(rect)
+    amplitude = pa.array([r[0][0] if k else None for r, k in zip(runs, rect, strict=True)],
+                         pa.float64())  # fmt: skip
+    duration = pa.array([1e-3 * len(r[0]) if k else None for r, k in zip(runs, rect, strict=True)],
+                        pa.float64())  # fmt: skip
+    torque = pa.array([None if k else r[0] for r, k in zip(runs, rect, strict=True)],
+                      pa.list_(pa.float64()))  # fmt: skip
+    log = log.set_column(log.schema.get_field_index("amplitude"), "amplitude", amplitude)
+    log = log.set_column(log.schema.get_field_index("duration"), "duration", duration)
+    log = log.set_column(log.schema.get_field_index("torque"), "torque", torque)
+    oos = certify(table, log).table.out_of_sample
+    for d, lhs, n in zip(oos["displacement"], oos["lhs"], oos["n"], strict=True):
+        if abs(d) > 1:
+            served = [x for x in range(-12, 13) if abs(x) > 1
+                      and table.pulse(x).tolist() == table.pulse(d).tolist()]  # fmt: skip
+            xs = [x for s in served for x in (s, s + (1 if s > 0 else -1))]
+            assert lhs == max(max(xs) - d, d - min(xs)) / abs(d) and n == len(xs), d
+    assert oos["shape_id"] == [None] * 25
+    # A sample period off, from a file and from a DataFrame: the error names where it came from.
+    bad = log.set_column(log.schema.get_field_index("sample_period"), "sample_period",
+                         pa.array([2e-3] * len(log)))  # fmt: skip
+    path = tmp_path / "validation.parquet"
+    pq.write_table(bad, path)
+    for given, file in ((path, str(path)), (bad.to_pandas(), "<validation log>")):
+        with pytest.raises(DataError) as err:
+            certify(table, given)
+        assert (err.value.file, err.value.row) == (file, rect.index(False))
+
+
+def test_certify_log_inputs(monkeypatch, tmp_path) -> None:
+    """x__load_validation__mutmut_3 .. _9, _13 .. _15 (a ROS bag, with and without its
+    options), _16, _17 (the controller given as the log), xǁCertifiedǁ__init____mutmut_1, _2, _13
+    (the defaults of kept and choices)."""
+    from types import SimpleNamespace
+
+    import pandas as pd
+
+    import toolkit.certify as C
+    from toolkit.artefacts import wrong_stage
+
+    table = _table()
+    log, _ = _hand_log(table)
+    expected = C.certify(table, log).table.out_of_sample["lhs"]
+    opts = object()
+    monkeypatch.setattr(C, "is_bag", lambda path: str(path).endswith(".bag"))
+    monkeypatch.setattr(
+        C, "read_bag", lambda path, o: SimpleNamespace(table=log if (str(path), o) ==
+                                                       ("run.bag", opts) else None)
+    )  # fmt: skip
+    assert C.certify(table, "run.bag", bag=opts).table.out_of_sample["lhs"] == expected
+    with pytest.raises(UsageError) as err:
+        C.certify(table, "run.bag")
+    assert str(err.value) == (
+        "run.bag: a ROS bag needs the encoder's resolution to convert joint positions: "
+        "give --counts-per-rev"
+    )
+    path = tmp_path / "controller.json"
+    table.write(path)
+    want = wrong_stage(path, None, ("experiments", "response"))
+    assert want is not None
+    with pytest.raises(type(want)) as wrong:
+        C.certify(table, path)
+    assert str(wrong.value) == str(want)
+    frame = pd.DataFrame({"displacement": [-1, 0, 1], "lhs": [np.nan] * 3})
+    made = C.Certified(table, frame, 1, [])
+    assert made.kept == "deadzone" and made.choices == []
+
+
+def test_certify_log_kinds(tmp_path) -> None:
+    """x__load_validation__mutmut_45 .. _58 (an object with ``to_arrow``; anything else refused by
+    name), _61 (an experiments log with a shape_id column), _70 (a response file named in its
+    errors), _99, _101, _102 (inflated bounds need a response table)."""
+    import pyarrow.parquet as pq
+
+    from toolkit.certify import certify
+    from toolkit.io import ipc_sha256
+
+    table = _table()
+    runs = _field_runs(table, {d: [d] for d in range(-12, 13) if abs(d) > 1})
+    log = _hand_experiments(runs)
+
+    class Log:
+        def __init__(self, t: pa.Table) -> None:
+            self.t = t
+
+        def to_arrow(self) -> pa.Table:
+            return self.t
+
+    got = certify(table, Log(log)).table
+    assert got.out_of_sample["lhs"] == certify(table, log).table.out_of_sample["lhs"]
+    assert got.provenance["validation_sha256"] == ipc_sha256(log)
+    bad = log.set_column(log.schema.get_field_index("sample_period"), "sample_period",
+                         pa.array([2e-3] * len(log)))  # fmt: skip
+    with pytest.raises(DataError) as err:
+        certify(table, Log(bad))
+    assert err.value.file == "<validation log>"
+    with pytest.raises(UsageError) as usage:
+        certify(table, 42)
+    assert str(usage.value) == "a validation log is a Parquet path or a table, not int"
+    with pytest.raises(UsageError) as usage:
+        certify(table, log, statistics="inflated")
+    assert str(usage.value) == (
+        "inflated bounds need an ingested log: run `toolkit ingest` on the validation log, or "
+        "certify with statistics='raw'"
+    )
+    tagged = log.append_column("shape_id", pa.array(["s"] * len(log)))
+    assert certify(table, tagged).table.out_of_sample["lhs"] == got.out_of_sample["lhs"]
+    response, _ = _hand_log(table)
+    response.loc[0, "kind"] = "weird"
+    path = tmp_path / "response.parquet"
+    pq.write_table(pa.Table.from_pandas(response, preserve_index=False), path)
+    with pytest.raises(DataError) as err:
+        certify(table, path)
+    assert (err.value.file, err.value.column, err.value.row) == (str(path), "kind", 0)
+
+
+def test_certify_arguments_and_messages() -> None:
+    """x_certify__mutmut_8, _19 .. _24 (statistics and max_deadzone refused by name; 0 allowed),
+    _184, _200, _202, _206, _208, _209 (the messages when no choice is feasible),
+    x__load_validation__mutmut_33, _35, _36 (the index of a DataFrame not hashed),
+    _56 .. _70 (the missing displacements listed, twelve at most), x__load_validation__mutmut_112
+    .. _119 (a table of neither kind)."""
+    from toolkit.certify import certify
+    from toolkit.errors import InfeasibleDesign
+
+    table = _table()
+    single = [d for d in range(-9, 10) if abs(d) > 1]  # the d served by a pulse of their own
+    full = {d: [d] for d in range(-12, 13) if abs(d) > 1}
+    log = _hand_experiments(_field_runs(table, full))
+    with pytest.raises(UsageError) as err:
+        certify(table, log, statistics="mean")
+    assert str(err.value) == "statistics must be raw or inflated, got 'mean'"
+    for bad in (1.5, True):
+        with pytest.raises(UsageError) as err:
+            certify(table, log, max_deadzone=bad)
+        assert str(err.value) == f"max_deadzone must be an integer number of counts: {bad!r}"
+    with pytest.raises(UsageError) as err:
+        certify(table, log, max_deadzone=-1)
+    assert str(err.value) == "max_deadzone must not be negative: -1"
+    redesign = (
+        "; redesign with more repeats per shape (wider inflated bounds), a node budget for more "
+        "margin (max_nodes), or a larger alpha"
+    )
+    with pytest.raises(InfeasibleDesign) as inf:  # 0 is allowed, and below the design deadzone 1
+        certify(table, log, max_deadzone=0)
+    assert str(inf.value) == (
+        "the fresh data breaks condition (10) at alpha 0.5 for 0 displacement(s), d = ; covering "
+        "them needs a deadzone of 1 counts, beyond the largest allowed (0)" + redesign
+    )
+    broken = {**full, 9: [0]}  # the pulse for 9 did not move: (10) breaks at 9
+    with pytest.raises(InfeasibleDesign) as inf:
+        certify(table, _hand_experiments(_field_runs(table, broken)), max_deadzone=0)
+    assert str(inf.value) == (
+        "the fresh data breaks condition (10) at alpha 0.5 for 1 displacement(s), d = 9; covering "
+        "them needs a deadzone of 9 counts, beyond the largest allowed (0), and shrinking the "
+        "range below them (range 8) keeps the design deadzone 1, beyond the largest allowed (0)"
+        + redesign
+    )
+    # The index of a DataFrame is not part of the log: the same hash under another index.
+    frame = log.to_pandas()
+    moved = frame.set_axis(range(100, 100 + len(frame)))
+    assert (
+        certify(table, moved).table.provenance["validation_sha256"]
+        == certify(table, frame).table.provenance["validation_sha256"]
+    )
+    assert certify(table, log, max_deadzone=np.int64(1)).deadzone == 1
+    for gone, shown in ((12, ", ".join(map(str, single[:12]))),
+                        (13, ", ".join(map(str, single[:12])) + " ...")):  # fmt: skip
+        keep = {d: xs for d, xs in full.items() if d not in single[:gone]}
+        with pytest.raises(DataError) as err:
+            certify(table, _hand_experiments(_field_runs(table, keep)))
+        assert err.value.message == (
+            f"the validation log has no experiments of the pulse emitted for {gone} "
+            f"displacement(s): d = {shown}; measure `toolkit plan --validate` first"
+        )
+    with pytest.raises(DataError) as err:
+        certify(table, pa.table({"id": ["a"]}))
+    assert err.value.message == (
+        "neither a response table (shape_id, centre, ...) nor an experiments log "
+        "(experiment_id, ...)"
+    )
+    assert err.value.file == "<validation log>"
+
+
+def test_certify_feasibility_and_the_breaks_listed() -> None:
+    """x_certify__mutmut_91, _95, _101, _102 (a deadzone of range - 1 is feasible, of range not),
+    _164 .. _178 (the breaks listed, 24 at most; the largest deadzone allowed named).
+
+    Hand table, range 12: the pulse for 10 to 12 (3 N·m, two periods) moved 11 and 17: (10)
+    breaks at 10 (7/10) and 11 (6/11), holds at 12 (5/12), so the deadzone rises to 11 = range - 1;
+    moved 10 and 30 it breaks at 12 too (18/12). Range 30: that pulse serves 10 to 30; moved 10
+    and 30 it breaks at all 21 of them, the pulse for -10 to -30 moved -14 breaks at -28 .. -30 (14
+    / 28 = alpha), the pulse for -2 moved 0 at -2."""
+    from tests.test_controller import HAND, make_doc
+    from toolkit.certify import certify
+    from toolkit.controller import ControllerTable
+    from toolkit.errors import InfeasibleDesign
+
+    table = _table()
+    moves = {d: [d] for d in range(-12, 13) if 1 < abs(d) < 10}
+    runs = _field_runs(table, moves)
+    wide = runs + [([3.0, 3.0], 0, x, 1e-3) for x in (11, 17)]
+    wide += [([-3.0, -3.0], 0, -11, 1e-3)]
+    cert = certify(table, _hand_experiments(wide))
+    assert (cert.broken, cert.deadzone) == ([10, 11], 11)
+    assert certify(table, _hand_experiments(wide), max_deadzone=11).deadzone == 11
+    wider = runs + [([3.0, 3.0], 0, x, 1e-3) for x in (10, 30)] + [([-3.0, -3.0], 0, -11, 1e-3)]
+    with pytest.raises(InfeasibleDesign, match=r"beyond the largest allowed \(11\)"):
+        certify(table, _hand_experiments(wider), max_deadzone=12)
+    big = ControllerTable(make_doc(HAND, range_=30))
+    base = [
+        ([float(v) for v in big.pulse(d)], 0, d, 1e-3)
+        for d in range(-9, 10)
+        if abs(d) > 1 and d != -2
+    ]
+    base += [([3.0, 3.0], 0, 10, 1e-3), ([3.0, 3.0], 0, 30, 1e-3), ([-3.0, -3.0], 0, -14, 1e-3)]
+    positive = list(range(10, 31))
+    for minus2, broken in ((0, [-30, -29, -28, -2, *positive]), (-2, [-30, -29, -28, *positive])):
+        log = _hand_experiments([*base, ([float(v) for v in big.pulse(-2)], 0, minus2, 1e-3)])
+        shown = ", ".join(map(str, broken[:24])) + (" ..." if len(broken) > 24 else "")
+        head = (
+            f"the fresh data breaks condition (10) at alpha 0.5 for {len(broken)} "
+            f"displacement(s), d = {shown}; covering them needs a deadzone of 30 counts, beyond "
+            "the largest allowed"
+        )
+        with pytest.raises(InfeasibleDesign) as err:
+            certify(big, log)
+        assert str(err.value).startswith(head + " (29)"), str(err.value)
+        with pytest.raises(InfeasibleDesign) as err:
+            certify(big, log, max_deadzone=5)
+        assert str(err.value).startswith(head + " (5)"), str(err.value)
+
+
+def _hand_experiments(runs: list[tuple[list[float], int, int | None, float]]) -> pa.Table:
+    """An experiments log: one row (torque, initial, final position, sample period) per run."""
+    from toolkit.schemas import EXPERIMENTS
+
+    n = len(runs)
+    return pa.Table.from_pydict(
+        {
+            "experiment_id": [f"e{i}" for i in range(n)],
+            "amplitude": pa.nulls(n, pa.float64()),
+            "duration": pa.nulls(n, pa.float64()),
+            "initial_position": [r[1] for r in runs],
+            "final_position": [r[2] for r in runs],
+            "torque": pa.array([r[0] for r in runs], type=pa.list_(pa.float64())),
+            "position": pa.nulls(n, pa.list_(pa.int64())),
+            "sample_period": [r[3] for r in runs],
+            "rig": ["hand"] * n,
+        },
+        schema=EXPERIMENTS,
+    )
+
+
+def _field_runs(table, moves: dict[int, list[int]]) -> list:
+    """Experiments of the pulses ``table`` emits for some d, each moving as listed, from 1000."""
+    return [
+        ([float(v) for v in table.pulse(d)], 1000, 1000 + x, 1e-3)
+        for d, xs in moves.items()
+        for x in xs
+    ]
+
+
+def test_field_check_by_hand(monkeypatch) -> None:
+    """xǁFieldCheckǁ__init____mutmut_3, _8, xǁFieldCheckǁgap_plan__mutmut_1, xǁFieldCheckǁsummary
+    __mutmut_6 .. _52, x_field_check__mutmut_7, _11 (the bag options), _22 (the out-of-sample
+    certificate first), _45 .. _48, _53, _60 .. _68, _80 .. _83, _88, xǁ_Shapesǁmatch__mutmut_9,
+    _13 .. _18 (no logged pulse of a length, or one).
+
+    The hand table certified on _hand_log (deadzone 2; its own lhs 1/3, 1/4, 1/5 and 1/7 at d =
+    3, 4, 5, -7), then operation moved the pulse of 3 once by 3 (lhs 0), of 4 once by 6 (2/4 =
+    alpha: broken), of 5 by 5 and 8 (3/5: broken), of -7 by -7, -6, -8 (1/7)."""
+    from types import SimpleNamespace
+
+    import toolkit.certify as C
+    from toolkit.io import ipc_sha256
+
+    certified = C.certify(_table(), _hand_log(_table())[0]).table
+    oos = dict(zip(certified.out_of_sample["displacement"], certified.out_of_sample["lhs"],
+                   strict=True))  # fmt: skip
+    assert (certified.deadzone, oos[3], oos[4], oos[5], oos[-7]) == (2, 1 / 3, 1 / 4, 1 / 5, 1 / 7)
+    log = _hand_experiments(_field_runs(certified, {3: [3], 4: [6], 5: [5, 8], -7: [-7, -6, -8]}))
+    check = C.field_check(certified, log)
+    d = [d for d in range(-12, 13) if abs(d) > 2]
+    seen = {3: (1, 3, 3, 0.0), 4: (1, 6, 6, 0.5), 5: (2, 5, 8, 0.6), -7: (3, -8, -6, 1 / 7)}
+    f = check.frame
+    assert f.columns.tolist() == ["d", "n", "lower", "upper", "lhs", "lhs_table", "holds",
+                                  "holds_table"]  # fmt: skip
+    assert f["d"].tolist() == d
+    assert f["n"].tolist() == [seen.get(k, (0,))[0] for k in d]
+    for col, i in (("lower", 1), ("upper", 2), ("lhs", 3)):
+        want = [seen[k][i] if k in seen else np.nan for k in d]
+        np.testing.assert_array_equal(f[col].to_numpy(), want, err_msg=col)
+    assert f["lhs_table"].tolist() == [oos[k] for k in d]
+    assert (
+        f["holds"].tolist() == [None if k not in seen else seen[k][3] < 0.5 for k in d]
+        and f["holds"].tolist()[d.index(4)] is False
+    )
+    assert f["holds_table"].tolist() == [True] * len(d)
+    assert (check.broken, check.disagree) == ([4, 5], [4, 5]) and not check.holds
+    assert check.gaps == [k for k in d if k not in seen] and len(check.gaps) == 16
+    assert check.sha256 == ipc_sha256(log)
+    gaps = check.gap_plan()
+    assert gaps.metadata["repeats"] == 20
+    assert sorted(x for ds in gaps.metadata["desired"] for x in ds) == check.gaps
+    assert check.summary() == (
+        "field check at alpha 0.5, deadzone 2, range 12: 4 of 20 displacements exercised "
+        "(7 pulses, 1..3 per d); worst left-hand side of (10) 0.6000 at d = 5; (10) BROKEN at "
+        "d = 4, 5; differs from the table's own certificate at d = 4, 5; 16 displacements never "
+        "exercised: measure them with the gap plan"
+    )
+    # Nothing of the log matches a pulse of the table: every d a gap.
+    none = C.field_check(certified, _hand_experiments([([9.0], 0, 5, 1e-3)]))
+    assert none.summary() == (
+        "field check at alpha 0.5, deadzone 2, range 12: 0 of 20 displacements exercised "
+        "(0 pulses, 0..0 per d); (10) holds at every exercised d; 20 displacements never "
+        "exercised: measure them with the gap plan"
+    )
+    assert none.holds and none.broken == [] and none.disagree == []
+    # One experiment of one sample in all: the pulse of 3 exercised once.
+    once = C.field_check(certified, _hand_experiments(_field_runs(certified, {3: [4]})))
+    assert once.frame.loc[once.frame["n"] > 0, "d"].tolist() == [3] and len(once.gaps) == 19
+    # A table without an out-of-sample certificate: its design-time one, here all null.
+    plain = C.field_check(_table(), log)
+    assert plain.frame["lhs_table"].isna().all() and not plain.frame["holds_table"].any()
+    # A ROS bag: read with the options given.
+    opts = object()
+    monkeypatch.setattr(C, "is_bag", lambda path: True)
+    monkeypatch.setattr(C, "read_bag", lambda path, o: SimpleNamespace(table=log if o is opts
+                                                                        else None))  # fmt: skip
+    assert C.field_check(certified, "operation.bag", bag=opts).broken == [4, 5]
+
+
+def test_certify_refuses_experiments_it_cannot_use() -> None:
+    """x__experiment_shapes__mutmut_4 (the file named by conform), _11 .. _19 (the first row
+    without a final position), _34, _38, _42 .. _49 (a sample period other than the
+    controller's, by more than 1e-9 of it)."""
+    from toolkit.certify import certify
+
+    table = _table()
+    good = _field_runs(table, {d: [d] for d in range(-12, 13) if abs(d) > 1})
+    with pytest.raises(DataError) as err:
+        certify(table, _hand_experiments(good).drop_columns(["initial_position"]))
+    assert (err.value.file, err.value.column) == ("<validation log>", "initial_position")
+    runs = list(good)
+    runs[1] = (runs[1][0], runs[1][1], None, 1e-3)
+    runs[3] = (runs[3][0], runs[3][1], None, 1e-3)
+    with pytest.raises(UsageError) as usage:
+        certify(table, _hand_experiments(runs))
+    assert str(usage.value) == (
+        "<validation log>: row 1 has no final_position (only a trajectory); run `toolkit ingest` "
+        "on the validation log and certify with the response table"
+    )
+    for period in (1.001e-3, 1e-3 * (1 + 1e-7)):  # off by 0.1 %, and by 1e-7 relative
+        runs = list(good)
+        runs[2] = (runs[2][0], runs[2][1], runs[2][2], period)
+        with pytest.raises(DataError) as err:
+            certify(table, _hand_experiments(runs))
+        assert (
+            err.value.message == f"sample period {period} s differs from the controller's 0.001 s"
+        )
+        assert (err.value.file, err.value.column, err.value.row) == (
+            "<validation log>",
+            "sample_period",
+            2,
+        )
+    runs = list(good)
+    runs[2] = (runs[2][0], runs[2][1], runs[2][2], 1e-3 * (1 + 1e-10))  # within 1e-9 relative
+    assert certify(table, _hand_experiments(runs)).broken == []
+    # A period 2**-40 / 1e-9 s and a log 2**-40 s off: exactly 1e-9 periods in binary64, accepted.
+    from tests.test_controller import HAND, make_doc
+    from toolkit.controller import ControllerTable
+
+    doc = make_doc(HAND)
+    doc["sample_period"] = period = 0.0009094947017729282
+    edge = period + 2.0**-40
+    assert edge - period == 1e-9 * period
+    odd = ControllerTable(doc)
+    runs = [(t, a, b, edge) for t, a, b, _ in _field_runs(odd, {d: [d] for d in range(-12, 13)
+                                                               if abs(d) > 1})]  # fmt: skip
+    assert certify(odd, _hand_experiments(runs)).broken == []
 
 
 # --- toolkit/ingest/experiments.py -----------------------------------------------------------
