@@ -74,27 +74,12 @@ def test_shape_statistics_by_hand() -> None:
     one = shape_statistics(np.array([0]), np.array([7]), 2)
     assert one["n"].tolist() == [1, 0] and one["min"].tolist() == [7, 0]
     np.testing.assert_array_equal(one["centre"], [7.0, np.nan])
-    for rule in ("midrange", "mean"):
+    for rule in ("midrange", "mean", "median"):  # median: once an IndexError (empty runs)
         with warnings.catch_warnings():
             warnings.simplefilter("error")
             none = shape_statistics(np.zeros(0, np.int64), np.zeros(0, np.int64), 2, centre=rule)
         assert none["n"].tolist() == [0, 0] and none["min"].tolist() == [0, 0]
         assert none["max"].tolist() == [0, 0] and none["centre"].isna().all()
-
-
-@pytest.mark.xfail(
-    strict=True,
-    raises=IndexError,
-    reason="defect: the median rule reads runs.values[-1] of an empty run list (no experiment)",
-)
-def test_shape_statistics_median_of_no_experiment() -> None:
-    """shape_statistics(centre="median") of no experiment at all raises IndexError; midrange and
-    mean give n = 0 and NaN centres. build_response refuses an empty log first, so only a direct
-    call meets it."""
-    from toolkit.response.statistics import shape_statistics
-
-    none = shape_statistics(np.zeros(0, np.int64), np.zeros(0, np.int64), 2, centre="median")
-    assert none["n"].tolist() == [0, 0] and none["centre"].isna().all()
 
 
 def test_shape_statistics_of_keys_beyond_int64() -> None:

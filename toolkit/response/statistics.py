@@ -216,6 +216,8 @@ def _statistics_from_runs(
     vmin, vmax = np.where(has, vmin, 0), np.where(has, vmax, 0)
     if centre == "midrange":
         c = (vmin.astype(np.float64) + vmax.astype(np.float64)) / 2.0
+    elif centre == "median" and not size:  # no experiment at all: every centre is NaN below
+        c = np.zeros(len(n))
     elif centre == "median":
         # Global positions of the two middle values in the (virtual) sorted array.
         start = np.concatenate(([0], np.cumsum(n)[:-1]))
