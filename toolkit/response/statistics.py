@@ -195,7 +195,8 @@ def shape_statistics(
         Indexed by code: ``n``, ``centre`` [counts], ``min`` [counts], ``max`` [counts],
         ``scatter`` = max(max − centre, centre − min) [counts], ``relative_scatter`` =
         scatter / |centre| (NaN where the centre is 0), ``settling_time`` (largest of the shape's
-        experiments, NaN if none) [s]. Codes without experiments have ``n`` = 0 and NaN elsewhere.
+        experiments, NaN if none) [s]. Codes without experiments have ``n`` = 0, ``min`` and
+        ``max`` 0 (int64) and NaN elsewhere.
     """
     if centre not in CENTRE_RULES:
         raise UsageError(f"centre must be one of {', '.join(CENTRE_RULES)}, not {centre!r}")
