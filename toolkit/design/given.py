@@ -91,7 +91,8 @@ class GivenTable(MarginPlot, TableDocument):
     def summary(self) -> str:
         """One paragraph: nodes, deadzone, max_pulses, where (10) holds and where not."""
         t = self.table
-        broken = [d for d in self.failures if d not in set(self.unmeasured)]
+        unmeasured = set(self.unmeasured)
+        broken = [d for d in self.failures if d not in unmeasured]
         text = (
             f"{len(self.nodes)} given nodes at alpha {t.alpha:g}, range {t.range}: deadzone "
             f"{t.deadzone} counts, max_pulses {t.max_pulses}, worst measured left-hand side of "
