@@ -25,7 +25,7 @@ from tests.test_export_c import awkward_table, toy_table
 from toolkit.cli import app
 from toolkit.errors import UsageError
 from toolkit.export import export
-from toolkit.io import MANIFEST, atomic_directory, check_replaceable
+from toolkit.io import MANIFEST, _exchange, atomic_directory, check_replaceable
 
 
 def tree(folder: Path) -> dict[str, bytes]:
@@ -154,6 +154,43 @@ def test_a_failed_block_leaves_the_old_folder(tmp_path: Path) -> None:
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
 
 
+def test_exchange_swaps_two_folders(tmp_path: Path) -> None:
+    (tmp_path / "a").mkdir()
+    (tmp_path / "b").mkdir()
+    (tmp_path / "a" / "x.txt").write_text("in a")
+    assert _exchange(tmp_path / "a", tmp_path / "b")  # Linux: ext4, tmpfs, btrfs, overlayfs have it
+    assert tree(tmp_path / "b") == {"x.txt": b"in a"}
+    assert tree(tmp_path / "a") == {}
+    with pytest.raises(FileNotFoundError):
+        _exchange(tmp_path / "a", tmp_path / "missing")
+
+
+def test_a_replaced_folder_is_never_missing(tmp_path: Path) -> None:
+    """Another process watching the folder while it is replaced 300 times never finds it gone.
+
+    With the folder renamed aside and the new one renamed in (two renames), this probe sees the
+    folder missing a few hundred times in 300 replacements."""
+    out = tmp_path / "out"
+    with atomic_directory(out) as tmp:
+        (tmp / "a.txt").write_text("start")
+    child = (
+        "import sys\nfrom pathlib import Path\nfrom toolkit.io import atomic_directory\n"
+        "for i in range(300):\n"
+        "    with atomic_directory(Path(sys.argv[1]), force=True) as tmp:\n"
+        "        (tmp / 'a.txt').write_text(str(i))\n"
+    )
+    proc = subprocess.Popen([sys.executable, "-c", child, str(out)])
+    polls = missing = 0
+    while proc.poll() is None:
+        polls += 1
+        missing += not out.is_dir()
+    assert proc.returncode == 0
+    assert missing == 0, f"missing in {missing} of {polls} looks"
+    assert polls > 1000, polls  # the watch ran all along the replacements
+    assert tree(out) == {"a.txt": b"299", MANIFEST: (out / MANIFEST).read_bytes()}
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
+
+
 def _table_file(tmp_path: Path) -> str:
     path = tmp_path / "table.json"
     if not path.exists():
@@ -171,7 +208,8 @@ def _cli(args: list[str]):
 #
 # Each writing command is killed (SIGKILL: no handler runs, no clean-up) at the moments that
 # matter: as soon as its temporary output appears beside the destination (the write under way),
-# a few milliseconds later, and, for folders, as soon as the old folder is moved aside (the swap).
+# and a few milliseconds later. (The swap of a folder is one atomic exchange, so there is no moment
+# between its steps to kill; test_a_replaced_folder_is_never_missing watches it instead.)
 # After every kill the destination holds the previous output, byte for byte, or the complete new
 # one: never a mix, never a half-written file.
 
@@ -250,8 +288,6 @@ def _writing_commands(tmp: Path) -> list[tuple[str, Path, list[str], list[str], 
           str(des)], ".tmp"),
         ("export", exp, [TOOLKIT, "export", str(other), "--target", "c", "--out", str(exp)],
          [TOOLKIT, "export", str(table), "--target", "c", "--out", str(exp), "--force"], ".tmp"),
-        ("export-swap", exp, [TOOLKIT, "export", str(other), "--target", "c", "--out", str(exp)],
-         [TOOLKIT, "export", str(table), "--target", "c", "--out", str(exp), "--force"], ".old"),
         ("verify", rep, [*verify, str(other), "--seed", "1", "--report", str(rep)],
          [*verify, str(table), "--seed", "2", "--report", str(rep), "--force"], ".tmp"),
     ]  # fmt: skip

@@ -9,11 +9,14 @@ Output folders (exports, reports) carry a manifest, :data:`MANIFEST`, listing ev
 toolkit wrote and its sha256. ``--force`` replaces a folder only when everything in it is what
 its manifest lists, unchanged: a file the toolkit did not write (or one edited since) stops the
 replacement with its name, so a mistyped ``--out`` never deletes a user's files. The new folder
-is complete before the old one is moved aside, and the old one is deleted only after the swap.
+is complete before it takes the old one's place, in one atomic exchange of the two (Linux's
+``renameat2(RENAME_EXCHANGE)``), and the old one is deleted only after the swap.
 """
 
 from __future__ import annotations
 
+import ctypes
+import errno
 import hashlib
 import io
 import json
@@ -186,14 +189,43 @@ def check_output_folder(path: str | os.PathLike[str], *, force: bool) -> None:
         check_replaceable(path)
 
 
+_RENAME_EXCHANGE = 2  # <linux/fs.h>
+_AT_FDCWD = -100
+
+
+def _exchange(a: Path, b: Path) -> bool:
+    """Swap two existing paths in one atomic rename (Linux ``renameat2`` with RENAME_EXCHANGE).
+
+    Returns
+    -------
+    bool
+        True when swapped; False, with nothing changed, where the system or the file system does
+        not support the exchange.
+    """
+    try:
+        renameat2 = ctypes.CDLL(None, use_errno=True).renameat2
+    except (AttributeError, OSError):  # not glibc >= 2.28, or not Linux
+        return False
+    if renameat2(_AT_FDCWD, os.fsencode(a), _AT_FDCWD, os.fsencode(b), _RENAME_EXCHANGE) == 0:
+        return True
+    code = ctypes.get_errno()
+    if code in (errno.EINVAL, errno.ENOSYS, errno.EOPNOTSUPP):
+        return False
+    raise OSError(code, os.strerror(code), str(b))
+
+
 @contextmanager
 def atomic_directory(path: str | os.PathLike[str], *, force: bool = False) -> Iterator[Path]:
     """Yield a temporary directory; it becomes ``path``, with its manifest, only if the block
     succeeds.
 
     The manifest (:data:`MANIFEST`) is written into the directory after the block. An existing
-    ``path`` is then swapped out: renamed aside, the new directory renamed into place, the old one
-    deleted last; a crash at any point leaves the old folder or the new one, never a mix.
+    ``path`` is then exchanged with the new directory in one atomic rename (:func:`_exchange`) and
+    the old one deleted last: a crash at any point leaves the old folder or the new one at
+    ``path``, never a mix and never neither. Where the exchange is not supported (not Linux, or a
+    file system without it) the old folder is renamed aside and the new one renamed into place;
+    a crash between those two renames leaves ``path`` missing, with the old folder kept beside it
+    in ``.<name>.*.old``.
 
     Parameters
     ----------
@@ -220,6 +252,8 @@ def atomic_directory(path: str | os.PathLike[str], *, force: bool = False) -> It
             if any(path.iterdir()) and not force:
                 raise FileExistsError(f"{path}: exists and is not empty (use --force)")
             check_replaceable(path)
+            if _exchange(tmp, path):
+                return  # tmp now holds the old folder; it is deleted below
             aside = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".old", dir=path.parent))
             os.replace(path, aside / path.name)
         os.replace(tmp, path)
