@@ -293,11 +293,14 @@ def test_inflated_bounds_of_a_pool_of_none_and_of_rank_one() -> None:
         (0.5, 1.1917540784142115e-54, 1264),
         (0.9140121127761205, 4.517390109927228e-248, 563),
         (0.2, 0.9999999999999999, 675),  # one above, on a CDF that equals the confidence
+        (1e-16, 0.9999999999999983, 16),  # the rank 1, binom.ppf one above: down from m = 2
+        (1e-16, 0.9999999999999877, 123),  # the rank 1, binom.ppf two above
     ],
 )
+@pytest.mark.filterwarnings("ignore:Error in function boost:RuntimeWarning")  # at coverage 1e-16
 def test_order_index_settles_the_rank_where_the_ppf_is_off(coverage, confidence, n) -> None:
-    """x__order_index__mutmut_19, _20, _28, _32, _38, _40, _51, _52, _54, _60 (the loops that
-    settle the rank on the CDF): at these
+    """x__order_index__mutmut_19, _20, _28, _32, _38, _40, _42, _43, _51, _52, _54, _60 (the
+    loops that settle the rank on the CDF): at these
     confidences scipy's binom.ppf is one off, and the rank is still the smallest m with
     P(Binomial(n, coverage) <= m - 1) >= confidence, found here by walking the CDF."""
     from scipy import stats
