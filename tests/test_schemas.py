@@ -75,6 +75,33 @@ def test_conform_names_row_of_a_fraction_in_a_list():
     assert "fraction" in str(err.value)
 
 
+def _with_hidden_values(values: list[float]) -> pa.ListArray:
+    """[values[0:2], null, values[4:5]]: the null slot keeps values[2:4] under it, as Arrow
+    allows (a table built in memory; Parquet writes a null slot empty)."""
+    offsets = pa.array([0, 2, 4, 5], pa.int32())
+    return pa.ListArray.from_arrays(offsets, pa.array(values), mask=pa.array([False, True, False]))
+
+
+def test_conform_reads_a_list_whose_null_slot_holds_values():
+    table = pa.table(
+        {
+            "experiment_id": ["a", "b", "c"],
+            "amplitude": [1.0, 1.0, 1.0],
+            "duration": [0.001] * 3,
+            "initial_position": [0, 0, 0],
+            "final_position": [1, 1, 3],
+            "position": _with_hidden_values([0.0, 1.0, 99.0, 98.0, 3.0]),
+            "sample_period": [0.001] * 3,
+        }
+    )
+    out = conform(table, EXPERIMENTS_COLUMNS, "f.parquet")
+    assert out.column("position").to_pylist() == [[0, 1], None, [3]]
+    bad = table.set_column(5, "position", _with_hidden_values([0.0, 1.0, 99.0, 98.0, 3.5]))
+    with pytest.raises(DataError) as err:  # the fraction is in row 2, not the null row 1
+        conform(bad, EXPERIMENTS_COLUMNS, "f.parquet")
+    assert (err.value.column, err.value.row) == ("position", 2)
+
+
 def test_conform_refuses_nan():
     table = pa.table(
         {

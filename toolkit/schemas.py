@@ -279,25 +279,28 @@ def _cast_list(col: pa.ChunkedArray, column: Column, file: str) -> pa.ChunkedArr
     if not (pa.types.is_list(t) or pa.types.is_large_list(t)):
         raise DataError(f"type {_type_name(t)} is not a list", file=file, column=column.name)
     col = col.combine_chunks()
+    # flatten() leaves out what lies under a null slot (Arrow lets a null list keep values), so
+    # the offsets are rebuilt from the lengths, a null slot holding none.
+    lengths = pc.list_value_length(col).fill_null(0).to_numpy().astype(np.int64)
     flat = pa.chunked_array([col.flatten()])
     cast = _cast_integral if column.type.value_type == pa.int64() else _cast_float
     try:
         values = cast(flat, column.name, file).combine_chunks()
     except DataError as err:
         raise DataError(
-            err.message, file=file, column=column.name, row=_parent_row(col, err.row)
+            err.message, file=file, column=column.name, row=_parent_row(lengths, err.row)
         ) from None
-    offsets = pc.subtract(col.offsets, col.offsets[0]).cast(pa.int32())
+    offsets = pa.array(np.concatenate([[0], np.cumsum(lengths)]), pa.int32())
     mask = col.is_null() if col.null_count else None
     return pa.chunked_array([pa.ListArray.from_arrays(offsets, values, mask=mask)])
 
 
-def _parent_row(col: pa.Array, flat_index: int | None) -> int | None:
-    """Row of a list column that holds the flattened element ``flat_index``."""
+def _parent_row(lengths: np.ndarray, flat_index: int | None) -> int | None:
+    """Row of a list column, its rows of ``lengths`` elements, that holds flattened element
+    ``flat_index``."""
     if flat_index is None:
         return None
-    parents = pc.list_parent_indices(col).to_numpy()
-    return int(parents[flat_index])
+    return int(np.searchsorted(np.cumsum(lengths), flat_index, side="right"))
 
 
 def _is_string(t: pa.DataType) -> bool:
