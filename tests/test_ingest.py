@@ -756,6 +756,21 @@ RULES: list[Rule] = [
          "sample_period=1e-300 s",
          inside=_parquet(_edit(_edit(_edit(_GOOD, "sample_period", {_LAST: 1e-300}), "torque",
                                      {_LAST: [0.0, 0.0]}), "amplitude", {_LAST: 0.0}))),
+    # ... and at the tolerance on an amplitude of zero: 1e-6 N·m is zero, 1.1e-6 N·m is not
+    Rule("torque-beside-a-pulse-of-2e297-periods-at-1.1e-6-N·m",
+         _parquet(_edit(_edit(_edit(_GOOD, "sample_period", {_LAST: 1e-300}), "torque",
+                              {_LAST: [1.1e-6, 1.1e-6]}), "amplitude", {_LAST: 1.1e-6})),
+         "torque", _LAST,
+         "torque samples disagree with the rectangular pulse A=1.1e-06 N·m, duration=0.002 s at "
+         "sample_period=1e-300 s",
+         inside=_parquet(_edit(_edit(_edit(_GOOD, "sample_period", {_LAST: 1e-300}), "torque",
+                                     {_LAST: [1e-6, 1e-6]}), "amplitude", {_LAST: 1e-6}))),
+    # the samples after the pulse are zero within the same 1e-6 N·m
+    Rule("torque-a-trailing-sample-off-zero",
+         _parquet(_edit(_GOOD, "torque", {_LAST: [9.0, 9.0, 1.1e-6]})), "torque", _LAST,
+         "torque samples disagree with the rectangular pulse A=9.0 N·m, duration=0.002 s at "
+         "sample_period=0.001 s",
+         inside=_parquet(_edit(_GOOD, "torque", {_LAST: [9.0, 9.0, -1e-6]}))),
     # an old Mac's CSV file: lines ended by \r alone; here the first line is empty
     Rule("csv-no-header-line-old-mac",
          _text("\r".join(["", *_csv_lines(_GOOD)]).encode()), None, None,
