@@ -12,9 +12,10 @@ about 18 minutes, plus about half a second of reporting per survivor). When the 
 is interrupted (30 s to stop, then killed) and the mutants it had not run are reported as ``not
 checked``; a module whose clean test run fails is reported as failed (exit status 1).
 
-Printed per module: each surviving mutant with the lines it changes, and one summary line
-(mutants, killed, survived, timeout, no tests, not checked). Then one summary line over all modules
-and, last, one JSON line with every figure.
+Printed per module: each surviving mutant with the lines it changes, marked where docs/mutants.md
+does not name it (a survivor to look at: a missing test, or an equivalent mutant to list there with
+its reason), and one summary line (mutants, killed, survived, timeout, no tests, not checked).
+Then one summary line over all modules and, last, one JSON line with every figure.
 
 Usage::
 
@@ -201,6 +202,39 @@ def show(work: Path, name: str) -> list[str]:
     ]
 
 
+DOC = ROOT / "docs" / "mutants.md"
+_DOC_TOKEN = re.compile(r"`(x_\w+?)__mutmut_(\d+)`|`_(\d+)`|(?<=`)( \.\. )(?=`)")
+
+
+def listed(module: str, text: str | None = None) -> set[str]:
+    """The mutant names docs/mutants.md gives in the section of ``module`` (its file path).
+
+    Names are written in full (`x__f__mutmut_12`), then as `_13`, and as ranges `_14` .. `_16`;
+    each short number belongs to the full name before it.
+    """
+    text = DOC.read_text(encoding="utf-8") if text is None else text
+    head = f"## {module}\n"
+    if head not in text:
+        return set()
+    section = text.split(head, 1)[1].split("\n## ", 1)[0]
+    prefix = module.removesuffix(".py").replace("/", ".") + "."
+    found: set[str] = set()
+    base, last, span = None, None, False
+    for full, number, short, dots in _DOC_TOKEN.findall(section):
+        if dots:
+            span = last is not None
+            continue
+        if full:
+            base, span = full, False
+        n = int(number or short)
+        if base is None:
+            continue
+        first = last + 1 if span and last is not None and n > last else n
+        found.update(f"{prefix}{base}__mutmut_{k}" for k in range(first, n + 1))
+        last, span = n, False
+    return found
+
+
 def counts(statuses: dict[str, str]) -> dict[str, int]:
     """Mutants per status: mutants, killed, survived, timeout, no_tests, not_checked, other."""
     out = {"mutants": len(statuses)}
@@ -254,17 +288,21 @@ def main(argv: list[str] | None = None) -> int:
             tail = log.replace("\r", "\n").splitlines()[-15:]
             print(f"mutmut run failed (exit {code}); {work / 'mutmut.log'} ends:")
             print("\n".join("    " + line for line in tail))
+        documented = listed(module)
+        unlisted = [s for s in survivors if s not in documented]
         for survivor in survivors:
-            print(f"  survived {survivor}")
+            mark = "" if survivor in documented else "   <- not in docs/mutants.md"
+            print(f"  survived {survivor}{mark}")
             for line in show(work, survivor):
                 print(f"      {line.strip()}")
-        print(_summary(name, c))
+        print(_summary(name, c) + f"; {len(unlisted)} survivors not in docs/mutants.md")
         report[name] = {
             "module": module,
             **c,
             "seconds": round(elapsed, 1),
             "time_box_hit": interrupted,
             "survivors": survivors,
+            "unlisted": unlisted,
         }
     total = {k: sum(int(r[k]) for r in report.values()) for k in counts({})}
     print()
