@@ -321,3 +321,26 @@ def test_xi_warning_explains_itself_on_one_line() -> None:
         "cannot be a node for small d",
     ):
         assert words in line
+
+
+def test_margin_curve_hatches_the_d_without_a_measured_bound() -> None:
+    """A given table's pulses that no experiment measured have no left-hand side (None): the
+    figure hatches those d, one band per run, outside the deadzone only."""
+    from tests.test_verify import certified_table
+    from toolkit.controller import ControllerTable
+
+    data = certified_table().to_dict()
+    cert = data["certificate"]
+    d = cert["displacement"]
+    for gap in (-9, -8, -7, 5, 9, 10):
+        cert["lhs"][d.index(gap)] = None
+    ax = plots.margin_curve(ControllerTable(data))
+    bands = [p for p in ax.patches if p.get_hatch() == "///"]
+    edges = sorted(round(p.get_x() + 0.5) for p in bands)
+    dz = data["deadzone"]
+    want = [(-9, -7), (9, 10)] + ([(5, 5)] if 5 > dz else [])
+    assert edges == sorted(lo for lo, _ in want)
+    labels = [p.get_label() for p in bands]
+    assert labels.count("not measured: no bound") == 1
+    untouched = plots.margin_curve(certified_table())
+    assert not [p for p in untouched.patches if p.get_hatch() == "///"]

@@ -114,6 +114,14 @@ def _lhs(cert: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
     return d, lhs
 
 
+def _runs(d: np.ndarray) -> list[tuple[int, int]]:
+    """The runs of consecutive integers in ascending ``d``, as (first, last)."""
+    if not len(d):
+        return []
+    cut = np.flatnonzero(np.diff(d) != 1) + 1
+    return [(int(r[0]), int(r[-1])) for r in np.split(d, cut)]
+
+
 def _apart(value: float, threshold: float) -> tuple[str, str]:
     """``value`` and ``threshold`` with the fewest decimals (three at least) that tell them apart:
     0.4996 against 0.5 is "0.4996" and "0.5000", not "0.500" twice."""
@@ -172,7 +180,8 @@ def margin_curve(table: ControllerTable, ax: Axes | None = None) -> Axes:
     The left-hand side bounds the contraction of one pulse, |e(n+1)| / |e(n)|; the figure writes
     the verdict on itself: the worst value outside the deadzone against α, and the d where it is
     reached (marked ×), for the design and, when certified, for the out-of-sample curve, in red
-    with "fails" where the worst is not below α.
+    with "fails" where the worst is not below α. The d outside the deadzone whose pulse has no
+    measured bound (a given table's blends that no experiment measured) are hatched.
 
     Parameters
     ----------
@@ -202,6 +211,9 @@ def margin_curve(table: ControllerTable, ax: Axes | None = None) -> Axes:
     ax.axhline(table.alpha, color="C3", ls="--", lw=1.0, label=f"α = {table.alpha:g}")
     ax.axvspan(-table.deadzone - 0.5, table.deadzone + 0.5, color="0.9", label="deadzone")
     d, lhs = _lhs(table.certificate)
+    for k, (lo, hi) in enumerate(_runs(d[np.isnan(lhs) & (np.abs(d) > table.deadzone)])):
+        ax.axvspan(lo - 0.5, hi + 0.5, facecolor="none", edgecolor="0.55", hatch="///", lw=0,
+                   label="not measured: no bound" if k == 0 else None)  # fmt: skip
     nodes = np.array([n["displacement"] for n in table.to_dict()["nodes"]], dtype=np.int64)
     on = (np.abs(nodes) <= table.range) & (np.abs(nodes) > table.deadzone)
     ax.plot(nodes[on], lhs[np.searchsorted(d, nodes[on])], "o", color="C1", ms=4, label="nodes")
