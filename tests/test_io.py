@@ -321,3 +321,17 @@ def test_commands_killed_while_writing_leave_the_old_output_or_the_new(tmp_path:
                 subprocess.run(old_cmd, check=True, capture_output=True)
     # most kills landed inside the write (a fast command may finish within a delay)
     assert kills >= len(commands) + 2, kills
+
+
+def test_a_link_to_a_folder_is_replaced_and_its_target_kept(tmp_path: Path) -> None:
+    """--out naming a symbolic link to a folder the toolkit wrote: the link is replaced by the new
+    folder (as a rename would), the folder it pointed to is left as it was, nothing left over."""
+    with atomic_directory(tmp_path / "real") as tmp:
+        (tmp / "a.txt").write_text("old")
+    (tmp_path / "link").symlink_to("real")
+    with atomic_directory(tmp_path / "link", force=True) as tmp:
+        (tmp / "a.txt").write_text("new")
+    assert not (tmp_path / "link").is_symlink()
+    assert (tmp_path / "link" / "a.txt").read_text() == "new"
+    assert (tmp_path / "real" / "a.txt").read_text() == "old"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["link", "real"]

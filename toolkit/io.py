@@ -261,7 +261,9 @@ def atomic_directory(path: str | os.PathLike[str], *, force: bool = False) -> It
             shutil.rmtree(aside)
             aside = None
     finally:
-        if tmp.exists():
+        if tmp.is_symlink():  # path was a link to a folder: the exchange left the link here
+            tmp.unlink()
+        elif tmp.exists():
             shutil.rmtree(tmp)
         if aside is not None and not path.exists() and (aside / path.name).exists():
             os.replace(aside / path.name, path)  # the swap failed half-way: put the old back
