@@ -166,6 +166,78 @@ def test_noise_scale_by_hand() -> None:
         np.testing.assert_allclose(scale, [10.0 + c0, 30.0 + c0, 1.0], rtol=1e-9)
 
 
+def test_noise_scale_weights_and_the_shapes_it_fits_on() -> None:
+    """x_noise_scale__mutmut_13, _14 (which shapes are fitted), _25, _28 (the weights).
+
+    Scatters off the line s0 + k |c|: the fit is the weighted least squares with weights
+    1 / (|c| + 1), solved here with numpy on the shapes of two or more experiments only (a shape of
+    one experiment has a scatter of 0 that says nothing)."""
+    from toolkit.response.statistics import noise_scale
+
+    centre = np.array([2.0, 5.0, 12.0, -30.0, 60.0, 40.0, np.nan])
+    scatter = np.array([1.0, 1.2, 2.9, 3.1, 7.5, 0.0, np.nan])
+    n = np.array([10, 10, 10, 10, 10, 1, 0])
+    use = n >= 2
+    w = 1.0 / (np.abs(centre[use]) + 1.0)
+    design = np.column_stack([np.ones(use.sum()), np.abs(centre[use])]) * w[:, None]
+    (s0, k), *_ = np.linalg.lstsq(design, scatter[use] * w, rcond=None)
+    assert s0 > 0 and k > 0  # inside the non-negative orthant: nnls gives the same
+    scale, info = noise_scale(centre, scatter, n)
+    assert info["shapes"] == 5
+    assert info["s0"] == pytest.approx(s0, rel=1e-9) and info["k"] == pytest.approx(k, rel=1e-9)
+    np.testing.assert_allclose(scale[:6], np.abs(centre[:6]) + max(s0 / k, 1.0), rtol=1e-9)
+
+
+def test_shape_statistics_median_of_the_last_shape_and_integer_extremes() -> None:
+    """x__statistics_from_runs__mutmut_117 (the lower middle clipped one entry early) and _211
+    (max as float64): the last shape's one distinct value, twice, is its median; min and max are
+    int64 counts."""
+    from toolkit.response.statistics import shape_statistics
+
+    out = shape_statistics(np.array([0, 1, 1]), np.array([0, 10, 10]), 2, centre="median")
+    assert out["centre"].tolist() == [0.0, 10.0]
+    assert out["min"].dtype == np.int64 and out["max"].dtype == np.int64
+
+
+def test_a_shape_of_one_experiment_changes_no_other_shape_s_bounds() -> None:
+    """x__loo_centre__mutmut_105 (the median's lower middle past the last entry),
+    x_inflated_bounds__mutmut_126, _134 (the residuals of shapes of one experiment, which say
+    nothing about the scatter, in the pools): adding a shape of one experiment, last in code order
+    and in the pool order (so that it takes no other shape's place in a window), leaves every other
+    shape's bounds as they were."""
+    from toolkit.response.statistics import inflated_bounds
+
+    rng = np.random.default_rng(7)
+    centres = np.array([20.0, 30.0, 40.0, 50.0])
+    x = [np.rint(c + rng.normal(0, 0.1 * c, 12)).astype(np.int64) for c in centres]
+    for rule, coverage in (("midrange", 0.9), ("median", 0.9), ("mean", 0.9), ("midrange", 0.5)):
+        codes = np.repeat(np.arange(4), 12)
+        disp = np.concatenate(x)
+        centre = np.array([_centre(v, rule) for v in x])
+        key = np.array([1.0, 2.0, 4.0, 5.0])
+        base = inflated_bounds(codes, disp, centre, np.zeros(4, np.int64), key, window=2,
+                               centre_rule=rule)  # fmt: skip
+        lone = inflated_bounds(
+            np.append(codes, 4), np.append(disp, 60), np.append(centre, 60.0),
+            np.zeros(5, np.int64), np.append(key, 6.0), window=2, centre_rule=rule,
+            scale=np.append(np.abs(centre) + 1.0, 61.0), coverage=coverage,
+        )  # fmt: skip
+        with_scale = inflated_bounds(codes, disp, centre, np.zeros(4, np.int64), key, window=2,
+                                     centre_rule=rule, scale=np.abs(centre) + 1.0,
+                                     coverage=coverage)  # fmt: skip
+        assert base["pool"].tolist() == [36, 48, 48, 36], rule
+        for name in ("lower", "upper", "pool", "rank"):
+            np.testing.assert_array_equal(
+                lone[name][:4], with_scale[name], err_msg=f"{rule} {name}"
+            )
+
+
+def _centre(v: np.ndarray, rule: str) -> float:
+    if rule == "midrange":
+        return (v.min() + v.max()) / 2.0
+    return float(np.median(v)) if rule == "median" else float(v.mean())
+
+
 def _bounds(codes, x, centre, key, **kwargs) -> dict:
     """inflated_bounds in one group (a shape per order_key), the lists of its figures."""
     from toolkit.response.statistics import inflated_bounds
