@@ -159,3 +159,17 @@ def test_round_half_away_from_zero() -> None:
     big = float(2**52 - 1) + 0.5
     assert round_half_away(np.array([big, -big])).tolist() == [2**52, -(2**52)]
     assert round_half_away(np.array([np.nextafter(2.5, 0.0), 2.5])).tolist() == [2, 3]
+
+
+def test_worst_is_the_largest_left_hand_side_and_its_d() -> None:
+    """condition.worst: None entries (inside the deadzone) are skipped, ties go to the largest d,
+    and a certificate with no value outside the deadzone has no worst."""
+    from toolkit.condition import worst
+
+    assert worst([None, 0.2, 0.45, None, 0.1], [-2, -1, 0, 1, 2]) == (0.45, 0)
+    assert worst([0.3, None, 0.3], [-5, 0, 5]) == (0.3, 5)
+    assert worst([0.3, 0.3], [-5, -4]) == (0.3, -4)
+    assert worst([None, None], [-1, 1]) == (None, None)
+    assert worst([], []) == (None, None)
+    with pytest.raises(ValueError):
+        worst([0.1, 0.2], [1])

@@ -19,6 +19,7 @@ DOC = """# Mutation testing
 ## toolkit/controller.py
 
 | `x_f__mutmut_11` | ... |
+| `xǁTableǁ__init____mutmut_2`, `_4` | ... |
 """
 
 
@@ -34,7 +35,11 @@ def test_listed_reads_full_names_short_numbers_and_ranges_of_one_section() -> No
         "x_h__mutmut_1",
         "x_h__mutmut_4",
     ]
-    assert mutate.listed("toolkit/controller.py", DOC) == {"toolkit.controller.x_f__mutmut_11"}
+    assert mutate.listed("toolkit/controller.py", DOC) == {
+        "toolkit.controller.x_f__mutmut_11",
+        "toolkit.controller.xǁTableǁ__init____mutmut_2",
+        "toolkit.controller.xǁTableǁ__init____mutmut_4",
+    }
     assert mutate.listed("toolkit/certify.py", DOC) == set()
 
 

@@ -203,14 +203,14 @@ def show(work: Path, name: str) -> list[str]:
 
 
 DOC = ROOT / "docs" / "mutants.md"
-_DOC_TOKEN = re.compile(r"`(x_\w+?)__mutmut_(\d+)`|`_(\d+)`|(?<=`)( \.\. )(?=`)")
+_DOC_TOKEN = re.compile(r"`(x\w+?)__mutmut_(\d+)`|`_(\d+)`|(?<=`)( \.\. )(?=`)")
 
 
 def listed(module: str, text: str | None = None) -> set[str]:
     """The mutant names docs/mutants.md gives in the section of ``module`` (its file path).
 
-    Names are written in full (`x__f__mutmut_12`), then as `_13`, and as ranges `_14` .. `_16`;
-    each short number belongs to the full name before it.
+    Names are written in full (`x__f__mutmut_12`, a method's `xǁClassǁmethod__mutmut_3`), then as
+    `_13`, and as ranges `_14` .. `_16`; each short number belongs to the full name before it.
     """
     text = DOC.read_text(encoding="utf-8") if text is None else text
     head = f"## {module}\n"
