@@ -485,15 +485,20 @@ def test_usage_errors_name_the_type(hand: ControllerTable) -> None:
 # --- found by fuzzing (fuzz/corpus/controller/seed-awkward.json, seed-wide.json) -----------------
 def test_blends_that_overflow_float32_are_results_not_warnings() -> None:
     """Blends of torques near the float32 limit overflow to inf, as the runtimes' arithmetic
-    does; numpy's RuntimeWarning reached the terminal of ``toolkit plan --validate``."""
+    does; numpy's RuntimeWarning reached the terminal of ``toolkit plan --validate``.
+
+    Kills ``x_pulse__mutmut_67``, ``_69`` (the overflow warning back: ``over=None`` or left out)
+    and ``_68``, ``_70`` (the invalid-operation warning back: ``invalid=None`` or left out).
+    """
     big = float(np.float32(3.3e38))
     table = ControllerTable(make_doc([(-10, [-big, big]), (10, [big, -big])]))
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        samples = pulse(table, 0)
-    assert samples.dtype == np.float32
-    assert np.isnan(samples).all()  # -big + 0.5 * (big - -big): inf - inf
-    assert np.isinf(pulse(table, -9)).all()
+        inside = pulse(table, -9)  # w = 1/20: big - -big overflows to inf, -big + inf is inf
+        at_node = pulse(table, -10)  # w = 0: 0 * inf is NaN (invalid), not node 1's samples
+    assert inside.dtype == np.float32 and at_node.dtype == np.float32
+    assert inside.tolist() == [np.inf, -np.inf]
+    assert np.isnan(at_node).all() and at_node.size == 2
 
 
 def test_agreement_errors_take_every_integer_out_to_the_outermost_node() -> None:
@@ -549,11 +554,17 @@ def test_numbers_json_allows_but_no_table_holds_are_data_errors(
     name: str, where: str, message: str
 ) -> None:
     """Found by fuzzing: Python's json reads NaN, Infinity, 1e400 and integers of any size, and
-    the schema's bounds let NaN and Infinity pass."""
+    the schema's bounds let NaN and Infinity pass.
+
+    The messages name the file: kills ``x__check_numbers__mutmut_7``, ``_10``, ``_33``, ``_36``,
+    ``_50``, ``_53`` (``file=None`` or left out) and ``x_validate_controller__mutmut_2`` (the
+    check called without the file).
+    """
     with pytest.raises(DataError) as err:
         load_controller(FUZZ_TABLES / name)
     assert err.value.column == where
-    assert str(err.value).endswith(message)
+    assert err.value.file == str(FUZZ_TABLES / name)
+    assert err.value.message == message
 
 
 def test_non_finite_numbers_anywhere_in_the_document_are_refused() -> None:
@@ -572,3 +583,84 @@ def test_non_finite_numbers_anywhere_in_the_document_are_refused() -> None:
     doc["nodes"][1]["torque"] = [float("nan")]
     with pytest.raises(DataError, match="torque samples must be finite"):  # the node's message
         ControllerTable(doc)
+
+
+def test_number_refusals_name_a_top_level_key_in_full() -> None:
+    """The JSON path loses only its leading slash: a key starting with X keeps its X (kills
+    ``x__check_numbers__mutmut_14``, ``_40``, ``_59``, ``lstrip("XX/XX")``). The number check runs
+    before the schema, so it names the key the schema would refuse as unexpected."""
+    cases = [
+        (float("nan"), "Xtra", "nan is not a finite number"),
+        (2**1024, "Xtra", "an integer beyond the float64 range"),
+        (json.loads("[" * 65 + "]" * 65), "Xtra/" + "/".join(["0"] * 64),
+         "nested more than 64 levels deep"),
+    ]  # fmt: skip
+    for value, where, message in cases:
+        doc = make_doc(HAND)
+        doc["Xtra"] = value
+        with pytest.raises(DataError) as err:
+            ControllerTable(doc, file="x.json")
+        assert (err.value.message, err.value.column, err.value.file) == (message, where, "x.json")
+
+
+def test_integers_that_round_to_a_finite_float64_are_numbers() -> None:
+    """Up to 2**1024 - 2**970 an integer rounds to a finite float64 (the largest, 2**1024 -
+    2**971, or below); from there it rounds to 2**1024 and overflows. The check was
+    ``abs(value) > 2**1023`` and refused 2**1023 + 1 as beyond the float64 range."""
+    doc = make_doc(HAND)
+    edge = 2**1024 - 2**970 - 1
+    doc["provenance"]["options"] = {"a": 2**1023, "b": -(2**1023), "c": 2**1023 + 1, "d": edge}
+    assert ControllerTable(doc).provenance["options"]["d"] == edge
+    for big in (2**1024, -(2**1024), 2**1024 - 2**970, -(2**1024 - 2**970)):
+        doc["provenance"]["options"] = {"big": big}
+        with pytest.raises(DataError) as err:
+            ControllerTable(doc)
+        assert err.value.message == "an integer beyond the float64 range"
+        assert err.value.column == "provenance/options/big"
+
+
+def test_json_too_deep_for_the_parser(tmp_path: Path) -> None:
+    """JSON nested deeper than Python's recursion limit (json.loads raises RecursionError): a
+    DataError with its message and the file. Kills ``x_load_controller__mutmut_43`` ..
+    ``_50`` (the message None, missing, or changed; the file None, missing or ``"None"``)."""
+    path = tmp_path / "controller.json"
+    path.write_text("[" * 100_000 + "]" * 100_000)
+    with pytest.raises(DataError) as err:
+        load_controller(path)
+    assert err.value.message == "not a controller document (JSON nested too deeply)"
+    assert err.value.file == str(path)
+    assert str(path) in str(err.value)
+
+
+def test_agreement_errors_by_hand_around_an_inner_node_far_out() -> None:
+    """Nodes at -4, 0, 100000 and 2**23, range 12, margin 50: every = 12 + 50 + 4096 = 4158,
+    span = 2**23 + 50. Below -every only the spread errors between -span and the node at -4
+    (kills ``x_agreement_errors__mutmut_19``, ``+span`` for ``-span``, which drops them); the
+    exhaustive part ends at every (kills ``_31``, every + 1 taken); the node at 100000 takes
+    100000 ± 50 and not 100051 (kills ``_43``). 4159 and 100051 lie on no spread error (the
+    brackets [0, 100000] and [100000, 2**23] are spread 24.4 and 2024 counts apart)."""
+    far = 2**23
+    table = ControllerTable(make_doc([(-4, [-2.0]), (0, []), (100_000, [1.0]), (far, [3.0])]))
+    assert agreement_window(table, 50) == (4158, far + 50)
+    errors = agreement_errors(table, 50)
+    assert errors[-2:] == [INT32_MIN, INT32_MAX]
+    inner = errors[:-2]
+    assert inner[:3] == [-(far + 50), -8386609, -8384561]  # rint(linspace(-span, -4, 4096))
+    below = [e for e in inner if e < -4158]
+    assert len(below) == 4093 and max(np.diff(below)) == 2049
+    taken = set(inner)
+    assert {4158, -4158, 99_950, 100_050} <= taken
+    assert not {4159, -4159, 99_949, 100_051} & taken
+
+
+def test_agreement_errors_of_a_margin_that_leaves_no_window() -> None:
+    """A margin below -max(range, outermost node) leaves no error to check but the int32
+    extremes, whether the nodes lie near the range or far beyond it (kills
+    ``x_agreement_errors__mutmut_59``: ``|`` for ``&`` kept the spread errors in [span, -span])."""
+    near = ControllerTable(make_doc(HAND))
+    assert agreement_window(near, -100) == (-88, -88)
+    assert agreement_errors(near, -100) == [INT32_MIN, INT32_MAX]
+    far = 2**23
+    table = ControllerTable(make_doc([(-4, [-2.0]), (0, []), (far, [3.0])]))
+    assert agreement_window(table, -(far + 100)) == (12 - far - 100 + EXHAUSTIVE_BEYOND, -100)
+    assert agreement_errors(table, -(far + 100)) == [INT32_MIN, INT32_MAX]

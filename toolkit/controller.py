@@ -132,10 +132,19 @@ def _check_numbers(data: Mapping[str, Any], file: str | None) -> None:
             )
         elif isinstance(value, float) and not math.isfinite(value) and not _TORQUE.match(where):
             raise DataError(f"{value} is not a finite number", file=file, column=where.lstrip("/"))
-        elif isinstance(value, int) and not isinstance(value, bool) and abs(value) > 2**1023:
+        elif isinstance(value, int) and not isinstance(value, bool) and not _is_float64(value):
             raise DataError(
                 "an integer beyond the float64 range", file=file, column=where.lstrip("/")
             )
+
+
+def _is_float64(value: int) -> bool:
+    """Whether an integer rounds to a finite float64 (up to 2**1024 - 2**970, not 2**1023)."""
+    try:
+        float(value)
+    except OverflowError:
+        return False
+    return True
 
 
 def validate_controller(data: Mapping[str, Any], *, file: str | None = None) -> None:

@@ -203,7 +203,7 @@ def show(work: Path, name: str) -> list[str]:
 
 
 DOC = ROOT / "docs" / "mutants.md"
-_DOC_TOKEN = re.compile(r"`(x\w+?)__mutmut_(\d+)`|`_(\d+)`|(?<=`)( \.\. )(?=`)")
+_DOC_TOKEN = re.compile(r"`(x\w+?)__mutmut_(\d+)`|`_(\d+)`|(?<=`)(\s\.\.\s)(?=`)")
 
 
 def listed(module: str, text: str | None = None) -> set[str]:
