@@ -24,8 +24,9 @@ Usage::
 ``MODULE`` is a name of ``MODULES`` (``condition``, ``controller``, ...); all six by default. Inside
 a module's folder the usual mutmut commands work: ``cd mutants/by-module/condition && mutmut show
 NAME``. ``--resume`` keeps the folders of the last run: the mutants it did not reach, its
-survivors and its mutants without tests are run (new tests may kill them), killed and timed-out
-mutants keep their verdict; without it each run starts afresh. A time box too short for a large
+survivors and its mutants without tests are run (new tests may kill them: the map of which
+tests reach which code is collected again), killed and timed-out mutants keep their verdict;
+without it each run starts afresh. A time box too short for a large
 module leaves mutants ``not checked``: resume, or give that module more seconds.
 """
 
@@ -120,6 +121,9 @@ def prepare(name: str, *, resume: bool) -> Path:
     (work / "pyproject.toml").write_text(f"{text.rstrip()}\n\n[tool.mutmut]\n{table}\n", "utf-8")
     if resume:
         _reset_unkilled(work / "mutants" / (module + ".meta"))
+        # mutmut runs a mutant only against the tests its stats run saw reach the mutated code;
+        # tests written since are in no such list, so the stats are collected again
+        (work / "mutants" / "mutmut-stats.json").unlink(missing_ok=True)
     return work
 
 
