@@ -57,18 +57,23 @@ def test_conform_casts_whole_floats_and_adds_optional_columns():
     assert out.column("torque").null_count == 2
 
 
-def test_conform_names_row_of_a_fraction_in_a_list():
-    table = pa.table(
+def _three_rows(position: pa.Array) -> pa.Table:
+    """Three rectangular pulses of 1 N·m, 1 ms with the position records given."""
+    return pa.table(
         {
             "experiment_id": ["a", "b", "c"],
             "amplitude": [1.0, 1.0, 1.0],
             "duration": [0.001] * 3,
             "initial_position": [0, 0, 0],
-            "final_position": [1, 1, 1],
-            "position": pa.array([[0.0, 1.0], None, [0.0, 0.5]]),
+            "final_position": [1, 1, 3],
+            "position": position,
             "sample_period": [0.001] * 3,
         }
     )
+
+
+def test_conform_names_row_of_a_fraction_in_a_list():
+    table = _three_rows(pa.array([[0.0, 1.0], None, [0.0, 0.5]]))
     with pytest.raises(DataError) as err:
         conform(table, EXPERIMENTS_COLUMNS, "f.parquet")
     assert (err.value.file, err.value.column, err.value.row) == ("f.parquet", "position", 2)
@@ -83,20 +88,10 @@ def _with_hidden_values(values: list[float]) -> pa.ListArray:
 
 
 def test_conform_reads_a_list_whose_null_slot_holds_values():
-    table = pa.table(
-        {
-            "experiment_id": ["a", "b", "c"],
-            "amplitude": [1.0, 1.0, 1.0],
-            "duration": [0.001] * 3,
-            "initial_position": [0, 0, 0],
-            "final_position": [1, 1, 3],
-            "position": _with_hidden_values([0.0, 1.0, 99.0, 98.0, 3.0]),
-            "sample_period": [0.001] * 3,
-        }
-    )
+    table = _three_rows(_with_hidden_values([0.0, 1.0, 99.0, 98.0, 3.0]))
     out = conform(table, EXPERIMENTS_COLUMNS, "f.parquet")
     assert out.column("position").to_pylist() == [[0, 1], None, [3]]
-    bad = table.set_column(5, "position", _with_hidden_values([0.0, 1.0, 99.0, 98.0, 3.5]))
+    bad = _three_rows(_with_hidden_values([0.0, 1.0, 99.0, 98.0, 3.5]))
     with pytest.raises(DataError) as err:  # the fraction is in row 2, not the null row 1
         conform(bad, EXPERIMENTS_COLUMNS, "f.parquet")
     assert (err.value.column, err.value.row) == ("position", 2)
