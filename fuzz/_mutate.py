@@ -230,7 +230,12 @@ def _json_scalar(value: Any, c: Choices) -> Any:
     if isinstance(value, bool):
         return not value
     if isinstance(value, int):
-        return _int(value, c) if not c.chance(4) else float(value)
+        if c.chance(4):  # as a float; an integer beyond the float64 range as the token 1e400
+            try:
+                return float(value)
+            except OverflowError:
+                return Raw("1e400" if value > 0 else "-1e400")
+        return _int(value, c)
     if isinstance(value, float):
         return _float(value, c)
     if isinstance(value, str):

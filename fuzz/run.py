@@ -12,7 +12,7 @@ contract, to be replayed with ``python -m fuzz.fuzz_<target> FILE`` (or ``fuzz_p
 Printed per target: executions, the coverage (libFuzzer's last ``cov:`` figure: edges of the
 instrumented code, the toolkit's Python for atheris, the runtime's C for ``pulse``), new corpus
 inputs and the findings; then one JSON line with every figure. Exit status 1 when anything was
-found.
+found, or when a harness stopped without a finding (its log is named).
 
 Usage::
 
@@ -183,7 +183,11 @@ def run_target(target: str, seconds: int, timeout: int) -> dict[str, object]:
             total[key] = figures[key] or total[key]
         new = sorted(set(findings.iterdir()) - before)
         found += [{"file": str(p.relative_to(ROOT)), "what": _first_line(p, log)} for p in new]
-        if result.returncode == 0 or not new:
+        if result.returncode != 0 and not new:  # the harness itself failed: say so, stop
+            failed = str((logs / f"{target}-{attempt}.log").relative_to(ROOT))
+            return {**total, "seconds": round(time.monotonic() - start), "findings": found,
+                    "harness_failed": failed}  # fmt: skip
+        if result.returncode == 0:
             break
     return {**total, "seconds": round(time.monotonic() - start), "findings": found}
 
@@ -215,8 +219,10 @@ def main(argv: list[str] | None = None) -> int:
         )
         for f in r["findings"]:  # type: ignore[union-attr]
             print(f"    {f['file']}: {f['what']}", flush=True)
+        if "harness_failed" in r:
+            print(f"    the harness stopped, no finding: see {r['harness_failed']}", flush=True)
     print(json.dumps(report, sort_keys=True))
-    return 1 if any(r["findings"] for r in report.values()) else 0
+    return 1 if any(r["findings"] or "harness_failed" in r for r in report.values()) else 0
 
 
 if __name__ == "__main__":

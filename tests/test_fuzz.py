@@ -135,6 +135,21 @@ def test_mutators_change_the_seeds_into_documents_that_still_parse() -> None:
                 parse(out)
 
 
+def test_the_json_mutator_takes_integers_beyond_the_float64_range() -> None:
+    """Found by a 900 s run: an integer of 2**1024 in the working corpus, turned into a float by
+    the mutator, raised OverflowError inside the fuzzer, which stopped at 212 s and was reported
+    as a clean run (fuzz/run.py now reports a harness that stops without a finding)."""
+    if not IN_CI:
+        pytest.importorskip("atheris", reason="atheris is not installed (pip install .[fuzz])")
+    from fuzz._mutate import Choices, Raw, _json_scalar
+
+    outs = [_json_scalar(2**1024, Choices(seed)) for seed in range(200)]
+    assert any(isinstance(o, int) and o != 2**1024 for o in outs)  # mutated as an integer
+    as_float = next(seed for seed in range(200) if outs[seed] == "1e400")  # as a float
+    assert isinstance(outs[as_float], Raw)
+    assert _json_scalar(-(2**1024), Choices(as_float)) == Raw("-1e400")
+
+
 # ---------------------------------------------------------------------------------------------
 # The C runtime under libFuzzer, ASan and UBSan
 # ---------------------------------------------------------------------------------------------
