@@ -159,6 +159,7 @@ def run_target(target: str, seconds: int, timeout: int) -> dict[str, object]:
     logs.mkdir(parents=True, exist_ok=True)
     total = {"executions": 0, "cov": 0, "ft": 0, "corpus": 0, "new_units": 0}
     found: list[dict[str, str]] = []
+    failed: dict[str, str] = {}
     start = time.monotonic()
     env = {**os.environ, "PYTHONPATH": str(ROOT), "ASAN_OPTIONS": "detect_leaks=1"}
     for attempt in range(RESTARTS + 1):
@@ -184,12 +185,10 @@ def run_target(target: str, seconds: int, timeout: int) -> dict[str, object]:
         new = sorted(set(findings.iterdir()) - before)
         found += [{"file": str(p.relative_to(ROOT)), "what": _first_line(p, log)} for p in new]
         if result.returncode != 0 and not new:  # the harness itself failed: say so, stop
-            failed = str((logs / f"{target}-{attempt}.log").relative_to(ROOT))
-            return {**total, "seconds": round(time.monotonic() - start), "findings": found,
-                    "harness_failed": failed}  # fmt: skip
-        if result.returncode == 0:
+            failed["harness_failed"] = str((logs / f"{target}-{attempt}.log").relative_to(ROOT))
+        if result.returncode == 0 or not new:
             break
-    return {**total, "seconds": round(time.monotonic() - start), "findings": found}
+    return {**total, "seconds": round(time.monotonic() - start), "findings": found, **failed}
 
 
 def main(argv: list[str] | None = None) -> int:
