@@ -34,7 +34,8 @@ __all__ = [
     "mutate_parquet_table",
 ]
 
-#: Floats at the edges: zeros, tiny and huge values, float32 limits, NaN and infinities.
+#: Floats at the edges: zeros, tiny and huge values, float32 limits, the torque bound 2**126 and
+#: the float32 number above it, NaN and infinities.
 FLOATS = (
     0.0,
     -0.0,
@@ -47,6 +48,8 @@ FLOATS = (
     1e-300,
     5e-324,
     1.1754943508222875e-38,
+    2.0**126,
+    8.507060187143942e37,
     3.4028234663852886e38,
     3.5e38,
     2.0**24,

@@ -17,6 +17,7 @@ from toolkit.controller import (
     EXHAUSTIVE_BEYOND,
     INT32_MAX,
     INT32_MIN,
+    MAX_TORQUE,
     SCHEMA_FILE,
     ControllerTable,
     agreement_errors,
@@ -395,7 +396,7 @@ def _doc_with(mutate) -> dict:
         lambda d: d["nodes"][3].update(amplitude=None, duration=0.001),
         # a duration within the tolerance (1e-6 sample periods, inclusive) of a whole sample count
         lambda d: d["nodes"][2].update(amplitude=5.0, duration=1e-6 * PERIOD),
-        lambda d: d["nodes"][0].update(torque=[float(np.finfo(np.float32).max), -3.0]),
+        lambda d: d["nodes"][0].update(torque=[MAX_TORQUE, -MAX_TORQUE, -3.0]),  # the bound
         lambda d: d.update(out_of_sample=_out_of_sample(d)),
     ],
 )
@@ -419,12 +420,21 @@ def test_valid_tables(mutate) -> None:
          "node displacements must increase strictly (-10 then -20)"),
         (lambda d: d["nodes"][2].update(displacement=-7), "nodes/2/displacement",
          "node displacements must increase strictly (-4 then -7)"),
-        (lambda d: d["nodes"][1].update(torque=[float("nan")]), "nodes/1/torque",
-         "torque samples must be finite"),
-        (lambda d: d["nodes"][1].update(torque=[1e39]), "nodes/1/torque",
-         "torque beyond float32 range"),
-        (lambda d: d["nodes"][4].update(torque=[10**39]), "nodes/4/torque",
-         "torque beyond float32 range"),  # an integer too large for float32
+        (lambda d: d["nodes"][1].update(torque=[1.0, float("nan")]), "nodes/1/torque/1",
+         "nan is not a finite number"),
+        (lambda d: d["nodes"][1].update(torque=[float("-inf")]), "nodes/1/torque/0",
+         "-inf is not a finite number"),
+        (lambda d: d["nodes"][1].update(torque=[float(np.nextafter(MAX_TORQUE, np.inf))]),
+         "nodes/1/torque/0",
+         "schema violation: 8.507059173023463e+37 is greater than the maximum of "
+         "8.507059173023462e+37"),
+        (lambda d: d["nodes"][1].update(torque=[-float(np.finfo(np.float32).max)]),
+         "nodes/1/torque/0",
+         "schema violation: -3.4028234663852886e+38 is less than the minimum of "
+         "-8.507059173023462e+37"),  # a float32 value, but blends of it would overflow
+        (lambda d: d["nodes"][4].update(torque=[2**126 + 1]), "nodes/4/torque/0",
+         "schema violation: 85070591730234615865843651857942052865 is greater than the maximum "
+         "of 8.507059173023462e+37"),  # an integer just above the bound
         (lambda d: d.update(out_of_sample={**_out_of_sample(d), "displacement": [0]}),
          "out_of_sample/displacement",
          "certificate must list every integer displacement in [-12, 12]"),
@@ -483,22 +493,22 @@ def test_usage_errors_name_the_type(hand: ControllerTable) -> None:
 
 
 # --- found by fuzzing (fuzz/corpus/controller/seed-awkward.json, seed-wide.json) -----------------
-def test_blends_that_overflow_float32_are_results_not_warnings() -> None:
-    """Blends of torques near the float32 limit overflow to inf, as the runtimes' arithmetic
-    does; numpy's RuntimeWarning reached the terminal of ``toolkit plan --validate``.
-
-    Kills ``x_pulse__mutmut_67``, ``_69`` (the overflow warning back: ``over=None`` or left out)
-    and ``_68``, ``_70`` (the invalid-operation warning back: ``invalid=None`` or left out).
-    """
-    big = float(np.float32(3.3e38))
-    table = ControllerTable(make_doc([(-10, [-big, big]), (10, [big, -big])]))
+def test_blends_of_torques_at_the_bound_stay_finite_and_within_their_nodes() -> None:
+    """Torques near the float32 maximum made blends overflow to inf, and 0 * inf a NaN exactly at
+    a node, whose sign differs between x86 and ARM; the schema's bound (:data:`MAX_TORQUE`) keeps
+    every blend finite. Every error of a bracket between -2**126 and 2**126 N·m, without a
+    warning: finite, within a rounding of its nodes, node 1's samples exactly at node 1."""
+    big = MAX_TORQUE
+    table = ControllerTable(make_doc([(-30, [-big, big]), (-10, [big, -big])]))
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        inside = pulse(table, -9)  # w = 1/20: big - -big overflows to inf, -big + inf is inf
-        at_node = pulse(table, -10)  # w = 0: 0 * inf is NaN (invalid), not node 1's samples
-    assert inside.dtype == np.float32 and at_node.dtype == np.float32
-    assert inside.tolist() == [np.inf, -np.inf]
-    assert np.isnan(at_node).all() and at_node.size == 2
+        blends = np.array([pulse(table, e) for e in range(-30, -10)])
+    assert blends.dtype == np.float32 and blends.shape == (20, 2)
+    assert np.isfinite(blends).all()
+    assert np.abs(blends).max() <= big * (1 + 2**-22)
+    assert blends[0].tolist() == [-big, big]  # at d_1: w = 0, the node exactly
+    assert (np.diff(blends[:, 0]) > 0).all() and (np.diff(blends[:, 1]) < 0).all()
+    assert blends[10].tolist() == [0.0, 0.0]  # w = 1/2 of 2**127: -2**126 + 2**126
 
 
 def test_agreement_errors_take_every_integer_out_to_the_outermost_node() -> None:
@@ -581,8 +591,9 @@ def test_non_finite_numbers_anywhere_in_the_document_are_refused() -> None:
         ControllerTable(doc)
     doc = make_doc(HAND)
     doc["nodes"][1]["torque"] = [float("nan")]
-    with pytest.raises(DataError, match="torque samples must be finite"):  # the node's message
+    with pytest.raises(DataError, match="nan is not a finite number") as err:  # a torque sample
         ControllerTable(doc)
+    assert err.value.column == "nodes/1/torque/0"
 
 
 def test_number_refusals_name_a_top_level_key_in_full() -> None:

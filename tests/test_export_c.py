@@ -23,7 +23,7 @@ import pytest
 
 from tests.conftest import IN_CI, needs_gcc
 from tests.toy import synthetic_response
-from toolkit.controller import INT32_MAX, INT32_MIN, ControllerTable, pulse
+from toolkit.controller import INT32_MAX, INT32_MIN, MAX_TORQUE, ControllerTable, pulse
 from toolkit.design import design
 from toolkit.errors import DataError, UsageError
 from toolkit.export import export
@@ -58,8 +58,8 @@ def awkward_table(seed: int, *, huge: bool = False, span: int = 300) -> Controll
     """The toy table's guarantees with general node pulses of awkward float32 values.
 
     Node displacements are random in ±``span`` counts; pulses have 0 to 12 samples mixing
-    full-mantissa values, subnormals, signed zeros and, with ``huge``, values near the float32
-    maximum (whose blends overflow to infinity).
+    full-mantissa values, subnormals, signed zeros and, with ``huge``, values at the schema's
+    bound of 2**126 N·m (whose blends come closest to the float32 maximum).
     """
     rng = np.random.default_rng(seed)
     doc = _toy_document()
@@ -79,7 +79,7 @@ def awkward_table(seed: int, *, huge: bool = False, span: int = 300) -> Controll
             ),
         )
         if huge:
-            values = np.where(kind == 3, rng.choice([-3.3e38, 3.3e38], n), values)
+            values = np.where(kind == 3, rng.choice([-MAX_TORQUE, MAX_TORQUE], n), values)
         t = np.asarray(values, dtype=np.float32)
         nodes.append(
             {
@@ -135,7 +135,7 @@ def toy_c(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 @pytest.fixture(scope="module")
 def awkward_c(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """An awkward table (overflowing blends included) exported to C, symbol renamed."""
+    """An awkward table (torques at the schema's bound included) exported to C, symbol renamed."""
     out = tmp_path_factory.mktemp("c") / "awkward"
     export(awkward_table(5, huge=True), target="c", out=out, name="rig_table")
     return out
@@ -398,9 +398,8 @@ def test_pc_pulse_equals_the_reference_bitwise_on_every_error(
         if n != len(w) or bits(got) != w:
             mismatches.append(e)
     assert not mismatches, mismatches[:10]
-    if fixture == "awkward_c":  # the overflow cases did occur and matched
-        with np.errstate(all="ignore"):
-            assert any(not np.all(np.isfinite(pulse(tab, e))) for e in errors)
+    if fixture == "awkward_c":  # blends of torques at the bound did occur and matched
+        assert any(np.abs(pulse(tab, e)).max(initial=0) > MAX_TORQUE / 2 for e in errors)
     assert rt.lib.pc_sample_period(rt.table) == np.float32(tab.sample_period)
     assert rt.lib.pc_pulse_period(rt.table) == np.float32(tab.pulse_period)
     assert rt.lib.pc_capacity(rt.table) == tab.capacity

@@ -6,7 +6,8 @@ board and relies on three things this file checks with the real cross toolchains
 * The arithmetic is the reference's on ARM too. The export's own test program, cross-compiled
   with ``-std=c99`` at ``-O0`` and ``-O2`` for armhf (32-bit, VFP) and aarch64 and run under
   qemu-user, checks every golden vector (float32 bit patterns and DAC codes) of the toy table and
-  of awkward tables (subnormals, signed zeros, 24-bit DAC codes, blends that overflow). The same
+  of awkward tables (subnormals, signed zeros, 24-bit DAC codes, torques at the schema's
+  bound of 2**126 N·m, whose blends come closest to the float32 maximum). The same
   with clang natively, and with the flags a Cortex-A build may use (NEON, ``-O3``, GNU mode with
   ``-ffp-contract=fast`` on aarch64, where fused multiply-add is always available).
 * On a Cortex-M0 without an FPU, ``-DPC_NO_FLOAT`` leaves no floating point at all: no soft-float
@@ -18,9 +19,8 @@ board and relies on three things this file checks with the real cross toolchains
 
 Also that ``-ffast-math`` and ``-Ofast`` are refused by ``pulse_controller.h`` on the float path
 (they would change the pulses silently) and allowed on the integer DAC path, which they cannot
-affect. Two known differences are recorded as strict xfails, so that they show in every run and
-fail once fixed: ARM's default NaN is positive where the x86 vectors hold the negative one, and
-clang's ``-ffp-contract=fast`` fuses the blend despite the runtime's pragma.
+affect, and that clang's ``-ffp-contract=fast``, which ignores the runtime's pragma, still leaves
+the blend unfused.
 
 Each tool is looked up on PATH; without it a test skips naming the Debian package to install,
 except under CI=true, where ``.ci/run`` installs it and the test fails instead.
@@ -102,12 +102,6 @@ def ok(cmd: list[str], cwd: Path) -> str:
 # ---------------------------------------------------------------------------------------------
 # The exports
 # ---------------------------------------------------------------------------------------------
-X86_DEFAULT_NAN = 0xFFC00000
-"""The NaN an invalid operation (inf - inf, 0 * inf) makes on x86 SSE: sign bit set."""
-ARM_DEFAULT_NAN = 0x7FC00000
-"""The NaN it makes on ARM VFP and AArch64 (FPSCR.DN clear or not): sign bit clear."""
-
-
 @dataclass(frozen=True)
 class Export:
     """A C export and what its test program must report.
@@ -119,17 +113,10 @@ class Export:
     vectors : int
         Errors listed by ``test_vectors/pulse.txt`` plus ``pulse_dac.txt`` (when it has DAC codes):
         the "N errors checked" the test program prints.
-    arm_vectors : Path
-        ``test_vectors`` with every NaN sample written as ARM's default NaN (the same folder when
-        the vectors hold no NaN).
-    nan_samples : int
-        NaN samples in ``pulse.txt`` [-].
     """
 
     folder: Path
     vectors: int
-    arm_vectors: Path
-    nan_samples: int
 
 
 def count_vectors_in(path: Path) -> int:
@@ -144,40 +131,11 @@ def count_vectors(folder: Path) -> int:
     return sum(count_vectors_in(f) for f in files if f.exists())
 
 
-def is_nan(sample: str) -> bool:
-    """Whether an 8-digit binary32 bit pattern is a NaN."""
-    u = int(sample, 16)
-    return (u & 0x7F800000) == 0x7F800000 and (u & 0x007FFFFF) != 0
-
-
-def with_arm_nans(vectors: Path, out: Path) -> tuple[Path, int]:
-    """A copy of the vectors with x86's default NaN written as ARM's; it and the NaN count."""
-    records = []
-    count = 0
-    for line in (vectors / "pulse.txt").read_text().splitlines():
-        if line.startswith("#") or not line:
-            records.append(line)
-            continue
-        first, last, n, *samples = line.split()
-        for k, s in enumerate(samples):
-            if is_nan(s):
-                assert int(s, 16) == X86_DEFAULT_NAN, line  # only generated NaNs, none propagated
-                samples[k] = f"{ARM_DEFAULT_NAN:08x}"
-                count += 1
-        records.append(" ".join([first, last, n, *samples]))
-    if count == 0:
-        return vectors, 0
-    shutil.copytree(vectors, out)
-    (out / "pulse.txt").write_text("\n".join(records) + "\n")
-    return out, count
-
-
 def make_export(root: Path, table: ControllerTable, **options: object) -> Export:
     """Export ``table`` to C under ``root`` with ``options`` and count its vectors."""
     folder = root / "export"
     export(table, target="c", out=folder, **options)
-    arm, nans = with_arm_nans(folder / "test_vectors", root / "arm_vectors")
-    return Export(folder, count_vectors(folder / "test_vectors"), arm, nans)
+    return Export(folder, count_vectors(folder / "test_vectors"))
 
 
 TABLES = {
@@ -189,8 +147,8 @@ TABLES = {
         awkward_table(2),
         {"name": "rig_table", "dac_bits": 24, "dac_full_scale": 50.0},
     ),
-    # Values near the float32 maximum: blends overflow to infinity, and to NaN at the nodes.
-    "overflow": lambda: (awkward_table(5, huge=True), {"name": "rig_table"}),
+    # Torques at the schema's bound, 2**126 N*m: the largest blends, finite on every target.
+    "bound": lambda: (awkward_table(5, huge=True), {"name": "rig_table"}),
 }
 
 
@@ -210,12 +168,11 @@ def build_and_check(
     exp: Export,
     exe: Path,
     run: list[str] | None = None,
-    vectors: Path | None = None,
 ) -> str:
     """Build the export's test program with ``compiler`` and ``flags``, run it (under ``run``, a
-    qemu command) on ``vectors`` and check that every vector was checked without a failure."""
+    qemu command) on its vectors and check that every vector was checked without a failure."""
     ok([*compiler, *flags, "-I.", "-o", str(exe), TEST, *SOURCES], exp.folder)
-    result = sh([*(run or []), str(exe), str(vectors or exp.folder / "test_vectors")], exp.folder)
+    result = sh([*(run or []), str(exe), str(exp.folder / "test_vectors")], exp.folder)
     out = result.stdout + result.stderr
     assert result.returncode == 0, out
     match = re.fullmatch(r"(\d+) errors checked, 0 failures\n", result.stdout)
@@ -256,8 +213,7 @@ def test_golden_vectors_on_arm_linux_under_qemu(
 ) -> None:
     exp = exports[table]
     compiler, run = cross(arch)
-    # ARM makes positive default NaNs: see test_arm_default_nan_is_not_the_x86_one.
-    build_and_check(compiler, [*STRICT, opt], exp, tmp_path / "t", run, exp.arm_vectors)
+    build_and_check(compiler, [*STRICT, opt], exp, tmp_path / "t", run)
 
 
 @pytest.mark.parametrize(
@@ -278,31 +234,7 @@ def test_cortex_a_build_flags_keep_the_arithmetic(
     assert not re.findall(FUSED_ASM, asm, re.M)
     # The blend's multiply, alone or chained (armhf's vmla rounds after the multiply too).
     assert re.search(r"^\s+(vmul|vmla|fmul)\b", asm, re.M), "no float multiply: wrong file?"
-    build_and_check(compiler, flags, exp, tmp_path / "t", run, exp.arm_vectors)
-
-
-def test_overflow_vectors_hold_generated_nans(exports: dict[str, Export]) -> None:
-    """The overflow table does make NaNs (0 * inf at a node next to an infinite difference), all of
-    them x86's default NaN: the ARM runs above check them as ARM's."""
-    assert exports["overflow"].nan_samples > 0
-    assert exports["overflow"].arm_vectors != exports["overflow"].folder / "test_vectors"
-    for key in ("toy", "awkward"):
-        assert exports[key].nan_samples == 0, key
-        assert exports[key].arm_vectors == exports[key].folder / "test_vectors"
-
-
-@pytest.mark.xfail(
-    strict=True,
-    raises=AssertionError,
-    reason="known: the vectors hold x86's default NaN (ffc00000); ARM VFP and AArch64 make "
-    "7fc00000, so a table whose blends overflow into NaN differs on ARM in the NaN's sign",
-)
-@pytest.mark.parametrize("arch", list(ARCHES))
-def test_arm_default_nan_is_not_the_x86_one(
-    arch: str, exports: dict[str, Export], tmp_path: Path
-) -> None:
-    compiler, run = cross(arch)
-    build_and_check(compiler, [*STRICT, "-O2"], exports["overflow"], tmp_path / "t", run)
+    build_and_check(compiler, flags, exp, tmp_path / "t", run)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -322,15 +254,12 @@ def has_fma() -> bool:
     return cpu.exists() and re.search(r"\bfma\b", cpu.read_text()) is not None
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=AssertionError,
-    reason="known: clang's -ffp-contract=fast contracts across statements and ignores "
-    "#pragma STDC FP_CONTRACT OFF (and #pragma clang fp contract(off)): the blend is fused",
-)
 def test_clang_contract_fast_keeps_the_blend_unfused(
     exports: dict[str, Export], tmp_path: Path
 ) -> None:
+    """clang's -ffp-contract=fast contracts across statements and ignores ``#pragma STDC
+    FP_CONTRACT OFF`` (and ``#pragma clang fp contract(off)``): the blend was fused, and the
+    vectors failed. The product now passes through a volatile, which nothing may fuse."""
     clang = tool("clang")
     if not has_fma():
         pytest.skip("this CPU has no FMA instructions")

@@ -166,10 +166,14 @@ def test_argument_types_saturation_and_the_class(tmp_path: Path) -> None:
         ([0, 2**24], [[1.0], [2.0]], 1),  # beyond 2**23
         ([0, 5], [[0.1], [2.0]], 1),  # 0.1 is not a binary32 value
         ([0, 5], [[math.inf], [2.0]], 1),
+        ([0, 5], [[math.nan], [2.0]], 1),
+        ([0, 5], [[1.0], [-float(np.nextafter(np.float32(2**126), np.float32(np.inf)))]], 1),
         ([0, 5], [[1.0], [2.0]], -1),
     ):
         with pytest.raises(ValueError):
             m.PulseController(*args)
+    edge = m.PulseController([0, 5], [[2.0**126], [-(2.0**126)]], 1)  # the bound: no overflow
+    assert edge.pulse(2) == [float(np.float32(2.0**126 - np.float32(0.4) * 2.0**127))]
 
 
 # ---------------------------------------------------------------------------------------------

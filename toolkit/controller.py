@@ -19,7 +19,10 @@ multiply-add, no extended precision):
        torque[i] = Q_j[i] + w * (Q_{j+1}[i] - Q_j[i])   (subtract, multiply, add: 3 roundings)
 
    where ``e - d_j`` and ``d_{j+1} - d_j`` are exact integers below 2**24 (node displacements are
-   bounded by 2**23 in the schema), hence exact in float32. The shorter node pulse is padded with
+   bounded by 2**23 in the schema), hence exact in float32. Torque samples are bounded by 2**126
+   N·m in the schema, so no blend overflows: ``|Q_{j+1}[i] - Q_j[i]| <= 2**127`` and the result
+   stays within a rounding of its two nodes, far below the float32 maximum (about 2**128); the
+   pulse is finite wherever its nodes are. The shorter node pulse is padded with
    zeros; the pulse has ``max(len(Q_j), len(Q_{j+1}))`` samples. At ``e = d_j`` the weight is 0
    and the pulse is node j's samples exactly (padded with zeros to the bracket's length).
 
@@ -35,7 +38,6 @@ import itertools
 import json
 import math
 import os
-import re
 from collections.abc import Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -55,6 +57,7 @@ __all__ = [
     "INT32_MAX",
     "INT32_MIN",
     "MAX_DISPLACEMENT",
+    "MAX_TORQUE",
     "SCHEMA_FILE",
     "SCHEMA_VERSION",
     "ControllerTable",
@@ -80,6 +83,10 @@ INT32_MIN = -(2**31)
 INT32_MAX = 2**31 - 1
 MAX_DISPLACEMENT = 2**23
 """Largest node displacement [counts]: spans of two nodes stay below 2**24, exact in float32."""
+MAX_TORQUE = 2.0**126
+"""Largest torque sample magnitude [N·m]: differences of two samples stay below the float32
+maximum, so no blend overflows (a NaN at a node, 0 * inf, would otherwise depend on the CPU's
+default NaN)."""
 
 _f32 = np.float32
 
@@ -109,8 +116,6 @@ def _schema() -> dict[str, Any]:
 
 _MAX_DEPTH = 64
 """Deepest nesting of a controller document, the top object at 0 (the toolkit writes 4) [-]."""
-_TORQUE = re.compile(r"/nodes/\d+/torque/\d+")
-"""Torque samples: the semantic check refuses their non-finite values, naming the node."""
 
 
 def _check_numbers(data: Mapping[str, Any], file: str | None) -> None:
@@ -130,7 +135,7 @@ def _check_numbers(data: Mapping[str, Any], file: str | None) -> None:
             stack.extend(
                 (v, f"{where}/{i}", depth + 1) for i, v in reversed(list(enumerate(value)))
             )
-        elif isinstance(value, float) and not math.isfinite(value) and not _TORQUE.match(where):
+        elif isinstance(value, float) and not math.isfinite(value):
             raise DataError(f"{value} is not a finite number", file=file, column=where.lstrip("/"))
         elif isinstance(value, int) and not isinstance(value, bool) and not _is_float64(value):
             raise DataError(
@@ -183,11 +188,7 @@ def validate_controller(data: Mapping[str, Any], *, file: str | None = None) -> 
             )
     period = float(data["sample_period"])
     for i, node in enumerate(nodes):
-        torque = np.asarray(node["torque"], dtype=np.float64)
-        if not np.all(np.isfinite(torque)):
-            raise DataError("torque samples must be finite", file=file, column=f"nodes/{i}/torque")
-        if np.any(np.abs(torque) > np.finfo(np.float32).max):
-            raise DataError("torque beyond float32 range", file=file, column=f"nodes/{i}/torque")
+        torque = np.asarray(node["torque"], dtype=np.float64)  # finite, within MAX_TORQUE
         amp, dur = node.get("amplitude"), node.get("duration")
         if amp is not None and dur is not None:
             samples = round(dur / period)
@@ -532,12 +533,9 @@ def pulse(table: ControllerTable, error_counts: int) -> np.ndarray:
     right = np.zeros(n, dtype=np.float32)
     left[: len(q[j])] = q[j]
     right[: len(q[j + 1])] = q[j + 1]
-    # Blends of torques near the float32 limit overflow to inf (and inf - inf is NaN), as the
-    # runtimes' IEEE-754 arithmetic defines: a result, not a warning on the user's terminal.
-    with np.errstate(over="ignore", invalid="ignore"):
-        diff = (right - left).astype(np.float32)
-        prod = (w * diff).astype(np.float32)
-        return (left + prod).astype(np.float32)
+    diff = (right - left).astype(np.float32)  # |diff| <= 2 * MAX_TORQUE: no overflow
+    prod = (w * diff).astype(np.float32)
+    return (left + prod).astype(np.float32)
 
 
 EXHAUSTIVE_BEYOND = 4096

@@ -406,8 +406,7 @@ def _float_vectors(table: ControllerTable, prov: Provenance) -> str:
         The file: its header, then one record per run of errors with the same samples, each
         sample the binary32 bit pattern in hexadecimal.
     """
-    with np.errstate(all="ignore"):  # blends of huge torques overflow to inf, as in C
-        values = [tuple(bits_hex(v) for v in pulse(table, e)) for e in vector_errors(table)]
+    values = [tuple(bits_hex(v) for v in pulse(table, e)) for e in vector_errors(table)]
     return _vectors(
         table,
         prov,

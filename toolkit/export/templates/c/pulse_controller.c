@@ -7,7 +7,11 @@
  */
 #include "pulse_controller.h"
 
-/* Fused multiply-add would change the roundings of the blend: turn contraction off. */
+/*
+ * Fused multiply-add would change the roundings of the blend: turn contraction off. The pragma is
+ * not enough everywhere (clang's -ffp-contract=fast ignores it), so the blend's product also
+ * passes through a volatile, which no compiler may fuse into the add that follows.
+ */
 #if defined(__GNUC__) && !defined(__clang__)
 #if !defined(__STRICT_ANSI__)
 #pragma GCC optimize("fp-contract=off")
@@ -102,7 +106,7 @@ int32_t pc_pulse(const pc_table *table, int32_t error_counts, float *torque, int
             const float left = i < len_l ? ql[i] : 0.0f;
             const float right = i < len_r ? qr[i] : 0.0f;
             const float diff = right - left;
-            const float prod = w * diff;
+            volatile float prod = w * diff; /* rounded here, whatever the contraction mode */
             torque[i] = left + prod;
         }
         return len;

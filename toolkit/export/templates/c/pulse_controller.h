@@ -21,8 +21,8 @@
  * GCC in GNU modes); with GCC, `-std=c99` also implies -ffp-contract=off. On x87 targets
  * (FLT_EVAL_METHOD 2) compile with -std=c99 (excess precision "standard"): each result is then
  * rounded to float on assignment, and binary32 operations computed in wider precision and rounded
- * once are exact. With clang do not pass -ffp-contract=fast: clang then contracts across
- * statements and ignores the pragma (-ffp-contract=on, its default, or =off are fine).
+ * once are exact. Compilers that contract despite the pragma (clang's -ffp-contract=fast) cannot
+ * fuse the blend either: its product is stored to a volatile before the add.
  * Do not compile with -ffast-math (or -Ofast): it allows reassociation, contraction and
  * flush-to-zero of subnormals, so the pulses would differ from the reference and from the test
  * vectors without any other sign. GCC and clang then define __FAST_MATH__, and this header stops
