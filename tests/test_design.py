@@ -661,6 +661,22 @@ def test_a_settling_time_beyond_any_pulse_period_is_a_data_error() -> None:
     assert given.table.pulse_period == 0.1
 
 
+def test_an_amplitude_beyond_the_tables_torque_bound_is_refused_by_row() -> None:
+    """Found by fuzzing (fuzz/corpus/response/regress-amplitude-beyond-float32.parquet): 1.5e308
+    N·m overflowed float32. The bound is now the controller table's, 2**126 N·m: a float32 value
+    above it (1e38) would make a table its own schema refuses."""
+    frame = synthetic_response()
+    frame["amplitude"] = frame["amplitude"].astype(float)
+    row = int(frame.index[frame["amplitude"] != 0][0])
+    frame.loc[row, "amplitude"] = 1e38
+    with pytest.raises(DataError) as err:
+        design(frame, alpha=0.5, range=128, objective="fewest")
+    assert (err.value.column, err.value.row) == ("amplitude", row)
+    assert "amplitude 1e+38 N·m is beyond what a controller table holds (at most 2**126" in str(
+        err.value
+    )
+
+
 def test_a_duration_of_no_whole_sample_count_is_refused_without_warnings() -> None:
     """Found by fuzzing (fuzz/corpus/response/regress-duration-beyond-any-sample-count.parquet):
     1e308 s / 1 ms overflowed, numpy's RuntimeWarnings on stderr beside the error line."""

@@ -24,7 +24,7 @@ import pandas as pd
 
 from toolkit._checks import check_choice, check_positive
 from toolkit.condition import round_half_away
-from toolkit.controller import strip_trailing_zeros
+from toolkit.controller import MAX_TORQUE, strip_trailing_zeros
 from toolkit.errors import DataError, InfeasibleDesign, UsageError
 from toolkit.response import Response, as_response
 
@@ -55,8 +55,6 @@ SNAP = 1e-6
 """Relative tolerance at which an emitted float32 amplitude is a measured amplitude."""
 
 _f32 = np.float32
-FLOAT32_MAX = float(np.finfo(np.float32).max)
-"""Largest torque sample a controller table holds [N·m]."""
 
 
 @dataclass
@@ -199,11 +197,11 @@ class ResponseModel:
                     row=r,
                 )
         amplitude = df["amplitude"].to_numpy(dtype=np.float64, na_value=np.nan)
-        beyond = [r for r in rect if not abs(amplitude[r]) <= FLOAT32_MAX]
+        beyond = [r for r in rect if not abs(amplitude[r]) <= MAX_TORQUE]
         if beyond:
             raise DataError(
-                f"amplitude {amplitude[beyond[0]]:g} N·m is beyond what a torque sample holds "
-                f"(float32, at most {FLOAT32_MAX:g} N·m)",
+                f"amplitude {amplitude[beyond[0]]:g} N·m is beyond what a controller table "
+                f"holds (at most 2**126 = {MAX_TORQUE:.4g} N·m, so that no blend overflows)",
                 file=file,
                 column="amplitude",
                 row=beyond[0],
