@@ -183,6 +183,14 @@ def test_runner_executes_a_plan_and_its_bag_gives_the_same_experiments(tmp_path:
     )
     disp = np.subtract(cut.column("final_position"), cut.column("initial_position"))
     assert disp.tolist() == [r["reading_after"] - r["reading_before"] for r in records]
+    # The runner rests rest_margin (0.02 s) beyond the settle span before each pulse: in the
+    # recorder's log times, a few ms off the runner's, every rest still lasts 10 ms beyond it.
+    # (Waiting exactly the settle span, the runner left runs of 47-50 ms in the bag under load.)
+    slack = BagOptions(counts_per_rev=RIG.counts_per_rev, sample_period=PERIOD, settle=0.06)
+    longer = read_bag(bag, slack)
+    assert longer.table.column("torque").to_pylist() == [r["samples"] for r in records], (
+        longer.left_out
+    )
     from_csv = ingest(out, fit=False).to_frame()
     from_rig = ingest(_rig_table(records), fit=False).to_frame()
     keep = [c for c in from_rig.columns if "settl" not in c]
@@ -273,6 +281,7 @@ def test_runner_needs_only_rospy_and_the_standard_library(tmp_path: Path) -> Non
         assert "/pulse_controller_runner/counts_per_rev: 4096" in out.stdout
         assert "/pulse_controller_runner/joint_name: j1" in out.stdout
         assert "/pulse_controller_runner/move_span: 40" in out.stdout
+        assert "/pulse_controller_runner/rest_margin: 0.02" in out.stdout
 
 
 def test_controller_at_work_recorded_in_a_bag_is_field_checked(
