@@ -594,6 +594,17 @@ class Ros:
         self.processes.append((name, proc))
         return proc
 
+    def spawn_rig(
+        self, start: int, seed: int, log: Path, *options: str, joint: str = "j1"
+    ) -> subprocess.Popen:
+        """The bundled paper rig as a ROS node (``toolkit.export.ros1_rig``) at ``start`` [counts],
+        logging every pulse it takes to ``log``; ``options`` are more of its arguments."""
+        cmd = [sys.executable, "-m", "toolkit.export.ros1_rig", "--rig", "paper"]
+        cmd += ["--start", str(start), "--seed", str(seed), "--joint", joint, "--log", str(log)]
+        # the venv's python for the rig, the system's for ROS tools it may start
+        env = {**self.env, "PATH": f"{Path(sys.executable).parent}:{SYSTEM_PATH}"}
+        return self.spawn("rig", [*cmd, *options], env=env)
+
     def run(self, cmd: list[str]) -> str:
         out = subprocess.run(
             cmd, env=self.env, capture_output=True, text=True, timeout=60, check=False
@@ -737,26 +748,7 @@ def _position_targets(
         assert ros.run(["rosparam", "get", "/pulse_controller/deadzone"]).strip() == str(
             table.deadzone
         )
-        rig_env = {**ros.env, "PATH": f"{Path(sys.executable).parent}:{SYSTEM_PATH}"}
-        rig_proc = ros.spawn(
-            "rig",
-            [
-                sys.executable,
-                "-m",
-                "toolkit.export.ros1_rig",
-                "--rig",
-                "paper",
-                "--start",
-                str(start),
-                "--seed",
-                "4",
-                "--joint",
-                "j1",
-                "--log",
-                str(rig_log),
-            ],
-            env=rig_env,
-        )
+        rig_proc = ros.spawn_rig(start, 4, rig_log)
         node = ros.spawn("node", node_cmd)
         done = 0  # records of earlier targets
         for target in targets:
@@ -1482,28 +1474,7 @@ def soak(
         ros.run(
             ["rosparam", "load", str(package / "config/pulse_controller.yaml"), "/pulse_controller"]
         )
-        rig_env = {**ros.env, "PATH": f"{Path(sys.executable).parent}:{SYSTEM_PATH}"}
-        rig_proc = ros.spawn(
-            "rig",
-            [
-                sys.executable,
-                "-m",
-                "toolkit.export.ros1_rig",
-                "--rig",
-                "paper",
-                "--start",
-                "400000",
-                "--seed",
-                "4",
-                "--joint",
-                "j1",
-                "--log",
-                str(rig_log),
-                "--latency",
-                str(RIG_LATENCY),
-            ],
-            env=rig_env,
-        )
+        rig_proc = ros.spawn_rig(400000, 4, rig_log, "--latency", str(RIG_LATENCY))
         node = ros.spawn("node", node_cmd)
         driver = ros.spawn(
             "driver",

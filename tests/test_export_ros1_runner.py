@@ -132,13 +132,7 @@ def test_runner_executes_a_plan_and_its_bag_gives_the_same_experiments(tmp_path:
         "_min_subscribers:=2",  # the joint and the recorder
     ]
     with ros_session(home) as ros:
-        rig_env = {**ros.env, "PATH": f"{Path(sys.executable).parent}:{SYSTEM_PATH}"}
-        ros.spawn(
-            "rig",
-            [sys.executable, "-m", "toolkit.export.ros1_rig", "--rig", "paper", "--start",
-             "300000", "--seed", "5", "--joint", "j1", "--log", str(rig_log)],
-            env=rig_env,
-        )  # fmt: skip
+        ros.spawn_rig(300000, 5, rig_log)
         recorder = ros.spawn(
             "rosbag",
             ["rosbag", "record", "--tcpnodelay", "-O", str(bag), "/joint_states",
@@ -308,13 +302,7 @@ def test_controller_at_work_recorded_in_a_bag_is_field_checked(
         ros.run(
             ["rosparam", "load", str(package / "config/pulse_controller.yaml"), "/pulse_controller"]
         )
-        rig_env = {**ros.env, "PATH": f"{Path(sys.executable).parent}:{SYSTEM_PATH}"}
-        ros.spawn(
-            "rig",
-            [sys.executable, "-m", "toolkit.export.ros1_rig", "--rig", "paper", "--start",
-             str(start), "--seed", "8", "--joint", "j1", "--log", str(rig_log), "--rate", "500"],
-            env=rig_env,
-        )  # fmt: skip
+        ros.spawn_rig(start, 8, rig_log, "--rate", "500")
         recorder = ros.spawn(
             "rosbag",
             ["rosbag", "record", "--tcpnodelay", "-O", str(bag), "/joint_states",
