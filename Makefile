@@ -75,9 +75,9 @@ bench: $(VENV)/.installed-test
 	@for b in benchmarks/bench_*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done
 
 # Mutation testing (mutmut) of the modules that carry the guarantee, each against its own tests,
-# time-boxed: MUTATE_SECONDS per module (default 180 s, about 18 minutes for all six on 2 cores).
+# time-boxed: MUTATE_SECONDS per module (default 180 s, about 21 minutes for all seven on 2 cores).
 # Prints the surviving mutants, a summary line per module and overall, and a final JSON line.
-# MUTATE_MODULES picks some (condition controller statistics experiments certify episodes);
+# MUTATE_MODULES picks some (condition controller statistics experiments certify episodes bags);
 # MUTATE_ARGS passes more (--resume, --jobs N). Not part of `make test`. See docs/mutants.md.
 MUTATE_SECONDS ?= 180
 MUTATE_MODULES ?=

@@ -7,8 +7,8 @@ catch it. The settings shared by all modules come from ``[tool.mutmut]`` in ``py
 this script replaces its ``only_mutate`` and its test selection per module.
 
 The time box: each module's ``mutmut run`` (mutant generation, the stats run, the clean run and
-the mutants) gets ``--seconds`` (``MUTATE_SECONDS``, default 180 s: the six modules take at most
-about 18 minutes, plus about half a second of reporting per survivor). When the box ends, mutmut
+the mutants) gets ``--seconds`` (``MUTATE_SECONDS``, default 180 s: the seven modules take at most
+about 21 minutes, plus about half a second of reporting per survivor). When the box ends, mutmut
 is interrupted (30 s to stop, then killed) and the mutants it had not run are reported as ``not
 checked``; a module whose clean test run fails is reported as failed (exit status 1).
 
@@ -21,13 +21,13 @@ Usage::
 
     python tools/mutate.py [--seconds S] [--jobs N] [--resume] [MODULE ...]
 
-``MODULE`` is a name of ``MODULES`` (``condition``, ``controller``, ...); all six by default. Inside
-a module's folder the usual mutmut commands work: ``cd mutants/by-module/condition && mutmut show
-NAME``. ``--resume`` keeps the folders of the last run: the mutants it did not reach, its
-survivors and its mutants without tests are run (new tests may kill them: the map of which
-tests reach which code is collected again), killed and timed-out mutants keep their verdict;
-without it each run starts afresh. A time box too short for a large
-module leaves mutants ``not checked``: resume, or give that module more seconds.
+``MODULE`` is a name of ``MODULES`` (``condition``, ``controller``, ...); all seven by default.
+Inside a module's folder the usual mutmut commands work: ``cd mutants/by-module/condition && mutmut
+show NAME``. ``--resume`` keeps the folders of the last run: the mutants it did not reach, its
+survivors and its mutants without tests are run (new tests may kill them: the map of which tests
+reach which code is collected again), killed and timed-out mutants keep their verdict; without it
+each run starts afresh. A time box too short for a large module leaves mutants ``not checked``:
+resume, or give that module more seconds.
 """
 
 from __future__ import annotations
@@ -61,6 +61,7 @@ MODULES: dict[str, tuple[str, tuple[str, ...]]] = {
     ),
     "certify": ("toolkit/certify.py", ("tests/test_certify.py", "tests/test_mutants.py")),
     "episodes": ("toolkit/verify/episodes.py", ("tests/test_verify.py", "tests/test_mutants.py")),
+    "bags": ("toolkit/ingest/bags.py", ("tests/test_bags.py",)),
 }
 """Module name -> (the file mutated, its own test files)."""
 

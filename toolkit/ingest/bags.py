@@ -431,8 +431,10 @@ def read_bag(path: str | os.PathLike[str], options: BagOptions) -> BagLog:
         if next_start is not None and rest_t + settle_ns > next_start:
             left_out.append(f"pulse at {_stamp(start)}: did not come to rest before the next pulse")
             continue
-        instants = start + np.round(np.arange(0, rest_t + settle_ns - start + 1, period_ns))
-        held = np.searchsorted(t_state, instants.astype(np.int64), side="right") - 1
+        # the instants in integer ns: log times since the epoch (~1.7e18 ns) are not exact in
+        # float64 (a spacing of 256 ns), so only the offsets from the first sample are rounded
+        offsets = np.round(np.arange(0, rest_t + settle_ns - start + 1, period_ns))
+        held = np.searchsorted(t_state, start + offsets.astype(np.int64), side="right") - 1
         record = [initial] + [int(pos[h]) if h >= 0 else initial for h in held[1:]]
         rows["experiment_id"].append(f"{stem}@{start}")
         rows["torque"].append(values[first:last].tolist())
