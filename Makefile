@@ -1,33 +1,66 @@
-# The two commands of the README: `make demo` and `make test`. Both create .venv and install into it.
+# The two commands of the README: `make demo` and `make test`. Both create .venv and install into it
+# the exact versions of the committed lock, constraints.txt (pyproject.toml keeps the supported
+# ranges). `make lock` refreshes the lock from the newest releases; `make test-latest` runs every
+# test on the newest releases without touching the lock, the check that the ranges still hold.
 PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 OUT    := out/demo
 TK     := $(BIN)/toolkit
+LOCK   := constraints.txt
+# The build runs in the venv (setuptools and wheel from the lock), so nothing unlocked is installed.
+INSTALL = $(BIN)/python -m pip install --quiet --disable-pip-version-check --no-build-isolation -c $(LOCK)
+EXTRAS := test,mutate,fuzz
 
-.PHONY: demo test lint bench sample-data figures clean mutate fuzz
+.PHONY: demo test test-latest lint bench sample-data figures clean mutate fuzz lock
 
-$(BIN)/python:
+# The venv with the lock's pip, setuptools and wheel; made again when the lock changes.
+$(VENV)/.locked: $(LOCK)
 	@$(PYTHON) -c 'import ensurepip, venv' 2>/dev/null || { \
 	  echo "$(PYTHON) cannot create a virtualenv: install it with 'apt-get install python3-venv'"; exit 1; }
 	$(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install --quiet --upgrade pip
-
-$(VENV)/.installed: pyproject.toml | $(BIN)/python
-	$(BIN)/python -m pip install --quiet -e .
+	$(BIN)/python -m pip install --quiet --disable-pip-version-check -c $(LOCK) pip setuptools wheel
 	touch $@
 
-$(VENV)/.installed-test: pyproject.toml | $(BIN)/python
-	$(BIN)/python -m pip install --quiet -e '.[test]'
+$(VENV)/.installed: pyproject.toml $(VENV)/.locked
+	$(INSTALL) -e .
+	touch $@
+
+$(VENV)/.installed-test: pyproject.toml $(VENV)/.locked
+	$(INSTALL) -e '.[test]'
 	touch $(VENV)/.installed $@
 
-$(VENV)/.installed-mutate: pyproject.toml | $(BIN)/python
-	$(BIN)/python -m pip install --quiet -e '.[test,mutate]'
+$(VENV)/.installed-mutate: pyproject.toml $(VENV)/.locked
+	$(INSTALL) -e '.[test,mutate]'
 	touch $(VENV)/.installed $(VENV)/.installed-test $@
 
-$(VENV)/.installed-fuzz: pyproject.toml | $(BIN)/python
-	$(BIN)/python -m pip install --quiet -e '.[test,fuzz]'
+$(VENV)/.installed-fuzz: pyproject.toml $(VENV)/.locked
+	$(INSTALL) -e '.[test,fuzz]'
 	touch $(VENV)/.installed $(VENV)/.installed-test $@
+
+# The lock: every package (pip, setuptools and wheel too) that the newest releases within
+# pyproject.toml's ranges give for all extras, in a throwaway venv. Commit constraints.txt with the
+# byte-level files regenerated from it (`make sample-data`, `python fuzz/make_seeds.py`).
+lock:
+	rm -rf .venv-lock
+	$(PYTHON) -m venv .venv-lock
+	.venv-lock/bin/python -m pip install --quiet --disable-pip-version-check --upgrade pip setuptools wheel
+	.venv-lock/bin/python -m pip install --quiet --disable-pip-version-check -e '.[$(EXTRAS)]'
+	{ echo "# The lock: exact versions that make demo and make test install (pip install -c)."; \
+	  echo "# Made by 'make lock' from the newest releases within pyproject.toml's ranges; do not edit."; \
+	  .venv-lock/bin/python -m pip freeze --all --exclude-editable | LC_ALL=C sort -f; } > $(LOCK).part
+	mv $(LOCK).part $(LOCK)
+	rm -rf .venv-lock
+
+# Every test on the newest releases (no lock), in a venv of its own: what a fresh clone would get
+# if the lock were refreshed today.
+test-latest:
+	rm -rf .venv-latest
+	$(PYTHON) -m venv .venv-latest
+	.venv-latest/bin/python -m pip install --quiet --disable-pip-version-check --upgrade pip setuptools wheel
+	.venv-latest/bin/python -m pip install --quiet --disable-pip-version-check -e '.[test]'
+	.venv-latest/bin/python -m pip freeze --exclude-editable | grep -iE '^(numpy|pandas|pyarrow|scipy|cvxpy|clarabel)=='
+	.venv-latest/bin/python -m pytest -q
 
 # The paper's Table 2 (sample_data/paper_table2.csv) at the paper's settings, certified on the paper
 # grid with raw extremes (as its Fig. 7b).
@@ -108,4 +141,4 @@ figures: $(VENV)/.installed
 	$(BIN)/python docs/figures/make_figures.py
 
 clean:
-	rm -rf $(VENV) out .pytest_cache .ruff_cache
+	rm -rf $(VENV) .venv-lock .venv-latest out .pytest_cache .ruff_cache

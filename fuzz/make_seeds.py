@@ -6,7 +6,10 @@ them, plans ``toolkit plan`` writes (a few rows of each), controller tables ``de
 ``certify`` write, the tests' toy and awkward tables (``tests/test_export_c.py``), and inputs
 of the C harness at every edge of those tables. Only files named ``seed-*`` are written
 (other corpus files, the regressions of findings, stay as they are); run with ``--check`` to
-verify that the committed seeds are what this script writes.
+verify that the committed seeds are what this script writes. The check compares a Parquet seed by
+its content (:func:`toolkit.io.content_sha256`), any other by its bytes: the committed bytes are
+those of the locked pyarrow (``constraints.txt``), and another release writes the same tables as
+other bytes.
 
 Usage::
 
@@ -53,6 +56,18 @@ def _parquet(table: pa.Table) -> bytes:
         path = Path(tmp) / "t.parquet"
         write_parquet(table, path)
         return path.read_bytes()
+
+
+def _content(data: bytes) -> str:
+    """What a seed holds: a Parquet file's table by its content hash, any other file as bytes."""
+    from toolkit.io import content_sha256
+
+    if data.startswith(b"PAR1"):
+        try:
+            return content_sha256(pq.read_table(io.BytesIO(data)))
+        except (pa.ArrowException, OSError, UnicodeDecodeError):
+            pass
+    return data.hex()
 
 
 def _file_bytes(write: Callable[[Path], None], name: str) -> bytes:
@@ -297,7 +312,7 @@ def main(argv: list[str] | None = None) -> int:
             path = base / name
             total += len(data)
             if args.check:
-                if not path.is_file() or path.read_bytes() != data:
+                if not path.is_file() or _content(path.read_bytes()) != _content(data):
                     differ.append(str(path.relative_to(ROOT)))
                 continue
             path.parent.mkdir(parents=True, exist_ok=True)

@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import re
 import shlex
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -22,6 +24,7 @@ from toolkit.campaign import (
 from toolkit.certify import certify
 from toolkit.controller import load_controller
 from toolkit.errors import DataError, InfeasibleDesign, RunnerError, UsageError
+from toolkit.io import file_sha256
 
 SAMPLE = Path(__file__).resolve().parent.parent / "sample_data"
 LOGS = [SAMPLE / "paper_campaign.parquet", SAMPLE / "fine_campaign.parquet"]
@@ -284,3 +287,28 @@ def test_logs_under_the_rigs_own_names_are_read_through_a_mapping(done, tmp_path
         del doc["provenance"]
     assert mapped == plain
     assert result.given == 5870
+
+
+def test_a_campaign_that_hashed_its_logs_by_their_bytes_resumes(done, tmp_path) -> None:
+    """A folder whose manifest named the logs by the SHA-256 of their bytes (before content
+    hashes) resumes with its measured rounds, none measured again."""
+    result, folder, _ = done
+    old = tmp_path / "old"
+    shutil.copytree(folder, old)
+    manifest = json.loads((old / MANIFEST).read_text())
+    manifest["settings"]["logs"] = [{"name": p.name, "sha256": file_sha256(p)} for p in LOGS]
+    for rec in manifest["rounds"]:
+        rec["log_sha256"] = file_sha256(old / rec["log"])
+    (old / MANIFEST).write_text(json.dumps(manifest))
+    runner = Counting()
+    again = campaign(LOGS, alpha=0.5, range=128, out=old, runner=runner)
+    assert runner.calls == []
+    assert again.certified.deadzone == result.certified.deadzone
+    assert again.experiments == result.experiments
+    # a log whose bytes are not the ones recorded is another log: its round is measured again
+    manifest["rounds"][0]["log_sha256"] = "0" * 64
+    (old / MANIFEST).write_text(json.dumps(manifest))
+    runner = Counting(fail_at=1)  # stopped there if the rounds after it are measured again too
+    with contextlib.suppress(RunnerError):
+        campaign(LOGS, alpha=0.5, range=128, out=old, runner=runner)
+    assert runner.calls[:1] == [0]

@@ -117,11 +117,11 @@ def test_experiments_log_and_its_response_agree(toy_design, validation, tmp_path
     from_resp = certify(toy_design.table, _response(plan, draws))
     assert from_log.table.out_of_sample["lhs"] == from_resp.table.out_of_sample["lhs"]
     assert from_log.deadzone == from_resp.deadzone
-    import hashlib
+    from toolkit.io import content_sha256
 
-    assert (
-        from_log.table.provenance["validation_sha256"]
-        == hashlib.sha256(log.read_bytes()).hexdigest()
+    # the log's content: the table the file holds, not the bytes pyarrow wrote it as
+    assert from_log.table.provenance["validation_sha256"] == content_sha256(
+        _experiments(plan, draws)
     )
     # through the real ingest stage as well
     from toolkit.ingest import ingest

@@ -466,9 +466,16 @@ def test_file_input_hash_and_metadata(toy: pd.DataFrame, tmp_path: Path) -> None
     pq.write_table(table, path)
     d = design(path, alpha=0.5, range=128, pulse_period=0.1)
     prov = d.table.provenance
-    import hashlib
+    from toolkit.io import content_sha256
 
-    assert prov["input_sha256"] == hashlib.sha256(path.read_bytes()).hexdigest()
+    # the response's content: the same written in other row groups, and given in memory
+    assert prov["input_sha256"] == content_sha256(table)
+    other = tmp_path / "other.parquet"
+    pq.write_table(table, other, row_group_size=3, compression="snappy")
+    assert (
+        design(other, alpha=0.5, range=128, pulse_period=0.1).table.provenance["input_sha256"]
+        == prov["input_sha256"]
+    )
     assert prov["input"] == "response.parquet"
     assert prov["response_metadata"] == {"bounds": {"coverage": 0.9, "confidence": 0.9}}
     assert d.table.pulse_period == 0.1

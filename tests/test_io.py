@@ -17,15 +17,30 @@ import signal
 import subprocess
 import sys
 import time
+from decimal import Decimal
 from pathlib import Path
 
+import numpy as np
+import pyarrow as pa
+import pyarrow.compute as pc
+import pyarrow.parquet as pq
 import pytest
 
 from tests.test_export_c import awkward_table, toy_table
 from toolkit.cli import app
 from toolkit.errors import UsageError
 from toolkit.export import export
-from toolkit.io import MANIFEST, _exchange, atomic_directory, check_replaceable
+from toolkit.io import (
+    MANIFEST,
+    _exchange,
+    atomic_directory,
+    check_replaceable,
+    content_sha256,
+    data_sha256,
+    file_sha256,
+    parquet_sha256,
+    read_parquet_hashed,
+)
 
 
 def tree(folder: Path) -> dict[str, bytes]:
@@ -335,3 +350,107 @@ def test_a_link_to_a_folder_is_replaced_and_its_target_kept(tmp_path: Path) -> N
     assert (tmp_path / "link" / "a.txt").read_text() == "new"
     assert (tmp_path / "real" / "a.txt").read_text() == "old"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["link", "real"]
+
+
+# ---------------------------------------------------------------------------------------------
+# Content hashes: a table names its data, whatever wrote the file
+# ---------------------------------------------------------------------------------------------
+def _log(rows: int) -> pa.Table:
+    rng = np.random.default_rng(0)
+    return pa.table(
+        {
+            "experiment_id": pa.array([f"e{i}" for i in range(rows)]),
+            "amplitude": pa.array(rng.normal(size=rows)),
+            "final_position": pa.array(
+                rng.integers(-9, 9, size=rows), mask=np.arange(rows) % 7 == 3
+            ),
+            "torque": pa.array([[0.5] * (i % 4) for i in range(rows)], pa.list_(pa.float64())),
+            "note": pa.nulls(rows),  # hashed a value at a time, like any type without buffers
+            "step": pa.array([Decimal(i % 5) for i in range(rows)], pa.decimal128(5, 1)),
+            "at": pa.array(np.arange(rows), pa.timestamp("ms")),
+        }
+    ).replace_schema_metadata({"toolkit.x": "{}"})
+
+
+def test_content_hash_ignores_chunks_row_groups_and_the_writer(tmp_path: Path) -> None:
+    """The same rows chunked in memory three ways, and in files of other row groups, other
+    compressions and with pandas' writer metadata (which names its own version), hash alike."""
+    table = _log(70_000)
+    sha = content_sha256(table)
+    rechunked = pa.Table.from_batches(table.to_batches(max_chunksize=333))
+    assert rechunked.column(0).num_chunks > 1 and content_sha256(rechunked) == sha
+    assert content_sha256(table.combine_chunks()) == sha
+    files = []
+    for i, (group, codec) in enumerate(((1000, "zstd"), (50_000, "snappy"), (None, "none"))):
+        files.append(tmp_path / f"{i}.parquet")
+        pq.write_table(table, files[-1], row_group_size=group, compression=codec)
+    assert len({f.read_bytes() for f in files}) == 3  # three different files
+    for f in files:
+        assert parquet_sha256(f) == data_sha256(f) == sha, f
+        assert read_parquet_hashed(f)[1] == sha
+    by_pandas = table.replace_schema_metadata(
+        {**table.schema.metadata, b"pandas": b'{"pandas_version": "0.0"}'}
+    )
+    assert content_sha256(by_pandas) == sha
+    assert content_sha256(table.replace_schema_metadata({})) == content_sha256(
+        table.replace_schema_metadata(None)
+    )
+    empty = tmp_path / "empty.parquet"
+    pq.write_table(table.slice(0, 0), empty)
+    assert parquet_sha256(empty) == content_sha256(table.slice(0, 0)) != sha
+
+
+@pytest.mark.parametrize(
+    "change",
+    [
+        lambda t: t.slice(1),  # a row fewer
+        lambda t: t.set_column(1, "amplitude", pc.multiply(t["amplitude"], 1.0000001)),
+        lambda t: t.rename_columns(["amp" if n == "amplitude" else n for n in t.column_names]),
+        lambda t: t.replace_schema_metadata({"toolkit.x": '{"a": 1}'}),
+        lambda t: t.set_column(2, "final_position", pc.fill_null(t["final_position"], 0)),
+    ],
+    ids=["rows", "value", "name", "metadata", "nulls"],
+)
+def test_content_hash_changes_with_the_content(change) -> None:
+    table = _log(50)
+    assert content_sha256(change(table)) != content_sha256(table)
+
+
+def test_data_hash_of_a_text_file_is_its_bytes(tmp_path: Path) -> None:
+    csv = tmp_path / "log.csv"
+    csv.write_bytes(b"experiment_id,amplitude\ne1,0.5\n")
+    assert data_sha256(csv) == file_sha256(csv) == hashlib.sha256(csv.read_bytes()).hexdigest()
+    broken = tmp_path / "broken.parquet"
+    broken.write_bytes(b"PAR1 and nothing else")
+    assert data_sha256(broken) == file_sha256(broken)
+
+
+def _ipc(table: pa.Table) -> bytes:
+    sink = pa.BufferOutputStream()
+    with pa.ipc.new_stream(sink, table.schema) as writer:
+        writer.write_table(table)
+    return sink.getvalue().to_pybytes()
+
+
+def test_content_hash_ignores_offsets_width_dictionaries_item_names_and_null_slots() -> None:
+    """What one writer or reader gives back otherwise for the same data (pandas 3 writes strings
+    as large_string, Parquet names a list's item ``element``, a label column may be read as a
+    dictionary, and the values under null slots are whatever the producer left there)."""
+    ids = pa.array(["a", "bb", None, "a"])
+    lists = pa.array([[1.0], None, [], [2.0, None]], pa.list_(pa.float64()))
+    plain = pa.table({"id": ids, "t": lists, "n": pa.array([1, None, 3, 4])})
+    sha = content_sha256(plain)
+    garbage = pa.Array.from_buffers(  # 99 under the null slot instead of what pyarrow put there
+        pa.int64(), 4, [plain["n"].chunk(0).buffers()[0], pa.py_buffer(np.int64([1, 99, 3, 4]))]
+    )
+    item = pa.list_(pa.field("element", pa.float64()))
+    for other in (
+        plain.set_column(0, "id", ids.cast(pa.large_string())),
+        plain.set_column(0, "id", ids.dictionary_encode()),
+        plain.set_column(1, "t", lists.cast(pa.large_list(pa.float64()))),
+        plain.set_column(1, "t", lists.cast(item)),
+        plain.set_column(2, "n", garbage),
+    ):
+        assert _ipc(other) != _ipc(plain)  # other bytes in memory and on the wire
+        assert content_sha256(other) == sha
+    assert content_sha256(plain.set_column(2, "n", plain["n"].cast(pa.int32()))) != sha

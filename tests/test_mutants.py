@@ -854,7 +854,7 @@ def test_certify_log_kinds(tmp_path) -> None:
     import pyarrow.parquet as pq
 
     from toolkit.certify import certify
-    from toolkit.io import ipc_sha256
+    from toolkit.io import content_sha256
 
     table = _table()
     runs = _field_runs(table, {d: [d] for d in range(-12, 13) if abs(d) > 1})
@@ -869,7 +869,7 @@ def test_certify_log_kinds(tmp_path) -> None:
 
     got = certify(table, Log(log)).table
     assert got.out_of_sample["lhs"] == certify(table, log).table.out_of_sample["lhs"]
-    assert got.provenance["validation_sha256"] == ipc_sha256(log)
+    assert got.provenance["validation_sha256"] == content_sha256(log)
     bad = log.set_column(log.schema.get_field_index("sample_period"), "sample_period",
                          pa.array([2e-3] * len(log)))  # fmt: skip
     with pytest.raises(DataError) as err:
@@ -1054,7 +1054,7 @@ def test_field_check_by_hand(monkeypatch) -> None:
     from types import SimpleNamespace
 
     import toolkit.certify as C
-    from toolkit.io import ipc_sha256
+    from toolkit.io import content_sha256
 
     certified = C.certify(_table(), _hand_log(_table())[0]).table
     oos = dict(zip(certified.out_of_sample["displacement"], certified.out_of_sample["lhs"],
@@ -1080,7 +1080,7 @@ def test_field_check_by_hand(monkeypatch) -> None:
     assert f["holds_table"].tolist() == [True] * len(d)
     assert (check.broken, check.disagree) == ([4, 5], [4, 5]) and not check.holds
     assert check.gaps == [k for k in d if k not in seen] and len(check.gaps) == 16
-    assert check.sha256 == ipc_sha256(log)
+    assert check.sha256 == content_sha256(log)
     gaps = check.gap_plan()
     assert gaps.metadata["repeats"] == 20
     assert sorted(x for ds in gaps.metadata["desired"] for x in ds) == check.gaps

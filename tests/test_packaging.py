@@ -15,6 +15,8 @@ from importlib.metadata import version
 from pathlib import Path
 
 import pytest
+from packaging.requirements import Requirement
+from packaging.utils import canonicalize_name
 
 from tests.conftest import IN_CI
 
@@ -142,3 +144,45 @@ def test_the_wheel_ships_the_license_text(build) -> None:
         names = [n for n in wheel.namelist() if n.endswith("LICENSE")]
         assert names, wheel.namelist()
         assert "BSD 3-Clause License" in wheel.read(names[0]).decode()
+
+
+def _lock() -> dict[str, str]:
+    """constraints.txt: normalised name -> pinned version."""
+    pins = {}
+    for line in (ROOT / "constraints.txt").read_text(encoding="utf-8").splitlines():
+        if line.strip() and not line.startswith("#"):
+            name, sep, pinned = line.partition("==")
+            assert sep and pinned.strip(), f"constraints.txt: {line!r} is not NAME==VERSION"
+            pins[canonicalize_name(name)] = pinned.strip()
+    return pins
+
+
+def test_the_lock_pins_every_dependency_within_its_range() -> None:
+    """Every requirement of pyproject.toml (the build's and every extra's) is pinned in the lock
+    to a version its range allows: a fresh clone installs the lock, and the ranges stay true."""
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))
+    required = [*project["build-system"]["requires"], *project["project"]["dependencies"]]
+    for extra in project["project"]["optional-dependencies"].values():
+        required += extra
+    pins = _lock()
+    for text in required:
+        req = Requirement(text)
+        name = canonicalize_name(req.name)
+        assert name in pins, f"{req.name} ({text}) is not in constraints.txt: run make lock"
+        assert req.specifier.contains(pins[name], prereleases=True), (
+            f"constraints.txt pins {req.name}=={pins[name]}, outside pyproject.toml's {text!r}"
+        )
+    assert {"pip", "setuptools", "wheel"} <= pins.keys()  # the venv's own tools are locked too
+
+
+def test_make_installs_from_the_lock() -> None:
+    """Every pip install of the Makefile's venv goes through the lock (``-c $(LOCK)``)."""
+    makefile = (ROOT / "Makefile").read_text(encoding="utf-8")
+    installs = [
+        line for line in makefile.splitlines() if "$(BIN)/python -m pip install" in line
+    ] + [line for line in makefile.splitlines() if line.startswith("INSTALL")]
+    assert len(installs) >= 2
+    for line in installs:
+        assert "-c $(LOCK)" in line, line
+    assert re.search(r"^LOCK\s*:=\s*constraints\.txt$", makefile, re.M)
+    assert "$(INSTALL) -e '.[test]'" in makefile

@@ -52,7 +52,14 @@ from toolkit.errors import (
     UsageError,
 )
 from toolkit.ingest import ingest, read_experiments
-from toolkit.io import file_sha256, ipc_sha256, json_text, write_json, write_parquet
+from toolkit.io import (
+    content_sha256,
+    data_sha256,
+    file_sha256,
+    json_text,
+    write_json,
+    write_parquet,
+)
 from toolkit.plans import Plan, read_plan
 from toolkit.sim import Rig, simulate
 from toolkit.sim.shapes import grid_shapes
@@ -401,10 +408,19 @@ def _describe(key: tuple) -> str:
     return f"torque [{head}] N·m ({len(samples)} samples)"
 
 
+def _hashed_by_bytes(old: Any, new: dict[str, Any], logs: Sequence[Path]) -> bool:
+    """Whether ``old`` are the settings ``new`` as recorded before logs were hashed by their
+    content (:func:`toolkit.io.data_sha256`): by the SHA-256 of their bytes. A campaign begun then
+    resumes, its measured rounds kept, rather than being refused as another campaign's."""
+    if not isinstance(old, dict) or {**old, "logs": new["logs"]} != new:
+        return False
+    return old.get("logs") == [{"name": p.name, "sha256": file_sha256(p)} for p in logs]
+
+
 class _Folder:
     """The campaign folder: its manifest, and the files of each round."""
 
-    def __init__(self, path: Path, settings: dict[str, Any]) -> None:
+    def __init__(self, path: Path, settings: dict[str, Any], logs: Sequence[Path] = ()) -> None:
         self.path = path
         self.settings = settings
         self.done: list[dict[str, Any]] = []
@@ -414,7 +430,9 @@ class _Folder:
                 old = json.loads(manifest.read_text(encoding="utf-8"))
             except ValueError:
                 raise UsageError(f"{manifest}: not a campaign manifest (JSON)") from None
-            if old.get("settings") != settings:
+            if old.get("settings") != settings and not _hashed_by_bytes(
+                old.get("settings"), settings, logs
+            ):
                 raise UsageError(
                     f"{path} holds a campaign with other settings ({manifest}); resume it with "
                     "the same options or choose another --out"
@@ -437,7 +455,8 @@ class _Folder:
         log = self.path / rec["log"]
         if rec.get("plan_sha256") != plan_sha or not log.exists():
             return None
-        return rec if file_sha256(log) == rec["log_sha256"] else None
+        recorded = rec["log_sha256"]  # its content, or its bytes (see _hashed_by_bytes)
+        return rec if recorded in (data_sha256(log), file_sha256(log)) else None
 
     def record(self, index: int, rec: dict[str, Any], rounds: list[Round]) -> None:
         """Write round ``index`` into the manifest; the later rounds stay only if it is the
@@ -540,7 +559,7 @@ def campaign(
         {
             "alpha": a,
             "range": rng,
-            "logs": [{"name": p.name, "sha256": file_sha256(p)} for p in given],
+            "logs": [{"name": p.name, "sha256": data_sha256(p)} for p in given],
             "mapping": dict(sorted((mapping or {}).items())),
             "runner": name,
             "budget": budget,
@@ -549,6 +568,7 @@ def campaign(
             "design": {k: options[k] for k in sorted(options)},
             "toolkit_version": __version__,
         },
+        given,
     )
     say = progress or (lambda _line: None)
     evidence: list[Path] = []
@@ -597,7 +617,7 @@ def campaign(
                 "plan": plan_path.name,
                 "plan_sha256": plan_sha,
                 "log": log_path.name,
-                "log_sha256": file_sha256(log_path),
+                "log_sha256": data_sha256(log_path),
                 "experiments": got,
             }
         r = Round(index, kind, int(rec["experiments"]), rec["plan"], rec["log"], rec["log_sha256"])
@@ -676,5 +696,5 @@ def campaign(
 def _plan_sha(plan: Plan) -> str:
     """SHA-256 of a plan's content (its Arrow table and metadata)."""
     return hashlib.sha256(
-        (ipc_sha256(plan.to_arrow()) + json_text(plan.metadata)).encode()
+        (content_sha256(plan.to_arrow()) + json_text(plan.metadata)).encode()
     ).hexdigest()

@@ -45,7 +45,7 @@ from toolkit.controller import (
 from toolkit.design.model import BLEND_TOLERANCE
 from toolkit.errors import DataError, InfeasibleDesign, UsageError
 from toolkit.ingest.bags import BagOptions, is_bag, read_bag
-from toolkit.io import ipc_sha256, read_parquet_hashed
+from toolkit.io import content_sha256, read_parquet_hashed
 from toolkit.plans import Plan, PulseSet, plan_frame
 from toolkit.response import as_response, from_arrow
 from toolkit.schemas import EXPERIMENTS_COLUMNS, PLAN_VERSION, conform
@@ -286,7 +286,7 @@ def _load_validation(
                 "log, or certify with statistics='raw'"
             )
         shapes = _experiment_shapes(table, period, file)
-        return shapes, sha or ipc_sha256(table)
+        return shapes, sha or content_sha256(table)
     raise DataError(
         "neither a response table (shape_id, centre, ...) nor an experiments log "
         "(experiment_id, ...)",
@@ -614,7 +614,7 @@ class FieldCheck:
     disagree : list of int
         Exercised displacements where the field verdict differs from the table's [counts].
     sha256 : str
-        SHA-256 of the operation log (of its Arrow IPC stream for a table or a bag).
+        SHA-256 of the operation log's content (:func:`toolkit.io.content_sha256`).
     """
 
     def __init__(self, table: ControllerTable, frame: pd.DataFrame, sha256: str) -> None:

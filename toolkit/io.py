@@ -1,9 +1,11 @@
 """Atomic, deterministic writing of the toolkit's artefacts, and hashed reading of its inputs.
 
 Every output is written to a temporary file beside its destination and renamed over it only when
-complete, so a failed run leaves nothing half-written. Every input is hashed as it is read (the
-file's bytes, or the Arrow IPC stream of a table given in memory) for the provenance of what was
-made from it.
+complete, so a failed run leaves nothing half-written. Every input is hashed as it is read for
+the provenance of what was made from it. A table is hashed by its content, not by the bytes of the
+file that holds it (:func:`content_sha256`): a Parquet file records the library and version that
+wrote it and lays out its row groups as that writer chose, so the same data written by another
+pyarrow would otherwise name other data. Text files (CSV, JSON) are hashed by their bytes.
 
 Output folders (exports, reports) carry a manifest, :data:`MANIFEST`, listing every file the
 toolkit wrote and its sha256. ``--force`` replaces a folder only when everything in it is what
@@ -24,7 +26,7 @@ import math
 import os
 import shutil
 import tempfile
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterable, Iterator, Mapping
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
@@ -42,11 +44,13 @@ __all__ = [
     "check_column_names",
     "check_output_folder",
     "check_replaceable",
+    "content_sha256",
+    "data_sha256",
     "file_sha256",
-    "ipc_sha256",
     "json_text",
     "jsonable",
     "one_line",
+    "parquet_sha256",
     "read_parquet_hashed",
     "write_json",
     "write_parquet",
@@ -340,7 +344,7 @@ def write_json(data: Any, path: str | os.PathLike[str]) -> None:
 
 
 def read_parquet_hashed(path: str | os.PathLike[str]) -> tuple[pa.Table, str]:
-    """A Parquet file and the SHA-256 of its bytes (the provenance of what was read).
+    """A Parquet file and the SHA-256 of its content (the provenance of what was read).
 
     Parameters
     ----------
@@ -352,7 +356,8 @@ def read_parquet_hashed(path: str | os.PathLike[str]) -> tuple[pa.Table, str]:
     table : pyarrow.Table
         Its contents, with the schema metadata.
     sha256 : str
-        SHA-256 of the file's bytes, in hexadecimal.
+        :func:`content_sha256` of the table, in hexadecimal: the same whatever library wrote the
+        file, and the same as the hash of the table given in memory.
 
     Raises
     ------
@@ -364,13 +369,12 @@ def read_parquet_hashed(path: str | os.PathLike[str]) -> tuple[pa.Table, str]:
     path = Path(path)
     if not path.is_file():
         raise MissingFileError(path)
-    raw = path.read_bytes()
     try:
-        table = pq.read_table(io.BytesIO(raw))
+        table = pq.read_table(io.BytesIO(path.read_bytes()))
     except (pa.ArrowException, OSError) as err:  # ArrowNotImplementedError too (int128 ...)
         raise DataError(f"not a Parquet file ({one_line(err)})", file=str(path)) from None
     check_column_names(table.schema, str(path))
-    return table, hashlib.sha256(raw).hexdigest()
+    return table, content_sha256(table)
 
 
 def check_column_names(schema: pa.Schema, file: str) -> None:
@@ -433,20 +437,175 @@ def file_sha256(path: str | os.PathLike[str]) -> str:
     return digest.hexdigest()
 
 
-def ipc_sha256(table: pa.Table) -> str:
-    """SHA-256 of a table's Arrow IPC stream: the hash of a table given in memory, not as a file.
+WRITER_METADATA = (b"pandas", b"ARROW:schema")
+"""Schema metadata keys that describe the writer, not the data: pandas records its own version and
+pyarrow's there, and pyarrow keeps the serialised schema it wrote."""
+
+
+def content_sha256(table: pa.Table) -> str:
+    """SHA-256 of a table's content: the hash that names its data.
+
+    The content is the schema (column names, their types, the schema metadata less
+    :data:`WRITER_METADATA`) and, per column, which rows are null and the values of the others.
+    It does not depend on what a file's writer chose and a reader may give back otherwise: the
+    chunks in memory or row groups in a file, the compression, the library and version that
+    wrote it, the values that happen to lie under null slots, 32- or 64-bit offsets (``string``
+    and ``large_string`` are one type here, as are the list types), dictionary encoding (a
+    dictionary column hashes as its values), the name of a list's item field, or nullability.
 
     Parameters
     ----------
     table : pyarrow.Table
-        The table (its schema, metadata included, and its data).
+        The table.
 
     Returns
     -------
     str
         The hash in hexadecimal.
     """
-    sink = pa.BufferOutputStream()
-    with pa.ipc.new_stream(sink, table.schema) as writer:
-        writer.write_table(table)
-    return hashlib.sha256(sink.getvalue().to_pybytes()).hexdigest()
+    return _content_sha256(table.schema, table.to_batches())
+
+
+def parquet_sha256(path: str | os.PathLike[str]) -> str:
+    """:func:`content_sha256` of a Parquet file's table, read a batch at a time.
+
+    Parameters
+    ----------
+    path : path-like
+        The Parquet file.
+
+    Returns
+    -------
+    str
+        The hash in hexadecimal; equal to ``content_sha256(pq.read_table(path))``, without
+        holding the whole table in memory.
+    """
+    file = pq.ParquetFile(path)
+    return _content_sha256(file.schema_arrow, file.iter_batches())
+
+
+def _content_sha256(schema: pa.Schema, batches: Iterable[pa.RecordBatch]) -> str:
+    meta = sorted((k, v) for k, v in (schema.metadata or {}).items() if k not in WRITER_METADATA)
+    columns = [_ColumnDigest(field.type) for field in schema]
+    for batch in batches:
+        for column, array in zip(columns, batch.columns, strict=True):
+            column.update(array)
+    head = {
+        "columns": [[f.name, _type_name(f.type)] for f in schema],
+        "metadata": [[k.hex(), v.hex()] for k, v in meta],
+    }
+    digest = hashlib.sha256(json.dumps(head, sort_keys=True).encode())
+    for column in columns:
+        column.finish(digest)
+    return digest.hexdigest()
+
+
+def _plain(type_: pa.DataType) -> pa.DataType:
+    """A dictionary type's value type; any other type as it is."""
+    return type_.value_type if pa.types.is_dictionary(type_) else type_
+
+
+def _type_name(type_: pa.DataType) -> str:
+    """The type as content: offsets' widths, dictionary encoding and item names left out."""
+    type_ = _plain(type_)
+    if _is_list(type_):
+        return f"list<{_type_name(type_.value_type)}>"
+    if pa.types.is_struct(type_):
+        fields = (type_.field(i) for i in range(type_.num_fields))
+        return (
+            "struct<" + ",".join(f"{json.dumps(f.name)}:{_type_name(f.type)}" for f in fields) + ">"
+        )
+    if pa.types.is_string(type_) or pa.types.is_large_string(type_):
+        return "utf8"
+    if pa.types.is_binary(type_) or pa.types.is_large_binary(type_):
+        return "binary"
+    return str(type_)
+
+
+def _is_list(type_: pa.DataType) -> bool:
+    return pa.types.is_list(type_) or pa.types.is_large_list(type_)
+
+
+class _ColumnDigest:
+    """A column's validity and valid values, hashed as streams that chunking does not cut."""
+
+    def __init__(self, type_: pa.DataType) -> None:
+        type_ = _plain(type_)
+        self.validity, self.lengths, self.values = (hashlib.sha256() for _ in range(3))
+        self.kind = _kind(type_)
+        self.children: list[_ColumnDigest] = []
+        if self.kind == "list":
+            self.children = [_ColumnDigest(type_.value_type)]
+        elif self.kind == "struct":
+            self.children = [_ColumnDigest(type_.field(i).type) for i in range(type_.num_fields)]
+
+    def update(self, array: pa.Array) -> None:
+        if pa.types.is_dictionary(array.type):
+            array = array.dictionary_decode()
+        self.validity.update(array.is_valid().to_numpy(zero_copy_only=False).tobytes())
+        if array.null_count:
+            array = array.drop_null()
+        if not len(array):  # nothing more (an empty array may have no buffers at all)
+            return
+        if self.kind == "fixed":
+            self.values.update(array.to_numpy(zero_copy_only=False).tobytes())
+        elif self.kind in ("bytes", "list"):
+            wide = pa.types.is_large_string(array.type) or pa.types.is_large_binary(array.type)
+            wide = wide or pa.types.is_large_list(array.type)
+            offsets = np.frombuffer(array.buffers()[1], np.int64 if wide else np.int32)
+            offsets = offsets[array.offset : array.offset + len(array) + 1]
+            self.lengths.update(np.diff(offsets).astype(np.int64).tobytes())
+            first, last = int(offsets[0]), int(offsets[-1])
+            if self.kind == "list":
+                self.children[0].update(array.values.slice(first, last - first))
+            elif last > first:
+                self.values.update(memoryview(array.buffers()[2])[first:last])
+        elif self.kind == "struct":
+            for i, child in enumerate(self.children):
+                child.update(array.field(i))
+        else:  # temporal types, decimals, ...: rare here, so through Python, a value at a time
+            for value in array.to_pylist():
+                text = repr(value).encode()
+                self.values.update(len(text).to_bytes(8, "little") + text)
+
+    def finish(self, digest: Any) -> None:
+        digest.update(self.validity.digest() + self.lengths.digest() + self.values.digest())
+        for child in self.children:
+            child.finish(digest)
+
+
+def _kind(type_: pa.DataType) -> str:
+    """How a column of this (plain) type is hashed."""
+    if _is_list(type_):
+        return "list"
+    if pa.types.is_struct(type_):
+        return "struct"
+    if _type_name(type_) in ("utf8", "binary"):
+        return "bytes"
+    if pa.types.is_integer(type_) or pa.types.is_floating(type_) or pa.types.is_boolean(type_):
+        return "fixed"
+    return "other"
+
+
+def data_sha256(path: str | os.PathLike[str]) -> str:
+    """The hash that names a data file: its content for Parquet, its bytes for anything else.
+
+    Parameters
+    ----------
+    path : path-like
+        A Parquet file (told by its first bytes, ``PAR1``), or a text or other file (CSV, a bag).
+
+    Returns
+    -------
+    str
+        :func:`parquet_sha256` of a readable Parquet file, :func:`file_sha256` of any other file
+        (a Parquet file that does not read is named by its bytes, all there is of it).
+    """
+    with Path(path).open("rb") as f:
+        parquet = f.read(4) == b"PAR1"
+    if parquet:
+        try:
+            return parquet_sha256(path)
+        except (pa.ArrowException, OSError, UnicodeDecodeError):
+            pass
+    return file_sha256(path)

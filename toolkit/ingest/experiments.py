@@ -33,7 +33,7 @@ from toolkit import background
 from toolkit.artefacts import WrongArtefactError, table_kind, wrong_stage
 from toolkit.errors import DataError, MissingFileError, UsageError
 from toolkit.ingest.bags import BagOptions, is_bag, read_bag
-from toolkit.io import file_sha256, ipc_sha256
+from toolkit.io import content_sha256, data_sha256
 from toolkit.schemas import EXPERIMENTS_COLUMNS, Column, arrow_schema, conform
 
 __all__ = [
@@ -71,7 +71,8 @@ class SourceFile:
     rows : int
         Experiments read from it [-].
     sha256 : str
-        SHA-256 of the file's bytes (of a table's Arrow IPC stream), in hexadecimal; empty
+        SHA-256 of the file's data (a Parquet file's content, a CSV file's bytes; a table's
+        content, :func:`toolkit.io.content_sha256`), in hexadecimal; empty
         until :meth:`Experiments.finish` has run when the file was read with ``defer=True``.
     """
 
@@ -795,7 +796,7 @@ def read_experiments(
     paths : path, DataFrame, pyarrow.Table or a sequence of them
         Parquet or CSV files, directories holding them (read recursively, in sorted order), or
         tables in memory (a pandas DataFrame or a pyarrow Table, named ``<DataFrame>`` and
-        ``<Arrow table>`` in messages, and hashed as their Arrow IPC stream).
+        ``<Arrow table>`` in messages, and hashed by their content).
     mapping : mapping, optional
         Canonical column name -> the name the rig logs it under, with the unit after a colon
         when it is not the schema's (``{"final_position": "theta_end", "duration":
@@ -813,7 +814,7 @@ def read_experiments(
     bag : BagOptions, optional
         Where the experiments are in ROS bags given among ``paths`` (topics, joint, counts per
         revolution [counts/rev]); required when a bag is given. A bag is cut into experiments by
-        :func:`toolkit.ingest.bags.read_bag` and hashed as their Arrow IPC stream.
+        :func:`toolkit.ingest.bags.read_bag` and hashed by their content.
 
     Returns
     -------
@@ -893,8 +894,8 @@ def read_experiments(
 
 
 def _source_sha256(source: _Source) -> str:
-    """SHA-256 of a file's bytes, or of a table's Arrow IPC stream."""
-    return file_sha256(source.path) if source.table is None else ipc_sha256(source.table)
+    """SHA-256 of a file's data (:func:`toolkit.io.data_sha256`), or of a table's content."""
+    return data_sha256(source.path) if source.table is None else content_sha256(source.table)
 
 
 def _plain_labels(table: pa.Table) -> pa.Table:

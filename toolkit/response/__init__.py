@@ -34,7 +34,7 @@ import pyarrow as pa
 from toolkit._checks import check_fraction
 from toolkit.artefacts import WrongArtefactError, check, table_kind
 from toolkit.errors import DataError, UsageError
-from toolkit.io import ipc_sha256, jsonable, read_parquet_hashed, write_parquet
+from toolkit.io import content_sha256, jsonable, read_parquet_hashed, write_parquet
 from toolkit.response.fits import (
     DEFAULT_ENVELOPE_SMOOTHING,
     DEFAULT_SMOOTHING,
@@ -136,8 +136,8 @@ class Response:
     warnings : list of str
         Findings a user must see (the assumption check failing, bounds below confidence, ...).
     sha256 : str or None
-        SHA-256 of the file it was read from, or of the table's Arrow IPC stream when it was
-        given in memory; None for a response just built (not yet written or hashed).
+        SHA-256 of its content (:func:`toolkit.io.content_sha256`), read from a file or given
+        in memory; None for a response just built (not yet written or hashed).
     source : str or None
         Base name of the file it was read from.
     file : str
@@ -763,7 +763,7 @@ def read_response(path: str | os.PathLike[str]) -> Response:
     Returns
     -------
     Response
-        With ``sha256`` the hash of the file's bytes and ``source`` its base name.
+        With ``sha256`` the hash of the file's content and ``source`` its base name.
 
     Raises
     ------
@@ -790,7 +790,7 @@ def as_response(response: Any) -> Response:
     """A response table from a path, a :class:`Response`, a pandas DataFrame or a pyarrow Table.
 
     Objects with a ``to_arrow()`` method are accepted too. A table given in memory is checked
-    exactly as :func:`read_response` checks a file, and hashed as its Arrow IPC stream.
+    exactly as :func:`read_response` checks a file, and hashed by its content.
 
     Parameters
     ----------
@@ -847,7 +847,7 @@ def from_arrow(
     file : str
         Where it came from, for error messages.
     sha256 : str or None
-        SHA-256 of the file it was read from; None hashes the table's Arrow IPC stream.
+        Content SHA-256 of the file it was read from; None hashes the table given.
     source : str or None
         Base name of that file.
     metadata : dict, optional
@@ -909,7 +909,7 @@ def from_arrow(
         position_check=check,
         xi=math.nan if xi is None else float(xi),
         warnings=list(meta.get("warnings", [])),
-        sha256=sha256 if sha256 is not None else ipc_sha256(table),
+        sha256=sha256 if sha256 is not None else content_sha256(table),
         source=source,
         file=file,
     )
