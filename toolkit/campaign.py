@@ -456,7 +456,7 @@ class _Folder:
         if rec.get("plan_sha256") != plan_sha or not log.exists():
             return None
         recorded = rec["log_sha256"]  # its content, or its bytes (see _hashed_by_bytes)
-        return rec if recorded in (data_sha256(log), file_sha256(log)) else None
+        return rec if recorded == data_sha256(log) or recorded == file_sha256(log) else None
 
     def record(self, index: int, rec: dict[str, Any], rounds: list[Round]) -> None:
         """Write round ``index`` into the manifest; the later rounds stay only if it is the
