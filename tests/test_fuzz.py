@@ -89,7 +89,8 @@ def test_contract_refuses_files_left_beside_the_outputs() -> None:
 
 
 def test_verify_verdict_is_not_an_error_but_must_say_failed() -> None:
-    table = CORPUS / "controller" / "seed-wide.json"  # its pulses do not move the paper rig
+    # a design-only table whose one episode here misses its deadzone: a verdict, not an error
+    table = CORPUS / "controller" / "seed-design.json"
     args = ["verify", str(table), "--runtime", "reference", "--episodes", "1", "--targets", "3"]
     args.append("--no-pid")
     with workdir() as work:
@@ -184,6 +185,7 @@ def _replay(exe: Path, cwd: Path) -> subprocess.CompletedProcess[str]:
     )
 
 
+@pytest.mark.cross
 def test_pulse_corpus_keeps_its_properties_under_sanitizers(fuzz_pulse: Path) -> None:
     result = _replay(fuzz_pulse, fuzz_pulse.parent)
     assert result.returncode == 0, result.stderr[-4000:]
@@ -191,6 +193,7 @@ def test_pulse_corpus_keeps_its_properties_under_sanitizers(fuzz_pulse: Path) ->
     assert len(executed) == len(list((CORPUS / "pulse").iterdir()))
 
 
+@pytest.mark.cross
 def test_pulse_harness_catches_a_write_past_the_capacity(fuzz_pulse: Path, tmp_path: Path) -> None:
     """A runtime whose capacity check is off by one: the corpus makes the harness abort."""
     clang = _clang_or_skip()

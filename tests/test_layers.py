@@ -40,8 +40,8 @@ HOOKS: frozenset[tuple[str, str, str]] = frozenset(
         ("toolkit.design.document", "MarginPlot.plot", "toolkit.plots"),
         ("toolkit.design.document", "MarginPlot.save_plot", "toolkit.plots"),
         ("toolkit.export", "ExportResult.plot", "toolkit.plots"),
-        ("toolkit.verify", "Verification.plot", "toolkit.report"),
-        ("toolkit.verify", "Verification.write_report", "toolkit.report"),
+        ("toolkit.verify.verification", "Verification.plot", "toolkit.report"),
+        ("toolkit.verify.verification", "Verification.write_report", "toolkit.report"),
     }
 )
 """The lazy presentation hooks: (importing module, function, imported module)."""

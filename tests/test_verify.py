@@ -15,6 +15,7 @@ import pytest
 
 from tests.conftest import needs_gcc
 from toolkit.certify import certify, plan_validation
+from toolkit.condition import max_pulses as corollary_pulses
 from toolkit.controller import INT32_MAX, INT32_MIN, ControllerTable
 from toolkit.design import design
 from toolkit.errors import DataError, UsageError
@@ -23,9 +24,14 @@ from toolkit.ingest import ingest
 from toolkit.sim import load_rig, read_plan, run_episodes, simulate_campaign
 from toolkit.sim.pid import search
 from toolkit.verify import (
+    MAX_EPISODE_PULSES,
     RUNTIMES,
+    Agreement,
     Verification,
+    check_agreement,
+    episode_cap,
     episode_figures,
+    lowest_breakaway,
     parse_runtimes,
     static_errors,
     verify,
@@ -272,14 +278,24 @@ def test_bad_options() -> None:
         verify(broken, runtimes="reference", episodes=5)
 
 
-def test_weak_table_fails_min_success() -> None:
-    """The same nodes at a fraction of their torque cannot move the joint: the run fails."""
+def _scaled(factor: float, *, keep_ends: bool = False) -> ControllerTable:
+    """The certified table with every node's torque times ``factor`` (the two outermost nodes
+    kept as they are with ``keep_ends``)."""
     doc = copy.deepcopy(certified_table().to_dict())
-    for node in doc["nodes"]:
+    nodes = doc["nodes"]
+    for node in nodes[1:-1] if keep_ends else nodes:
         if node["amplitude"]:
-            node["amplitude"] = float(np.float32(node["amplitude"] * 0.25))
+            node["amplitude"] = float(np.float32(node["amplitude"] * factor))
             node["torque"] = [node["amplitude"]] * len(node["torque"])
-    weak = ControllerTable(doc)
+    return ControllerTable(doc)
+
+
+def test_weak_table_fails_min_success() -> None:
+    """The same nodes at a fraction of their torque cannot move the joint: the run fails. The
+    outermost nodes (beyond ±138 counts, never used for targets within ±10) keep their torque,
+    so the table as a whole can move the rig and verify runs it (check_can_move)."""
+    weak = _scaled(0.25, keep_ends=True)
+    assert max(float(np.abs(t).max(initial=0.0)) for t in weak.torques[1:-1]) == 5.0
     cap = weak.max_pulses + 1
     v = verify(
         weak, runtimes="reference", episodes=40, targets=10, pid=False, max_episode_pulses=cap
@@ -422,11 +438,158 @@ def test_an_episode_stops_after_exactly_the_episode_limit() -> None:
 def test_static_check_of_nodes_far_beyond_the_range_is_bounded() -> None:
     """Found by fuzzing (fuzz/corpus/controller/seed-wide.json, nodes at ±2**23): the static
     check compared every error out to the outermost node, 16.8 million per runtime, and
-    ``toolkit verify --episodes 2`` took over six minutes."""
+    ``toolkit verify --episodes 2`` took over six minutes. Its pulses (3 N·m at most) cannot
+    move the paper rig, so verify refuses it at once and the agreement check runs it."""
     wide = Path(__file__).resolve().parents[1] / "fuzz" / "corpus" / "controller" / "seed-wide.json"
     table = ControllerTable(json.loads(wide.read_text()))
     errors = static_errors(table)
     assert len(errors) < 40_000 and errors[-2:] == [INT32_MIN, INT32_MAX]
-    v = verify(table, runtimes="reference", episodes=1, targets=3, pid=False)
+    with pytest.raises(UsageError, match=r"largest pulse, 3 N·m, .* cannot move rig paper"):
+        verify(table, runtimes="reference", episodes=1, targets=3, pid=False)
+    v = check_agreement(table, runtimes="reference", episodes=1, targets=3)
     assert v.runs["reference"].static_checked == len(errors)
     assert v.runs["reference"].static_mismatch_count == 0
+
+
+# ---------------------------------------------------------------------------------------------
+# A rig that is not the table's: the refusal, and the agreement of the runtimes on it
+# ---------------------------------------------------------------------------------------------
+CANNOT_MOVE = (
+    "the table's largest pulse, 4 N·m, is below the rig's static friction, 7.68 N·m, and cannot "
+    "move rig paper at all (nothing below 5.81 N·m breaks it away): this rig is not the table's "
+    "rig; use --agreement-only to check the runtimes against each other"
+)
+"""verify's message for the certified table at a fifth of its torque on the paper rig."""
+
+
+def test_a_table_that_cannot_move_the_rig_is_refused_before_any_episode() -> None:
+    """Largest pulse 4 N·m, the paper rig's static friction 7.68 N·m: no episode could move."""
+    weak = _scaled(0.2)
+    assert max(float(np.abs(t).max(initial=0.0)) for t in weak.torques) == 4.0
+    rig = load_rig("paper")
+    assert rig.static_friction_positive == rig.static_friction_negative == 7.68
+    # the elastic limit where the surface and the drift are lowest (toolkit.sim.plant)
+    assert lowest_breakaway(rig) == pytest.approx(0.867 * (1 - 0.1) * (1 - 0.03) * 7.68)
+    calls: list[int] = []
+    with pytest.raises(UsageError) as err:
+        verify(weak, runtimes="reference", episodes=5, progress=lambda d, t: calls.append(d))
+    assert str(err.value) == CANNOT_MOVE
+    assert isinstance(err.value, ValueError) and calls == []  # refused before any episode
+    with pytest.raises(UsageError, match=r"below the rigs' lowest static friction, 7\.\d+ N·m"):
+        verify(weak, runtimes="reference", episodes=4, perturb=0.05, rigs=2, pid=False)
+
+
+def test_agreement_only_on_a_rig_the_table_cannot_move() -> None:
+    """check_agreement runs the refused table anyway: the reference first, the runtimes against
+    it on every error and pulse for pulse, and no verdict on the table."""
+    weak = _scaled(0.2)
+    a = check_agreement(weak, rig="paper", runtimes="python", episodes=12, targets=30, seed=2)
+    assert isinstance(a, Agreement) and not isinstance(a, Verification)
+    assert list(a.runs) == ["reference", "python"] and a.agreed
+    for run in a.runs.values():
+        assert run.differing_episodes == 0 and run.static_mismatch_count == 0
+        assert run.static_checked == len(static_errors(weak))
+        # nothing moves: an episode outside the deadzone keeps its error for the whole cap
+        for errors, pulses in zip(run.errors, run.pulses, strict=True):
+            assert set(errors) == {errors[0]}
+            assert pulses == (0 if abs(errors[0]) <= weak.deadzone else a.cap.pulses)
+    text = a.summary()
+    assert text.startswith("agreement only on rig paper: 12 episodes")
+    assert text.splitlines()[-1] == (
+        "AGREED: every runtime gave the reference's pulses (agreement only: no success rate, no "
+        "PID baseline, no verdict on the table or on rig paper)"
+    )
+    assert "PASSED" not in text and "FAILED" not in text and "within" not in text.split("\n")[2]
+    data = json.loads(a.to_json())
+    assert data["agreement_only"] is True and data["agreed"] is True
+    assert "passed" not in data and "success_rate" not in a.to_json()
+    assert data["runtimes"]["python"]["agreement"]["compared_with"] == "reference"
+
+
+def test_agreement_only_catches_a_runtime_that_differs(tmp_path: Path) -> None:
+    table = certified_table()
+    export(table, target="python", out=tmp_path / "py")
+    _edit_python_export(tmp_path / "py")
+    a = check_agreement(table, runtimes="python", exports=[tmp_path / "py"], episodes=60, seed=2)
+    assert list(a.runs) == ["reference", "python"] and not a.agreed
+    assert a.runs["python"].static_mismatch_count > 0
+    assert a.runs["python"].differing_episodes > 0
+    assert a.summary().splitlines()[-1].startswith("DISAGREED: python differs from the reference")
+
+
+def test_cli_verify_refuses_the_rig_and_agreement_only_answers(tmp_path: Path) -> None:
+    """verify: one line and exit 2; --agreement-only: exit 0 when the runtimes agree, 1 when
+    they differ, and no report."""
+    from typer.testing import CliRunner
+
+    from toolkit.cli import app
+
+    runner = CliRunner()
+    weak = tmp_path / "weak.json"
+    _scaled(0.2).write(weak)
+    args = ["verify", str(weak), "--rig", "paper", "--runtime", "python", "--episodes", "6"]
+    result = runner.invoke(app, args)
+    assert result.exit_code == 2
+    assert result.stderr == f"error: {CANNOT_MOVE}\n"
+    result = runner.invoke(app, [*args, "--agreement-only"])
+    assert result.exit_code == 0, result.output
+    assert result.stdout.startswith("agreement only on rig paper")
+    assert "\nAGREED: " in result.stdout and "PASSED" not in result.stdout
+    result = runner.invoke(app, [*args, "--agreement-only", "--report", str(tmp_path / "r")])
+    assert result.exit_code == 2
+    assert result.stderr == "error: --report needs the success figures: not with --agreement-only\n"
+    table = tmp_path / "certified.json"
+    certified_table().write(table)
+    export(certified_table(), target="python", out=tmp_path / "py")
+    _edit_python_export(tmp_path / "py")
+    other = ["verify", str(table), "--export", str(tmp_path / "py"), "--episodes", "6"]
+    result = runner.invoke(app, [*other, "--agreement-only"])
+    assert result.exit_code == 1
+    assert "\nDISAGREED: python differs from the reference" in result.stdout
+
+
+# ---------------------------------------------------------------------------------------------
+# The episode cap: max_pulses and the coarse approach
+# ---------------------------------------------------------------------------------------------
+def _slow(alpha: float) -> ControllerTable:
+    """The certified table held to a slower contraction: its max_pulses from Corollary 2.1."""
+    doc = copy.deepcopy(certified_table().to_dict())
+    doc["alpha"] = alpha
+    doc["max_pulses"] = corollary_pulses(alpha, doc["deadzone"], doc["range"])
+    return ControllerTable(doc)
+
+
+def test_the_default_episode_cap_covers_max_pulses_and_the_coarse_approach() -> None:
+    slow = _slow(0.9)
+    assert slow.max_pulses == 33 > MAX_EPISODE_PULSES  # the old default cap
+    v = verify(slow, runtimes="reference", episodes=8, seed=4, pid=False)
+    assert v.settings["max_episode_pulses"] == 33 and v.settings["coarse_approach_pulses"] == 0
+    assert v.cap.pulses >= slow.max_pulses
+    assert "episode cap 33 pulses = max_pulses 33 + coarse approach 0" in v.summary()
+    assert "within 33 pulses (reached" in v.summary() and "within 33);" in v.summary()
+    # targets beyond the range 128: the outermost pulses approach it, (1 - 0.9) x 128 a pulse
+    cap = episode_cap(slow, 200)
+    assert (cap.pulses, cap.max_pulses, cap.approach) == (33 + 6, 33, 6)
+    assert cap.text == "episode cap 39 pulses = max_pulses 33 + coarse approach 6"
+    # below the least default the cap stays at MAX_EPISODE_PULSES, and says so
+    paper = episode_cap(certified_table(), 100)
+    assert (paper.pulses, paper.approach) == (MAX_EPISODE_PULSES, 0)
+    assert paper.text == (
+        f"episode cap {MAX_EPISODE_PULSES} pulses, the least default (max_pulses 6 + coarse "
+        "approach 0 = 6)"
+    )
+    short = verify(certified_table(), runtimes="reference", episodes=4, pid=False)
+    assert short.summary().splitlines()[1] == f"  {paper.text}"
+
+
+def test_an_explicit_episode_cap_below_max_pulses_is_refused() -> None:
+    slow = _slow(0.8)
+    assert slow.max_pulses == 16
+    with pytest.raises(
+        UsageError, match="max_episode_pulses 15 is below the table's max_pulses 16"
+    ):
+        verify(slow, runtimes="reference", episodes=4, pid=False, max_episode_pulses=15)
+    with pytest.raises(UsageError, match="below the table's max_pulses"):
+        check_agreement(slow, runtimes="reference", episodes=4, max_episode_pulses=3)
+    v = verify(slow, runtimes="reference", episodes=4, pid=False, max_episode_pulses=16)
+    assert "episode cap 16 pulses, as given (max_pulses 16 + coarse approach 0 = 16)" in v.summary()

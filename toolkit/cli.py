@@ -771,27 +771,48 @@ def verify(
             help="Replace a report folder the toolkit wrote (refused if it holds anything else)."
         ),
     ] = False,
+    agreement_only: Annotated[
+        bool,
+        typer.Option(
+            "--agreement-only",
+            help="Only check that the runtimes give the reference's pulses, on every error and "
+            "pulse for pulse in closed loop, on any rig that samples as the table does: no "
+            "success verdict, no PID (--min-success, --pid and --pid-duration unused); exit 1 "
+            "when they differ.",
+        ),
+    ] = False,
 ) -> None:
     """Closed-loop Monte Carlo of every runtime on the bundled rig, against the guarantee."""
+    from toolkit.verify import check_agreement
     from toolkit.verify import verify as run
 
+    if agreement_only and report is not None:
+        raise UsageError("--report needs the success figures: not with --agreement-only")
     refuse_overwrite("--report", report, [controller, *(export or []), _file(rig)], folder=True)
     if report is not None:
         check_output_folder(report, force=force)  # before the episodes are run
+    common: dict[str, Any] = {
+        "rig": rig,
+        "runtimes": runtime,
+        "episodes": episodes,
+        "seed": seed,
+        "targets": targets,
+        "perturb": perturb,
+        "exports": export or None,
+    }
+    if agreement_only:
+        with _progress("checking agreement") as progress:
+            agreement = check_agreement(controller, progress=progress, **common)
+        typer.echo(agreement.summary())
+        raise typer.Exit(0 if agreement.agreed else 1)
     with _progress("verifying") as progress:
         result = run(
             controller,
-            rig=rig,
-            runtimes=runtime,
-            episodes=episodes,
-            seed=seed,
-            targets=targets,
             min_success=min_success,
-            perturb=perturb,
-            exports=export or None,
             progress=progress,
             pid=pid,
             pid_duration=pid_duration,
+            **common,
         )
     typer.echo(result.summary())
     if report is not None:
