@@ -136,6 +136,101 @@ def test_experiments_log_and_its_response_agree(toy_design, validation, tmp_path
     assert inflated.deadzone >= ingested.deadzone
 
 
+def _cell(table: pa.Table, name: str, row: int, value: object, type_=None) -> pa.Table:
+    """The table with one cell of a column replaced (the column cast to ``type_``)."""
+    values = table.column(name).to_pylist()
+    values[row] = value
+    i = table.schema.get_field_index(name)
+    return table.set_column(i, name, pa.array(values, type_ or table.schema.field(name).type))
+
+
+#: Experiments logs that break the contract, each with the column and row ingest's reader names.
+BAD_LOGS = {
+    "sample-period-nan": (lambda t: _cell(t, "sample_period", 7, float("nan")), "sample_period", 7),
+    "final-position-a-fraction": (
+        lambda t: _cell(t, "final_position", 5, 1005.5, pa.float64()),
+        "final_position",
+        5,
+    ),
+    "initial-position-text": (
+        lambda t: t.set_column(
+            t.schema.get_field_index("initial_position"),
+            "initial_position",
+            pa.array([str(v) for v in t.column("initial_position").to_pylist()]),
+        ),
+        "initial_position",
+        None,
+    ),
+    "experiment-id-twice": (
+        lambda t: _cell(t, "experiment_id", 9, "val-0000-02"),
+        "experiment_id",
+        9,
+    ),
+}
+
+
+@pytest.mark.parametrize("case", BAD_LOGS, ids=list(BAD_LOGS))
+def test_a_bad_experiments_log_is_refused_with_ingests_message(
+    toy_design, validation, tmp_path: Path, case: str
+) -> None:
+    """certify (and field_check) read an experiments log with ingest's reader: a log that breaks
+    the contract is refused with read_experiments' own error, naming the file, column and row."""
+    from toolkit.certify import field_check
+    from toolkit.ingest import read_experiments
+
+    plan, draws = validation
+    spoil, column, row = BAD_LOGS[case]
+    bad = spoil(_experiments(plan, draws))
+    path = tmp_path / "validation.parquet"
+    pq.write_table(bad, path)
+    with pytest.raises(DataError) as ingest_err:
+        read_experiments(path)
+    for run in (certify, field_check):
+        with pytest.raises(DataError) as err:
+            run(toy_design.table, path)
+        assert (err.value.file, err.value.column, err.value.row) == (str(path), column, row)
+        assert str(err.value) == str(ingest_err.value)
+    # The same log in memory: the same message, the table named as the validation log.
+    with pytest.raises(DataError) as ingest_err:
+        read_experiments(bad, table_name="<validation log>")
+    with pytest.raises(DataError) as err:
+        certify(toy_design.table, bad)
+    assert (err.value.file, err.value.column, err.value.row) == ("<validation log>", column, row)
+    assert str(err.value) == str(ingest_err.value)
+
+
+def test_a_log_of_position_records_certifies_as_ingest_reads_it(
+    toy_design, validation, tmp_path: Path
+) -> None:
+    """Through ingest's reader, a validation log of position records without final positions
+    certifies as the same log with them (the displacement is the record's rest), and an
+    experiment not at rest by the end of its record is left out, as ingest leaves it out."""
+    plan, draws = validation
+    log = _experiments(plan, draws)
+    initial = log.column("initial_position").to_pylist()
+    final = log.column("final_position").to_pylist()
+    records = [[a] * 5 + [(a + b) // 2] * 5 + [b] * 30 for a, b in zip(initial, final, strict=True)]
+    recorded = log.set_column(
+        log.schema.get_field_index("position"), "position", pa.array(records, pa.list_(pa.int64()))
+    )
+    recorded = recorded.set_column(
+        recorded.schema.get_field_index("final_position"),
+        "final_position",
+        pa.nulls(len(final), pa.int64()),
+    )
+    # one more repeat of the first pulse, still moving at the end of its record: left out
+    moving = recorded.slice(0, 1)
+    moving = _cell(moving, "experiment_id", 0, "val-moving")
+    moving = _cell(moving, "position", 0, [initial[0] + k for k in range(40)])
+    path = tmp_path / "records.parquet"
+    pq.write_table(pa.concat_tables([recorded, moving.cast(recorded.schema)]), path)
+    got = certify(toy_design.table, path)
+    want = certify(toy_design.table, log)
+    assert got.table.out_of_sample["lhs"] == want.table.out_of_sample["lhs"]
+    assert got.table.out_of_sample["n"] == want.table.out_of_sample["n"]
+    assert got.deadzone == want.deadzone
+
+
 def test_deterministic(toy_design, validation, tmp_path: Path) -> None:
     plan, draws = validation
     a, b = tmp_path / "a.json", tmp_path / "b.json"

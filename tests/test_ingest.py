@@ -18,7 +18,12 @@ import pyarrow.parquet as pq
 import pytest
 from typer.testing import CliRunner
 
+import toolkit.ingest.columns as columns_module
+import toolkit.ingest.duplicates as duplicates_module
 import toolkit.ingest.experiments as experiments_module
+import toolkit.ingest.formats as formats_module
+import toolkit.ingest.rules as rules_module
+import toolkit.ingest.steady as steady_module
 import toolkit.schemas as schemas_module
 from tests.conftest import synthetic_experiments
 from toolkit.artefacts import WrongArtefactError
@@ -258,8 +263,9 @@ def test_library_ingest_reports_exclusions(tmp_path):
 
 # --- the rules of the contract: one row per rule, broken just past its boundary ---------------
 #
-# Every rule the reader enforces (each DataError raise site of toolkit/ingest/experiments.py, and
-# of the conform step in toolkit/schemas.py that it calls) is a row of RULES: how a good log is
+# Every rule the reader enforces (each DataError raise site of the reader's modules, READER:
+# toolkit/ingest/experiments.py and the steps it calls, and of the conform step in
+# toolkit/schemas.py that it calls) is a row of RULES: how a good log is
 # broken just past the rule's boundary, and the column, row and exact message expected (the file
 # is the input given, the last one of several). Where the rule has a boundary, `inside` builds
 # the log just inside it, which is accepted. test_every_raise_site_is_a_rule fails for a raise
@@ -499,7 +505,8 @@ RULES: list[Rule] = [
          "--map final_position=<column> (experiment_id, amplitude, duration guessed from the "
          "column names: check them)"),
     Rule("file-a-response-table", _response_file, None, None,
-         "{file} is a response table (Parquet); ingest expects an experiments log (Parquet): "
+         "{file} is a response table (Parquet); ingest expects an experiments log (Parquet) "
+         "or a CSV file: "
          "it is ingested already: give it to toolkit design",
          error=WrongArtefactError),
     # --- the types of the columns (toolkit.schemas.conform) ----------------------------------
@@ -698,7 +705,8 @@ RULES: list[Rule] = [
          "the file has two columns of this name"),
     Rule("file-a-plan",
          _parquet(pa.table({"amplitude": [9.0], "duration": [0.001], "repeats": [3]})), None,
-         None, "{file} is a plan (Parquet); ingest expects an experiments log (Parquet): "
+         None, "{file} is a plan (Parquet); ingest expects an experiments log (Parquet) "
+         "or a CSV file: "
          "measure it first (toolkit simulate --plan, or the rig)", error=WrongArtefactError),
     Rule("table-a-response-table", lambda tmp: pa.table({"shape_id": ["a"], "centre": [1.0]}),
          None, None,
@@ -837,6 +845,18 @@ def test_a_fraction_is_named_by_its_number(tmp_path):
     assert err.value.message == "value 12.5 has a fraction; positions are integer encoder counts"
 
 
+#: The modules of the experiments reader: read_experiments and the steps it calls.
+READER = (
+    experiments_module,
+    columns_module,
+    formats_module,
+    rules_module,
+    duplicates_module,
+    steady_module,
+)
+#: The modules of toolkit/ingest/ that are not the experiments reader.
+_NOT_READER = {"__init__.py", "bags.py", "matching.py", "stage.py"}
+
 #: Raise sites no log can reach, each with the reason (checked to exist, so none goes stale).
 UNREACHABLE = {
     "values are not numbers": "a value Arrow cannot read as a number is found first, by its row",
@@ -893,10 +913,19 @@ def _raise_sites(module: object, functions: set[str] | None = None) -> list[tupl
     return sites
 
 
+def test_reader_names_every_module_of_the_experiments_reader():
+    """READER is every module of toolkit/ingest/ but the stage, the bags and the matching, so a
+    raise site in a module the reader is split into is a rule too."""
+    folder = Path(experiments_module.__file__).parent
+    files = {p.name for p in folder.glob("*.py")} - _NOT_READER
+    assert files == {Path(m.__file__).name for m in READER}
+
+
 def test_every_raise_site_is_a_rule():
     """Each DataError raise site is reached by a row of RULES of its own (a matching of sites
     to rows whose messages it can produce), or is listed as unreachable with its reason."""
-    sites = _raise_sites(experiments_module) + _raise_sites(schemas_module, _CONFORM)
+    sites = [site for module in READER for site in _raise_sites(module)]
+    sites += _raise_sites(schemas_module, _CONFORM)
     for text in UNREACHABLE:
         assert any(re.fullmatch(regex, text) for _, regex in sites), f"stale: {text!r}"
     sites = [s for s in sites if not any(re.fullmatch(s[1], t) for t in UNREACHABLE)]
@@ -921,7 +950,7 @@ def test_every_raise_site_is_a_rule():
     missing = [where for k, (where, _) in enumerate(sites) if not assign(k, set())]
     assert not missing, f"raise sites without a row in RULES: {missing}"
     # A wrong artefact is a UsageError: a row for each place the reader tells one.
-    told = list(_calls(experiments_module, {"wrong_stage", "WrongArtefactError"}))
+    told = [c for module in READER for c in _calls(module, {"wrong_stage", "WrongArtefactError"})]
     assert sum(r.error is WrongArtefactError for r in RULES) >= len(told) > 0
 
 
@@ -1045,8 +1074,8 @@ def test_a_duplicate_id_is_found_across_hash_blocks_of_different_widths() -> Non
 def test_an_id_hashes_the_same_in_any_block(long: int) -> None:
     """The hash of an id is a function of its bytes only, not of the longest id beside it."""
     ids = ["", "a", "run-0001", "run-00001", "é" * 5, "x" * 17, "0" * 24]
-    alone = [experiments_module._string_hashes(pa.array([i]))[0] for i in ids]
-    beside = experiments_module._string_hashes(pa.array([*ids, "y" * long]))
+    alone = [duplicates_module._string_hashes(pa.array([i]))[0] for i in ids]
+    beside = duplicates_module._string_hashes(pa.array([*ids, "y" * long]))
     assert beside[: len(ids)].tolist() == alone
     assert len(set(alone)) == len(ids)
 
@@ -1091,7 +1120,7 @@ def test_a_record_shorter_in_time_than_the_settle_window_is_not_at_rest() -> Non
     # int64), 1 period of 0.02 s (the last 2 samples, at rest)
     for period, at_rest in ((1e-310, False), (5e-324, False), (1e-300, False), (0.02, True)):
         rest, settled, settling = _no_warning(
-            lambda p=period: experiments_module._trajectory_rest(positions, np.full(3, p), 0.02, 0)
+            lambda p=period: steady_module._trajectory_rest(positions, np.full(3, p), 0.02, 0)
         )
         assert rest.tolist() == [90] * 3 and settled.tolist() == [at_rest] * 3, period
         assert settling.tolist() == [2 * period] * 3

@@ -5,6 +5,10 @@
 2. No ``_private`` name is imported across packages: a helper two packages need moves down.
 3. ``toolkit/sim/`` imports only the foundation: the rig knows nothing of design.
 
+And the layout (docs/architecture.md, "a module per concept"): a package's ``__init__.py`` only
+gathers its public names, in at most ``INIT_MAX_LINES`` lines, and no module is longer than
+``MODULE_MAX_LINES`` lines.
+
 Imports under ``if TYPE_CHECKING:`` do not run and are not counted. Each failure names the
 importing file and line.
 """
@@ -36,10 +40,10 @@ LAYERS: tuple[tuple[str, ...], ...] = (
 
 HOOKS: frozenset[tuple[str, str, str]] = frozenset(
     {
-        ("toolkit.response", "Response.plot", "toolkit.plots"),
+        ("toolkit.response.artefact", "Response.plot", "toolkit.plots"),
         ("toolkit.design.document", "MarginPlot.plot", "toolkit.plots"),
         ("toolkit.design.document", "MarginPlot.save_plot", "toolkit.plots"),
-        ("toolkit.export", "ExportResult.plot", "toolkit.plots"),
+        ("toolkit.export.folder", "ExportResult.plot", "toolkit.plots"),
         ("toolkit.verify.verification", "Verification.plot", "toolkit.report"),
         ("toolkit.verify.verification", "Verification.write_report", "toolkit.report"),
     }
@@ -57,6 +61,12 @@ FOUNDATION = frozenset(
     }
 )
 """What ``toolkit/sim/`` may import besides itself."""
+
+INIT_MAX_LINES = 150
+"""Most lines of a package's ``__init__.py``: its docstring, imports and ``__all__``."""
+
+MODULE_MAX_LINES = 950
+"""Most lines of any module of the tree."""
 
 
 @dataclass(frozen=True)
@@ -241,6 +251,91 @@ def sim_beyond_foundation(imports: list[Import], foundation: frozenset[str]) -> 
     ]
 
 
+def _gathers(node: ast.stmt, first: bool) -> bool:
+    """A statement that only gathers names: the docstring, an import (``from __future__`` too),
+    ``__all__``, imports under ``if TYPE_CHECKING:``, the call that makes a stage module callable
+    (``callable_as(__name__, stage)``, :mod:`toolkit._stage`), or a lazy loader (PEP 562
+    ``__getattr__`` and ``__dir__``, and the private constants they read)."""
+    if isinstance(node, ast.Import | ast.ImportFrom):
+        return True
+    if isinstance(node, ast.Expr) and isinstance(node.value, ast.Constant):
+        return first and isinstance(node.value.value, str)
+    if isinstance(node, ast.Assign | ast.AnnAssign | ast.AugAssign):
+        targets = node.targets if isinstance(node, ast.Assign) else [node.target]
+        names = [t.id for t in targets if isinstance(t, ast.Name)]
+        if len(names) != len(targets) or node.value is None:
+            return False
+        if names == ["__all__"]:
+            return True
+        private = all(n.startswith("_") and not n.startswith("__") for n in names)
+        try:
+            ast.literal_eval(node.value)
+        except ValueError:
+            return False
+        return private and not isinstance(node, ast.AugAssign)
+    if isinstance(node, ast.If) and _is_type_checking(node.test):
+        imports = all(isinstance(n, ast.Import | ast.ImportFrom) for n in node.body)
+        return imports and not node.orelse
+    if isinstance(node, ast.Expr) and isinstance(node.value, ast.Call):
+        call = node.value
+        return (
+            isinstance(call.func, ast.Name)
+            and call.func.id == "callable_as"
+            and not call.keywords
+            and len(call.args) == 2
+            and isinstance(call.args[0], ast.Name)
+            and call.args[0].id == "__name__"
+            and isinstance(call.args[1], ast.Name)
+        )
+    return isinstance(node, ast.FunctionDef) and node.name in ("__getattr__", "__dir__")
+
+
+def _statement(node: ast.stmt) -> str:
+    """A statement named for a failure message: ``def f``, ``class C``, ``x = ...``."""
+    if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef | ast.ClassDef):
+        return f"{'class' if isinstance(node, ast.ClassDef) else 'def'} {node.name}"
+    if isinstance(node, ast.Assign | ast.AnnAssign | ast.AugAssign):
+        targets = node.targets if isinstance(node, ast.Assign) else [node.target]
+        return f"{', '.join(ast.unparse(t) for t in targets)} = ..."
+    return type(node).__name__.lower()
+
+
+def package_inits_beyond_gathering(root: Path, max_lines: int = INIT_MAX_LINES) -> list[str]:
+    """Each package ``__init__.py`` longer than ``max_lines`` or holding more than its docstring,
+    imports and ``__all__`` (see :func:`_gathers`): one line per file, at its first statement
+    that does more, with how many do."""
+    found = []
+    for path in sorted(root.rglob("__init__.py")):
+        if "templates" in path.parts:
+            continue
+        text = path.read_text(encoding="utf-8")
+        shown = str(path.relative_to(root.parent))
+        lines = len(text.splitlines())
+        if lines > max_lines:
+            found.append(f"{shown}: {lines} lines, more than {max_lines}")
+        body = ast.parse(text, filename=str(path)).body
+        more = [node for i, node in enumerate(body) if not _gathers(node, i == 0)]
+        if more:
+            also = f" (and {len(more) - 1} more statements)" if len(more) > 1 else ""
+            found.append(
+                f"{shown}:{more[0].lineno}: {_statement(more[0])}{also}; a package's __init__ "
+                "only gathers its public names (docstring, imports, __all__)"
+            )
+    return found
+
+
+def long_modules(root: Path, max_lines: int = MODULE_MAX_LINES) -> list[str]:
+    """Each module of the tree (templates excluded) longer than ``max_lines`` lines."""
+    found = []
+    for path in sorted(root.rglob("*.py")):
+        if "templates" in path.parts:
+            continue
+        lines = len(path.read_text(encoding="utf-8").splitlines())
+        if lines > max_lines:
+            found.append(f"{path.relative_to(root.parent)}: {lines} lines, more than {max_lines}")
+    return found
+
+
 # ---------------------------------------------------------------------------------------------
 # The toolkit
 # ---------------------------------------------------------------------------------------------
@@ -279,6 +374,16 @@ def test_the_rig_imports_only_the_foundation(toolkit_imports) -> None:
     imports, _ = toolkit_imports
     assert any(i.source.startswith("toolkit.sim") for i in imports)
     found = sim_beyond_foundation(imports, FOUNDATION)
+    assert not found, "\n".join(found)
+
+
+def test_package_inits_only_gather_their_public_names() -> None:
+    found = package_inits_beyond_gathering(ROOT)
+    assert not found, "\n".join(found)
+
+
+def test_no_module_is_longer_than_the_limit() -> None:
+    found = long_modules(ROOT)
     assert not found, "\n".join(found)
 
 
@@ -342,3 +447,35 @@ def test_the_checks_report_each_broken_rule_with_file_and_line(tmp_path: Path) -
     ]
     # the TYPE_CHECKING import of toolkit.verify runs never and is not an edge
     assert not any(i.target == "toolkit.verify" for i in imports)
+
+
+def test_the_layout_checks_find_an_init_that_does_more_and_a_long_module(tmp_path: Path) -> None:
+    root = _tree(
+        tmp_path,
+        {
+            "__init__.py": (
+                '"""The root."""\n\nfrom __future__ import annotations\n\nimport importlib\n\n'
+                '_STAGES = ("design",)\n__all__ = ["design"]\n\n\n'
+                "def __getattr__(name):\n    return importlib.import_module(name)\n"
+            ),
+            "design/__init__.py": (
+                '"""A stage."""\n\nfrom typing import TYPE_CHECKING\n\n'
+                "from toolkit._stage import callable_as\nfrom toolkit.design.stage import design\n"
+                "\nif TYPE_CHECKING:\n    from toolkit.response import Response\n\n"
+                '__all__ = ["design"]\n\ncallable_as(__name__, design)\n'
+            ),
+            "response/__init__.py": (
+                '"""Too much."""\n\nimport math\n\n__all__ = ["Response"]\n'
+                'LIMIT = 3\n"""A documented constant."""\n\n\nclass Response:\n    pass\n'
+            ),
+            "export/__init__.py": "".join(f"from toolkit.x import n{i}\n" for i in range(151)),
+            "verify.py": "x = 1\n" * 951,
+            "export/templates/ros2/__init__.py": "print('a template')\n" * 951,
+        },
+    )
+    assert package_inits_beyond_gathering(root) == [
+        "toolkit/export/__init__.py: 151 lines, more than 150",
+        "toolkit/response/__init__.py:6: LIMIT = ... (and 2 more statements); a package's "
+        "__init__ only gathers its public names (docstring, imports, __all__)",
+    ]
+    assert long_modules(root) == ["toolkit/verify.py: 951 lines, more than 950"]

@@ -798,8 +798,10 @@ def test_certify_reads_experiments_of_amplitude_and_duration(tmp_path) -> None:
             assert lhs == max(max(xs) - d, d - min(xs)) / abs(d) and n == len(xs), d
     assert oos["shape_id"] == [None] * 25
     # A sample period off, from a file and from a DataFrame: the error names where it came from.
+    # (Off on the rows of torque samples only: a rectangular duration of an odd number of ms at
+    # 2 ms is no whole number of periods, refused first by ingest's reader, which certify uses.)
     bad = log.set_column(log.schema.get_field_index("sample_period"), "sample_period",
-                         pa.array([2e-3] * len(log)))  # fmt: skip
+                         pa.array([1e-3 if k else 2e-3 for k in rect]))  # fmt: skip
     path = tmp_path / "validation.parquet"
     pq.write_table(bad, path)
     for given, file in ((path, str(path)), (bad.to_pandas(), "<validation log>")):
@@ -1120,17 +1122,19 @@ def test_certify_refuses_experiments_it_cannot_use() -> None:
 
     table = _table()
     good = _field_runs(table, {d: [d] for d in range(-12, 13) if abs(d) > 1})
+    # The log is read by ingest's reader (toolkit.ingest.read_experiments): its refusals.
     with pytest.raises(DataError) as err:
         certify(table, _hand_experiments(good).drop_columns(["initial_position"]))
-    assert (err.value.file, err.value.column) == ("<validation log>", "initial_position")
+    assert (err.value.file, err.value.column, err.value.row) == ("<validation log>", None, None)
+    assert err.value.message.startswith("missing column: initial_position; the table has: ")
     runs = list(good)
     runs[1] = (runs[1][0], runs[1][1], None, 1e-3)
     runs[3] = (runs[3][0], runs[3][1], None, 1e-3)
-    with pytest.raises(UsageError) as usage:
+    with pytest.raises(DataError) as err:
         certify(table, _hand_experiments(runs))
-    assert str(usage.value) == (
-        "<validation log>: row 1 has no final_position (only a trajectory); run `toolkit ingest` "
-        "on the validation log and certify with the response table"
+    assert str(err.value) == (
+        "<validation log>, column 'final_position', row 1: final_position is missing and no "
+        "position record to compute it from"
     )
     for period in (1.001e-3, 1e-3 * (1 + 1e-7)):  # off by 0.1 %, and by 1e-7 relative
         runs = list(good)
@@ -1173,7 +1177,7 @@ def test_trajectory_rest_window_by_hand() -> None:
     movement."""
     import pyarrow as pa
 
-    from toolkit.ingest.experiments import _trajectory_rest
+    from toolkit.ingest.steady import _trajectory_rest
 
     rows = [
         ([7], 0.001),  # one sample (and first: its index is 0): rest 7, too short

@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 import pyarrow as pa
+import pyarrow.parquet as pq
 
 from toolkit._checks import check_choice, check_count
 from toolkit._stage import callable_as
@@ -45,10 +46,11 @@ from toolkit.controller import (
 from toolkit.design.model import BLEND_TOLERANCE
 from toolkit.errors import DataError, InfeasibleDesign, UsageError
 from toolkit.ingest.bags import BagOptions, is_bag, read_bag
-from toolkit.io import content_sha256, read_parquet_hashed
+from toolkit.ingest.experiments import Experiments, read_experiments
+from toolkit.io import read_parquet_hashed
 from toolkit.plans import Plan, PulseSet, plan_frame
 from toolkit.response import as_response, from_arrow
-from toolkit.schemas import EXPERIMENTS_COLUMNS, PLAN_VERSION, conform
+from toolkit.schemas import PLAN_VERSION
 
 __all__ = [
     "CERTIFY_KEEPS",
@@ -174,42 +176,47 @@ def _response_shapes(frame: pd.DataFrame, period: float, statistics: str, file: 
     )
 
 
-def _experiment_shapes(table: pa.Table, period: float, file: str) -> _Shapes:
-    table = conform(table, EXPERIMENTS_COLUMNS, file)
-    f = table.to_pandas()
-    if f["final_position"].isna().any():
-        row = int(np.flatnonzero(f["final_position"].isna().to_numpy())[0])
-        raise UsageError(
-            f"{file}: row {row} has no final_position (only a trajectory); run `toolkit ingest` "
-            "on the validation log and certify with the response table"
-        )
-    disp = (f["final_position"].to_numpy(dtype=np.int64) - f["initial_position"].to_numpy()).astype(
-        np.float64
-    )
+def _experiment_shapes(exp: Experiments, period: float) -> _Shapes:
+    """The experiments of a log read by :func:`toolkit.ingest.read_experiments`, each as the
+    sample vector of its pulse at the controller's sample period [s], with its steady-state
+    displacement; the experiments not at rest by the end of their position record are left out,
+    as ``ingest`` leaves them out of the statistics.
+
+    Torque samples logged at another sample period than the controller's (by more than 1e-9 of
+    it) are refused, naming the file and the row.
+    """
+    t = exp.table
+    torque = t.column("torque").to_pylist()
+    sample_period = t.column("sample_period").to_pylist()
+    amplitude = t.column("amplitude").to_pylist()
+    duration = t.column("duration").to_pylist()
     vectors = []
-    for i in range(len(f)):
-        t = f.at[i, "torque"]
-        if t is not None:
-            sp = f.at[i, "sample_period"]
-            if pd.notna(sp) and abs(float(sp) - period) > 1e-9 * period:
+    for i, samples in enumerate(torque):
+        if samples is not None:
+            sp = sample_period[i]
+            if sp is not None and abs(float(sp) - period) > 1e-9 * period:
+                file, row = exp.where(i)
                 raise DataError(
                     f"sample period {sp} s differs from the controller's {period} s",
                     file=file,
                     column="sample_period",
-                    row=i,
+                    row=row,
                 )
-            vectors.append(strip_trailing_zeros(np.asarray(t, dtype=np.float64)))
+            vectors.append(strip_trailing_zeros(np.asarray(samples, dtype=np.float64)))
         else:
-            n = round(float(f.at[i, "duration"]) / period)
-            vectors.append(strip_trailing_zeros(np.full(n, float(f.at[i, "amplitude"]))))
-    mats, rows = _group(vectors)
+            n = round(float(duration[i]) / period)
+            vectors.append(strip_trailing_zeros(np.full(n, float(amplitude[i]))))
+    kept = np.flatnonzero(exp.settled)
+    disp = exp.displacement[kept].astype(np.float64)
+    ids = t.column("experiment_id").take(pa.array(kept)).to_pylist()
+    mats, rows = _group([vectors[i] for i in kept])
     return _Shapes(
         mats,
         rows,
         disp,
         disp,
-        np.ones(len(f), dtype=np.int64),
-        [str(s) for s in f["experiment_id"]],
+        np.ones(len(kept), dtype=np.int64),
+        [str(s) for s in ids],
         pooled=True,
     )
 
@@ -243,13 +250,32 @@ def _fresh_bounds(
     return d_all, lhs, lo, hi, n, label
 
 
+#: The name of a validation log given in memory (a table, a DataFrame, a bag's), in messages.
+_IN_MEMORY = "<validation log>"
+
+
+def _parquet_names(path: Path) -> set[str]:
+    """The column names of a Parquet file, from its footer; a file that has none to read is
+    read whole, for the error of :func:`toolkit.io.read_parquet_hashed`."""
+    try:
+        return set(pq.read_schema(path).names)
+    except (pa.ArrowException, OSError, UnicodeDecodeError):
+        return set(read_parquet_hashed(path)[0].column_names)
+
+
 def _load_validation(
     log: Any, period: float, statistics: str, bag: BagOptions | None = None
 ) -> tuple[_Shapes, str]:
     """A validation log (experiments, or a ROS bag of them) or its ingested response table,
-    and its SHA-256."""
+    and its SHA-256.
+
+    An experiments log is read by the one reader of experiment logs,
+    :func:`toolkit.ingest.read_experiments`, with its validation, its messages and its hash of
+    the file's content (:func:`toolkit.io.data_sha256`; of a table's content in memory).
+    """
     if isinstance(log, str | os.PathLike) and bag is not None and is_bag(log):
         log = read_bag(log, bag).table
+    path: Path | None = None
     if isinstance(log, str | os.PathLike):
         path = Path(log)
         if is_bag(path):
@@ -260,23 +286,25 @@ def _load_validation(
         wrong = wrong_stage(path, None, ("experiments", "response"))
         if wrong is not None:  # e.g. the controller given twice
             raise wrong
-        table, sha = read_parquet_hashed(path)
-        file = str(path)
+        names, file = _parquet_names(path), str(path)
     elif isinstance(log, pd.DataFrame):
-        table = pa.Table.from_pandas(log, preserve_index=False)
-        file, sha = "<validation log>", ""
+        names, file = {str(c) for c in log.columns}, _IN_MEMORY
     elif isinstance(log, pa.Table):
-        table, file, sha = log, "<validation log>", ""
+        names, file = set(log.column_names), _IN_MEMORY
     elif callable(getattr(log, "to_arrow", None)):
-        table, file, sha = log.to_arrow(), "<validation log>", ""
+        log = log.to_arrow()
+        names, file = set(log.column_names), _IN_MEMORY
     else:
         raise UsageError(f"a validation log is a Parquet path or a table, not {type(log).__name__}")
-    names = set(table.column_names)
     if "shape_id" in names and "centre" in names:
-        if sha:  # a file: checked as read_response checks it, without reading it again
-            data = from_arrow(table, file=file, sha256=sha, source=Path(file).name)
+        sha = ""
+        if path is not None:  # a file: checked as read_response checks it, read once
+            table, sha = read_parquet_hashed(path)
+            data = from_arrow(table, file=file, sha256=sha, source=path.name)
+        elif isinstance(log, pd.DataFrame):
+            data = as_response(pa.Table.from_pandas(log, preserve_index=False))
         else:
-            data = as_response(table)
+            data = as_response(log)
         shapes = _response_shapes(data.table.reset_index(drop=True), period, statistics, file)
         return shapes, sha or data.sha256
     if "experiment_id" in names:
@@ -285,8 +313,10 @@ def _load_validation(
                 "inflated bounds need an ingested log: run `toolkit ingest` on the validation "
                 "log, or certify with statistics='raw'"
             )
-        shapes = _experiment_shapes(table, period, file)
-        return shapes, sha or content_sha256(table)
+        exp = read_experiments(log if path is None else path, table_name=_IN_MEMORY)
+        return _experiment_shapes(exp, period), exp.files[0].sha256
+    if path is not None:
+        read_parquet_hashed(path)  # a file that does not read says so first
     raise DataError(
         "neither a response table (shape_id, centre, ...) nor an experiments log "
         "(experiment_id, ...)",
@@ -446,8 +476,10 @@ def certify(
     controller : ControllerTable or path
         The designed table (``controller.json``).
     experiments_response : path or table
-        The validation log: the experiments of ``toolkit plan --validate`` (raw displacements
-        final − initial), or their response table after ``toolkit ingest``.
+        The validation log: the experiments of ``toolkit plan --validate`` (a Parquet file, a
+        table or a ROS bag, read and validated by :func:`toolkit.ingest.read_experiments`, as
+        ``ingest`` reads it; their raw steady-state displacements, final − initial), or their
+        response table after ``toolkit ingest``.
     statistics : {"raw", "inflated"}
         Bounds of the fresh data: the raw extremes, or the inflated bounds (ingested log only).
     max_deadzone : int, optional
@@ -476,7 +508,10 @@ def certify(
     Raises
     ------
     DataError
-        The log lacks the pulse emitted for some d (the message lists them).
+        The log breaks the experiments contract (see :func:`toolkit.ingest.read_experiments`:
+        the message names the file, the column and the row), logs torque samples at another
+        sample period than the controller's, or lacks the pulse emitted for some d (the message
+        lists them).
     InfeasibleDesign
         The choice asked for is infeasible: the message lists the d that break (10) and, when
         the other choice is feasible, names it (``--keep range (keep='range') gives range 101
@@ -697,7 +732,8 @@ def field_check(
     controller : ControllerTable or path
         The table in operation (``certified.json``).
     log : path or table
-        Experiments of operation: a Parquet log, a table, or a ROS bag (with ``bag``).
+        Experiments of operation: a Parquet log, a table, or a ROS bag (with ``bag``), read as
+        :func:`certify` reads a validation log.
     tolerance : float
         Per-sample tolerance matching emitted and logged pulses [N·m].
     bag : BagOptions, optional

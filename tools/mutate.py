@@ -3,8 +3,9 @@
 ``make mutate`` runs this script. Each module is mutated in a folder of its own,
 ``mutants/by-module/<name>/``, and its mutants are run against its own test files only (the table
 ``MODULES`` below), so that a mutant counts as killed only when the tests written for that module
-catch it. The settings shared by all modules come from ``[tool.mutmut]`` in ``pyproject.toml``;
-this script replaces its ``only_mutate`` and its test selection per module.
+catch it. A module split into several files (``PARTS``: the experiments reader) is mutated whole,
+every file of it in the one folder. The settings shared by all modules come from ``[tool.mutmut]``
+in ``pyproject.toml``; this script replaces its ``only_mutate`` and its test selection per module.
 
 The time box: each module's ``mutmut run`` (mutant generation, the stats run, the clean run and
 the mutants) gets ``--seconds`` (``MUTATE_SECONDS``, default 180 s: the seven modules take at most
@@ -65,6 +66,27 @@ MODULES: dict[str, tuple[str, tuple[str, ...]]] = {
 }
 """Module name -> (the file mutated, its own test files)."""
 
+PARTS: dict[str, tuple[str, ...]] = {
+    "experiments": (
+        "toolkit/ingest/experiments.py",
+        "toolkit/ingest/columns.py",
+        "toolkit/ingest/formats.py",
+        "toolkit/ingest/rules.py",
+        "toolkit/ingest/duplicates.py",
+        "toolkit/ingest/steady.py",
+    ),
+}
+"""Module name -> every file it is split into, the one ``MODULES`` names first: mutated together,
+against the module's test files. Its section in docs/mutants.md is the first file's, and lists
+the survivors of every file by function (``x__steady_state__mutmut_19``): a function that moves
+between the files keeps its name and its mutants' numbers."""
+
+
+def files_of(name: str) -> tuple[str, ...]:
+    """The files mutated for a module name of ``MODULES``."""
+    return PARTS.get(name, (MODULES[name][0],))
+
+
 STATUSES = ("killed", "survived", "timeout", "no tests", "not checked")
 """The statuses counted on their own; any other mutmut status (suspicious, segfault, skipped,
 interrupted) is counted as ``other``."""
@@ -93,10 +115,10 @@ def _without_table(text: str, table: str) -> str:
     return "".join(out)
 
 
-def _config(module: str, tests: list[str]) -> dict[str, object]:
+def _config(modules: list[str], tests: list[str]) -> dict[str, object]:
     base = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))
     config = dict(base.get("tool", {}).get("mutmut", {}))
-    config["only_mutate"] = [module]
+    config["only_mutate"] = modules
     config["pytest_add_cli_args_test_selection"] = tests
     return config
 
@@ -104,13 +126,13 @@ def _config(module: str, tests: list[str]) -> dict[str, object]:
 def prepare(name: str, *, resume: bool) -> Path:
     """The folder in which mutmut runs one module: links to the sources and a pyproject.toml whose
     ``[tool.mutmut]`` mutates that module against its tests."""
-    module, tests = MODULES[name]
+    _, tests = MODULES[name]
     tests = [t for t in tests if (ROOT / t).is_file()]
     work = WORK / name
     if work.exists() and not resume:
         shutil.rmtree(work)
     work.mkdir(parents=True, exist_ok=True)
-    config = _config(module, tests)
+    config = _config(list(files_of(name)), tests)
     links = {str(p).split("/")[0] for p in config.get("source_paths", ["toolkit"])}
     links |= {"tests", *(str(p).split("/")[0] for p in config.get("also_copy", []))}
     for link in sorted(links):
@@ -121,7 +143,8 @@ def prepare(name: str, *, resume: bool) -> Path:
     table = "\n".join(f"{key} = {_toml_value(value)}" for key, value in config.items())
     (work / "pyproject.toml").write_text(f"{text.rstrip()}\n\n[tool.mutmut]\n{table}\n", "utf-8")
     if resume:
-        _reset_unkilled(work / "mutants" / (module + ".meta"))
+        for module in files_of(name):
+            _reset_unkilled(work / "mutants" / (module + ".meta"))
         # mutmut runs a mutant only against the tests its stats run saw reach the mutated code;
         # tests written since are in no such list, so the stats are collected again
         (work / "mutants" / "mutmut-stats.json").unlink(missing_ok=True)
@@ -176,9 +199,11 @@ def run_box(work: Path, seconds: float, jobs: int) -> tuple[float, bool, int | N
     return time.monotonic() - start, interrupted, proc.returncode
 
 
-def results(work: Path, module: str) -> dict[str, str]:
-    """Mutant name -> status, from ``mutmut results --all true``; empty before generation."""
-    if not (work / "mutants" / (module + ".meta")).is_file():
+def results(work: Path, module: str | tuple[str, ...]) -> dict[str, str]:
+    """Mutant name -> status, from ``mutmut results --all true``, of a module's file(s); empty
+    before generation."""
+    modules = (module,) if isinstance(module, str) else module
+    if not any((work / "mutants" / (m + ".meta")).is_file() for m in modules):
         return {}
     out = subprocess.run(
         [str(MUTMUT), "results", "--all", "true"],
@@ -222,7 +247,7 @@ def listed(module: str, text: str | None = None) -> set[str]:
     if head not in text:
         return set()
     section = text.split(head, 1)[1].split("\n## ", 1)[0]
-    prefix = module.removesuffix(".py").replace("/", ".") + "."
+    prefix = _prefix(module)
     found: set[str] = set()
     base, last, span = None, None, False
     for full, number, short, dots in _DOC_TOKEN.findall(section):
@@ -237,6 +262,28 @@ def listed(module: str, text: str | None = None) -> set[str]:
         first = last + 1 if span and last is not None and n > last else n
         found.update(f"{prefix}{base}__mutmut_{k}" for k in range(first, n + 1))
         last, span = n, False
+    return found
+
+
+def _prefix(module: str) -> str:
+    """``toolkit/ingest/steady.py`` -> ``toolkit.ingest.steady.``: how its mutants' names begin."""
+    return module.removesuffix(".py").replace("/", ".") + "."
+
+
+def documented(name: str, text: str | None = None) -> set[str]:
+    """The mutant names docs/mutants.md gives for a module name of ``MODULES``.
+
+    Those of the section of each of its files (:func:`listed`); for a module split into several
+    files (``PARTS``), every name of the first file's section stands for the mutant of that
+    function in whichever file of the module holds it.
+    """
+    text = DOC.read_text(encoding="utf-8") if text is None else text
+    files = files_of(name)
+    first = listed(files[0], text)
+    found: set[str] = set()
+    for module in files:
+        found |= listed(module, text)
+        found |= {_prefix(module) + n.removeprefix(_prefix(files[0])) for n in first}
     return found
 
 
@@ -281,28 +328,31 @@ def main(argv: list[str] | None = None) -> int:
     failed = []
     for name in names:
         module, _ = MODULES[name]
+        files = files_of(name)
         work = prepare(name, resume=args.resume)
         elapsed, interrupted, code = run_box(work, args.seconds, args.jobs)
-        statuses = results(work, module)
+        statuses = results(work, files)
         c = counts(statuses)
         survivors = sorted(k for k, v in statuses.items() if v == "survived")
-        print(f"\n== {name} ({module}) in {elapsed:.0f} s" + (" (time box)" if interrupted else ""))
+        boxed = " (time box)" if interrupted else ""
+        print(f"\n== {name} ({', '.join(files)}) in {elapsed:.0f} s{boxed}")
         if not interrupted and code != 0:
             failed.append(name)
             log = (work / "mutmut.log").read_text(encoding="utf-8", errors="replace")
             tail = log.replace("\r", "\n").splitlines()[-15:]
             print(f"mutmut run failed (exit {code}); {work / 'mutmut.log'} ends:")
             print("\n".join("    " + line for line in tail))
-        documented = listed(module)
-        unlisted = [s for s in survivors if s not in documented]
+        known = documented(name)
+        unlisted = [s for s in survivors if s not in known]
         for survivor in survivors:
-            mark = "" if survivor in documented else "   <- not in docs/mutants.md"
+            mark = "" if survivor in known else "   <- not in docs/mutants.md"
             print(f"  survived {survivor}{mark}")
             for line in show(work, survivor):
                 print(f"      {line.strip()}")
         print(_summary(name, c) + f"; {len(unlisted)} survivors not in docs/mutants.md")
         report[name] = {
             "module": module,
+            "files": list(files),
             **c,
             "seconds": round(elapsed, 1),
             "time_box_hit": interrupted,

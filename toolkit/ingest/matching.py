@@ -19,7 +19,8 @@ import pyarrow as pa
 import pyarrow.compute as pc
 
 from toolkit.errors import DataError
-from toolkit.ingest.experiments import AMPLITUDE_DECIMALS, DURATION_DECIMALS, Experiments, _null
+from toolkit.ingest.experiments import Experiments
+from toolkit.ingest.rules import AMPLITUDE_DECIMALS, DURATION_DECIMALS, _null
 from toolkit.keys import combine_keys
 
 __all__ = ["Shapes", "match_shapes"]
