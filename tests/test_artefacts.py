@@ -309,3 +309,77 @@ def test_campaign_shapes_names_an_unknown_grid(tmp_path: Path, files) -> None:
     with pytest.raises(MissingFileError, match="no such file"):
         campaign_shapes(tmp_path / "coarse")  # a Path is always a plan
     assert len(campaign_shapes(str(files["plan.parquet"]))) > 0  # a str naming a file is a plan
+
+
+def test_what_tells_the_other_files_and_folders_the_toolkit_writes(files, tmp_path: Path) -> None:
+    """A plan as JSON, an export folder and its manifest, a ROS bag by its name, a ROS 2 bag
+    folder; any other folder is still None."""
+    from toolkit.controller import load_controller
+    from toolkit.export import export
+    from toolkit.plans import read_plan
+
+    plan_json = tmp_path / "plan.json"
+    read_plan(files["plan.parquet"]).write(plan_json)
+    export(load_controller(files["controller.json"]), target="python", out=tmp_path / "py")
+    bag2 = tmp_path / "bag2"
+    bag2.mkdir()
+    (bag2 / "metadata.yaml").write_text("rosbag2_bagfile_information: {}\n")
+    found = {
+        plan_json: "plan_json",
+        tmp_path / "py": "export",
+        tmp_path / "py" / ".toolkit-manifest.json": "manifest",
+        tmp_path / "run.bag": "bag",
+        tmp_path / "run.mcap": "bag",
+        bag2: "bag",
+        tmp_path: None,
+    }
+    assert {path: what(path) for path in found} == found
+
+
+def test_check_inputs_names_what_to_give_instead(files, tmp_path: Path) -> None:
+    """Each command's files are checked against COMMAND_INPUTS before it runs: the message names
+    the file, what it is, what the command reads and, where the toolkit wrote one, the file to
+    give; a file the check does not know is left to the command's reader."""
+    from toolkit.artefacts import COMMAND_INPUTS, check_inputs
+    from toolkit.controller import load_controller
+    from toolkit.export import export
+    from toolkit.plans import read_plan
+
+    twin = tmp_path / "plan.parquet"
+    read_plan(files["plan.parquet"]).write(twin)
+    read_plan(twin).write(tmp_path / "plan.json")
+    lone = tmp_path / "lone.json"
+    read_plan(twin).write(lone)
+    py = tmp_path / "py"
+    export(load_controller(files["controller.json"]), target="python", out=py)
+    cases = [
+        ("simulate", {"plan": tmp_path / "plan.json"},
+         f"{tmp_path / 'plan.json'} is a plan (JSON); simulate expects a plan (Parquet): give "
+         f"{twin}, the same plan as Parquet"),
+        ("simulate", {"plan": lone},
+         f"{lone} is a plan (JSON); simulate expects a plan (Parquet): toolkit plan writes a plan "
+         "as Parquet when --out does not end in .json"),
+        ("verify", {"controller": py},
+         f"{py} is an export folder; verify expects a controller table (JSON): verify the "
+         f"controller table it was exported from, with --export {py}"),
+        ("verify", {"controller": files["controller.json"], "export": [py / ".toolkit-manifest.json"]},
+         f"{py / '.toolkit-manifest.json'} is an output folder's manifest (JSON); verify --export "
+         f"expects an export folder: give its folder, {py}"),
+        ("design", {"response": files["plan.parquet"]},
+         f"{files['plan.parquet']} is a plan (Parquet); design expects a response table (Parquet)"),
+    ]  # fmt: skip
+    for command, arguments, message in cases:
+        assert command in COMMAND_INPUTS
+        with pytest.raises(WrongArtefactError) as err:
+            check_inputs(command, arguments)
+        # named with the command by the CLI (an option's error names it already)
+        told = err.value if err.value.stage else err.value.at(command)
+        assert str(told).startswith(message), (command, str(told))
+    # What the command reads, or anything the check does not know, passes to the reader.
+    check_inputs("verify", {"controller": files["controller.json"], "export": [py]})
+    check_inputs("ingest", {"experiments": [files["log.csv"], tmp_path / "run.bag"]})
+    check_inputs("export", {"controller": files["notes.txt"]})
+    check_inputs("export", {"controller": tmp_path / "absent.json"})
+    check_inputs("plan", {"source": files["controller.json"], "validate": True})
+    with pytest.raises(WrongArtefactError, match="not a controller table"):
+        check_inputs("plan", {"source": files["response.parquet"], "validate": True})

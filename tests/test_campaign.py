@@ -312,3 +312,45 @@ def test_a_campaign_that_hashed_its_logs_by_their_bytes_resumes(done, tmp_path) 
     with contextlib.suppress(RunnerError):
         campaign(LOGS, alpha=0.5, range=128, out=old, runner=runner)
     assert runner.calls[:1] == [0]
+
+
+def test_a_campaigns_files_given_to_another_command_name_the_file_to_give(done, tmp_path) -> None:
+    """The campaign folder or its record given where a table, a response or a log is read: one
+    line, exit 2, naming the campaign's own file to give instead (checked before anything runs)."""
+    from typer.testing import CliRunner
+
+    from toolkit.cli import app
+
+    result, folder, _ = done
+    record = folder / MANIFEST
+    response = sorted(folder.glob("round*_response.parquet"))[-1]
+    cli = CliRunner()
+    out = tmp_path / "out"
+    cases = {
+        ("export", str(record), "--target", "python", "--out", str(out)): (
+            f"{record} is a campaign's record (JSON); export expects a controller table (JSON): "
+            f"export {folder / 'certified.json'}"
+        ),
+        ("export", str(folder), "--target", "python", "--out", str(out)): (
+            f"{folder} is a campaign folder; export expects a controller table (JSON): "
+            f"export {folder / 'certified.json'}"
+        ),
+        ("design", str(record), "--alpha", "0.5", "--range", "128", "--out", str(out)): (
+            f"{record} is a campaign's record (JSON); design expects a response table (Parquet): "
+            f"design {response}, the response of its last round"
+        ),
+        ("verify", str(folder), "--episodes", "2"): (
+            f"{folder} is a campaign folder; verify expects a controller table (JSON): "
+            f"verify {folder / 'certified.json'}"
+        ),
+    }
+    for args, message in cases.items():
+        got = cli.invoke(app, list(args))
+        assert (got.exit_code, got.stderr) == (2, f"error: {message}\n"), args
+    assert not out.exists()
+    again = cli.invoke(
+        app, ["campaign", str(folder), "--alpha", "0.5", "--range", "128", "--out", str(out)]
+    )
+    assert again.exit_code == 2
+    assert again.stderr.endswith(f": to resume the campaign, give --out {folder}\n")
+    assert result.certified is not None  # the hint named a file that exists

@@ -17,7 +17,7 @@ from typing import Annotated, Any, TypeVar
 import typer
 
 from toolkit._version import __version__
-from toolkit.artefacts import WrongArtefactError, refuse_overwrite
+from toolkit.artefacts import WrongArtefactError, check_inputs, refuse_overwrite
 from toolkit.errors import ToolkitError, UsageError
 from toolkit.io import check_output_folder
 
@@ -62,12 +62,14 @@ def _handles_errors(command: F) -> F:
     """Turn the toolkit's exceptions into one line on stderr and their exit code.
 
     A file given to the wrong stage is named with the command that read it (``plan --validate``
-    when the flag changes what the command reads).
+    when the flag changes what the command reads); the files are checked against what the
+    command reads (:func:`toolkit.artefacts.check_inputs`) before it runs.
     """
 
     @functools.wraps(command)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
         try:
+            check_inputs(command.__name__, kwargs)
             return command(*args, **kwargs)
         except WrongArtefactError as err:
             stage = command.__name__ + (" --validate" if kwargs.get("validate") else "")
