@@ -19,7 +19,8 @@ again. ``certified.json`` is the final table, written only when a certificate ho
 
 Measurements go through a runner: the bundled rig (:class:`RigRunner`) or any command line
 (:class:`CommandRunner`) with the placeholders ``{plan}`` (the plan to measure, Parquet),
-``{out}`` (the experiments file it must write) and ``{round}``; that is how a real rig plugs in.
+``{out}`` (the experiments file it must write) and ``{round}``; that is how a real rig plugs in
+(docs/runner.md is the runner's contract).
 """
 
 from __future__ import annotations
