@@ -33,7 +33,7 @@ import subprocess
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pandas as pd
@@ -64,6 +64,9 @@ from toolkit.io import (
 from toolkit.plans import Plan, read_plan
 from toolkit.sim import Rig, simulate
 from toolkit.sim.shapes import grid_shapes
+
+if TYPE_CHECKING:
+    from toolkit.response import Response
 
 __all__ = [
     "DEFAULT_BUDGET",
@@ -468,12 +471,12 @@ class _Folder:
             self.done[index] = rec
         else:
             self.done.append(rec)
+        self.write_manifest([r.__dict__ for r in rounds])
+
+    def write_manifest(self, summary: Any) -> None:
+        """Write the manifest: the settings, the rounds recorded and the campaign's ``summary``."""
         write_json(
-            {
-                "settings": self.settings,
-                "rounds": self.done,
-                "summary": [r.__dict__ for r in rounds],
-            },
+            {"settings": self.settings, "rounds": self.done, "summary": summary},
             self.path / MANIFEST,
         )
 
@@ -547,150 +550,284 @@ def campaign(
     validation_repeats = check_count(validation_repeats, "validation_repeats", minimum=1)
     options = dict(design_options or {})
     options.setdefault("deadzone", "auto")
-    blend_keys = ("deadzone", "statistics", "durations", "max_amplitude", "sample_period")
-    blend_keys += ("between", "amplitude_step", "reserve", "objective")
     run = runner if runner is not None else RigRunner()
     name = getattr(run, "name", repr(run))
+    given = _given_logs(logs)
+    settings = _settings(a, rng, given, mapping, name, budget, repeats, validation_repeats, options)
+    folder = _Folder(Path(out), settings, given)
+    evidence, given_count = _read_given(folder, given, mapping)
+    loop = _Loop(folder, run, name, budget, evidence, options.get("sample_period"), progress)
+    if not given:
+        _identify(loop, repeats)
+    response = _measure_blends(loop, ingest(evidence), a, rng, repeats, options)
+    certified, converged, why = _validate(loop, response, a, rng, validation_repeats, options)
+    return _conclude(loop, certified, converged, why, given_count)
+
+
+def _given_logs(logs: Sequence[str | os.PathLike[str]]) -> list[Path]:
+    """The logs given to a campaign as paths; MissingFileError for one that does not exist."""
     given = [Path(p) for p in logs]
     for p in given:
         if not p.exists():
             raise MissingFileError(p, "experiments log")
-    folder = _Folder(
-        Path(out),
-        {
-            "alpha": a,
-            "range": rng,
-            "logs": [{"name": p.name, "sha256": data_sha256(p)} for p in given],
-            "mapping": dict(sorted((mapping or {}).items())),
-            "runner": name,
-            "budget": budget,
-            "repeats": repeats,
-            "validation_repeats": validation_repeats,
-            "design": {k: options[k] for k in sorted(options)},
-            "toolkit_version": __version__,
-        },
-        given,
-    )
-    say = progress or (lambda _line: None)
+    return given
+
+
+def _settings(
+    alpha: float,
+    rng: int,
+    given: Sequence[Path],
+    mapping: Mapping[str, str] | None,
+    runner: str,
+    budget: int,
+    repeats: int,
+    validation_repeats: int,
+    options: Mapping[str, Any],
+) -> dict[str, Any]:
+    """The settings of a campaign as its manifest records them: a campaign resumes only with
+    the same (``rng``, the range [counts], ``budget`` [-], the logs by their content, the runner's
+    name, the design options sorted)."""
+    return {
+        "alpha": alpha,
+        "range": rng,
+        "logs": [{"name": p.name, "sha256": data_sha256(p)} for p in given],
+        "mapping": dict(sorted((mapping or {}).items())),
+        "runner": runner,
+        "budget": budget,
+        "repeats": repeats,
+        "validation_repeats": validation_repeats,
+        "design": {k: options[k] for k in sorted(options)},
+        "toolkit_version": __version__,
+    }
+
+
+def _read_given(
+    folder: _Folder, given: Sequence[Path], mapping: Mapping[str, str] | None
+) -> tuple[list[Path], int]:
+    """The evidence of the given logs and how many experiments they hold [-]: each log read
+    once, and under a mapping copied into the folder in the schema's names, so that every
+    round reads alike."""
     evidence: list[Path] = []
-    given_count = 0
-    for k, p in enumerate(given):  # each given log read once, under the mapping if there is one
+    count = 0
+    for k, p in enumerate(given):
         table = read_experiments([p], mapping=mapping).table
-        given_count += table.num_rows
-        if mapping:  # in the schema's names, beside the rounds, so every round reads alike
+        count += table.num_rows
+        if mapping:
             copy = folder.path / f"given{k:02d}_{p.stem}.parquet"
             write_parquet(table, copy)
             evidence.append(copy)
         else:
             evidence.append(p)
-    rounds: list[Round] = []
-    spent = 0
-    period = options.get("sample_period")
+    return evidence, count
 
-    def measure(kind: str, plan: Plan) -> Round | None:
-        """Measure a plan (or reuse the recorded round); None when the budget is spent."""
-        nonlocal spent
-        index = len(rounds)
+
+class _Loop:
+    """The rounds of a campaign: each plan measured (or its recorded round reused) within the
+    budget, its log added to the evidence, the manifest kept up to date."""
+
+    def __init__(
+        self,
+        folder: _Folder,
+        run: Runner,
+        name: str,
+        budget: int,
+        evidence: list[Path],
+        period: float | None,
+        progress: Callable[[str], None] | None,
+    ) -> None:
+        self.folder = folder
+        self.run = run
+        self.name = name
+        self.budget = budget
+        self.evidence = evidence
+        self.period = period  # of the rectangular pulses, when the design options give it [s]
+        self.say = progress or (lambda _line: None)
+        self.rounds: list[Round] = []
+        self.spent = 0
+
+    def measure(self, kind: str, plan: Plan) -> Round | None:
+        """Measure a plan (or reuse the recorded round); None when the budget is spent.
+
+        Parameters
+        ----------
+        kind : {"identify", "blends", "validate"}
+            What the plan is.
+        plan : Plan
+            The pulses to measure.
+        """
+        index = len(self.rounds)
         n = int(plan.frame["repeats"].sum())
-        plan_path = folder.file(index, f"{kind}_plan.parquet")
-        log_path = folder.file(index, f"{kind}.parquet")
+        log_path = self.folder.file(index, f"{kind}.parquet")
         plan_sha = _plan_sha(plan)
-        rec = folder.reusable(index, plan_sha)
+        rec = self.folder.reusable(index, plan_sha)
         if rec is None:
-            if spent + n > budget:
+            if self.spent + n > self.budget:
                 return None
-            plan.write(plan_path)
-            part = log_path.with_name(f".{log_path.name}.part")
-            part.unlink(missing_ok=True)
-            try:
-                run(plan_path, part, index)
-                got = _check_log(name, index, read_plan(plan_path), part, period)
-            except RunnerError:
-                part.unlink(missing_ok=True)
-                raise
-            except ToolkitError as err:
-                part.unlink(missing_ok=True)
-                raise RunnerError(f"{name}, round {index}: {err}") from None
-            os.replace(part, log_path)
-            rec = {
-                "index": index,
-                "kind": kind,
-                "plan": plan_path.name,
-                "plan_sha256": plan_sha,
-                "log": log_path.name,
-                "log_sha256": data_sha256(log_path),
-                "experiments": got,
-            }
+            rec = self._run(index, kind, plan, plan_sha, log_path)
         r = Round(index, kind, int(rec["experiments"]), rec["plan"], rec["log"], rec["log_sha256"])
-        spent += r.experiments
-        rounds.append(r)
-        folder.record(index, rec, rounds)
-        evidence.append(log_path)
+        self.spent += r.experiments
+        self.rounds.append(r)
+        self.folder.record(index, rec, self.rounds)
+        self.evidence.append(log_path)
         return r
 
-    if not given:
-        if measure("identify", identification_plan(repeats=repeats)) is None:
-            raise UsageError(
-                f"the budget of {budget} experiments does not cover the identification grid "
-                f"({int(identification_plan(repeats=repeats).frame['repeats'].sum())})"
-            )
-        say(rounds[-1].line(spent, budget))
-    response = ingest(evidence)
-    blend_options = {k: options[k] for k in blend_keys if k in options}
-    blends = plan_blends(response, alpha=a, range=rng, repeats=repeats, **blend_options)
-    if len(blends) and measure("blends", blends) is not None:
-        say(rounds[-1].line(spent, budget))
-        response = ingest(evidence)
+    def _run(
+        self, index: int, kind: str, plan: Plan, plan_sha: str, log_path: Path
+    ) -> dict[str, Any]:
+        """Have the runner measure round ``index``'s plan into ``log_path`` (through a partial
+        file, checked against the plan); the round's record."""
+        plan_path = self.folder.file(index, f"{kind}_plan.parquet")
+        plan.write(plan_path)
+        part = log_path.with_name(f".{log_path.name}.part")
+        part.unlink(missing_ok=True)
+        try:
+            self.run(plan_path, part, index)
+            got = _check_log(self.name, index, read_plan(plan_path), part, self.period)
+        except RunnerError:
+            part.unlink(missing_ok=True)
+            raise
+        except ToolkitError as err:
+            part.unlink(missing_ok=True)
+            raise RunnerError(f"{self.name}, round {index}: {err}") from None
+        os.replace(part, log_path)
+        return {
+            "index": index,
+            "kind": kind,
+            "plan": plan_path.name,
+            "plan_sha256": plan_sha,
+            "log": log_path.name,
+            "log_sha256": data_sha256(log_path),
+            "experiments": got,
+        }
+
+    def tell(self) -> None:
+        """Pass the progress line of the last round on."""
+        self.say(self.rounds[-1].line(self.spent, self.budget))
+
+
+def _identify(loop: _Loop, repeats: int) -> None:
+    """Measure the paper's identification grid with ``repeats`` per shape [-]; UsageError when
+    the budget does not cover it."""
+    if loop.measure("identify", identification_plan(repeats=repeats)) is None:
+        raise UsageError(
+            f"the budget of {loop.budget} experiments does not cover the identification grid "
+            f"({int(identification_plan(repeats=repeats).frame['repeats'].sum())})"
+        )
+    loop.tell()
+
+
+def _measure_blends(
+    loop: _Loop,
+    response: Response,
+    alpha: float,
+    rng: int,
+    repeats: int,
+    options: Mapping[str, Any],
+) -> Response:
+    """Measure the blends worth measuring on ``response`` (with ``repeats`` [-] each, towards
+    the guarantee up to ``rng`` [counts]); the response with them, or as it was when there are
+    none or the budget is spent."""
+    keys = ("deadzone", "statistics", "durations", "max_amplitude", "sample_period")
+    keys += ("between", "amplitude_step", "reserve", "objective")
+    blend_options = {k: options[k] for k in keys if k in options}
+    blends = plan_blends(response, alpha=alpha, range=rng, repeats=repeats, **blend_options)
+    if len(blends) and loop.measure("blends", blends) is not None:
+        loop.tell()
+        response = ingest(loop.evidence)
+    return response
+
+
+def _validate(
+    loop: _Loop,
+    response: Response,
+    alpha: float,
+    rng: int,
+    repeats: int,
+    options: Mapping[str, Any],
+) -> tuple[Certified | None, bool, InfeasibleDesign | None]:
+    """Design, validate on fresh experiments (``repeats`` per emitted pulse [-]) and certify,
+    round after round, the evidence growing by each validation log, until the certified
+    deadzone is the design's, the budget is spent or the evidence leaves no design.
+
+    Returns
+    -------
+    tuple
+        The last certificate that held (None: none did), whether it converged, and why the last
+        round has no certificate (None when it has).
+
+    Raises
+    ------
+    InfeasibleDesign
+        No design on the evidence before any certificate held.
+    """
     certified: Certified | None = None
     converged = False
     last_error: InfeasibleDesign | None = None
     while True:
         try:
-            result: Design = design(response, alpha=a, range=rng, **options)
+            result: Design = design(response, alpha=alpha, range=rng, **options)
         except InfeasibleDesign as err:
             if certified is None:
                 raise InfeasibleDesign(
-                    f"no design on the evidence of {len(evidence)} logs: {err}"
+                    f"no design on the evidence of {len(loop.evidence)} logs: {err}"
                 ) from None
             last_error = err  # the evidence of the last round left no design: keep what held
             break
-        index = len(rounds)
-        response.write(folder.file(index, "response.parquet"))
-        result.write(folder.file(index, "controller.json"))
-        r = measure("validate", plan_validation(result.table, repeats=validation_repeats))
+        index = len(loop.rounds)
+        response.write(loop.folder.file(index, "response.parquet"))
+        result.write(loop.folder.file(index, "controller.json"))
+        r = loop.measure("validate", plan_validation(result.table, repeats=repeats))
         if r is None:
             break
         r.design_deadzone, r.nodes = result.deadzone, len(result.nodes)
         try:
-            cert = certify(result.table, folder.path / r.log)
+            cert = _certify_round(loop.folder, result, r)
         except InfeasibleDesign as err:
             r.certified_deadzone, last_error = None, err
         else:
-            cert.write(folder.file(index, "certified.json"))
-            r.certified_deadzone, r.broken = cert.deadzone, list(cert.broken)
             certified, last_error = cert, None
             converged = cert.deadzone == result.deadzone
-        folder.record(index, folder.done[index], rounds)
-        say(r.line(spent, budget))
+        loop.folder.record(index, loop.folder.done[index], loop.rounds)
+        loop.tell()
         if converged:
             break
-        response = ingest(evidence)
-    final = folder.path / "certified.json"
+        response = ingest(loop.evidence)
+    return certified, converged, last_error
+
+
+def _certify_round(folder: _Folder, result: Design, r: Round) -> Certified:
+    """Certify the design on its validation round's log, write the certificate beside it and
+    note the certified deadzone [counts] and the broken d in the round; InfeasibleDesign when
+    the fresh data break (10) beyond any deadzone."""
+    cert = certify(result.table, folder.path / r.log)
+    cert.write(folder.file(r.index, "certified.json"))
+    r.certified_deadzone, r.broken = cert.deadzone, list(cert.broken)
+    return cert
+
+
+def _conclude(
+    loop: _Loop,
+    certified: Certified | None,
+    converged: bool,
+    last_error: InfeasibleDesign | None,
+    given: int,
+) -> Campaign:
+    """Write ``certified.json`` and the manifest's summary; the campaign, with ``given``
+    experiments in the logs given [-]. InfeasibleDesign (and no table) when no certificate
+    held, with ``last_error``, why the last round had none."""
+    final = loop.folder.path / "certified.json"
     if certified is None:
         final.unlink(missing_ok=True)
         why = f": {last_error}" if last_error is not None else ""
         raise InfeasibleDesign(
-            f"no certificate held on fresh data within the budget of {budget} experiments "
-            f"({spent} spent){why}"
+            f"no certificate held on fresh data within the budget of {loop.budget} experiments "
+            f"({loop.spent} spent){why}"
         )
     certified.write(final)
-    done = Campaign(folder.path, rounds, certified, converged, budget, given_count)
+    done = Campaign(loop.folder.path, loop.rounds, certified, converged, loop.budget, given)
     summary = done.to_dict()
     del summary["folder"]  # the manifest is the same wherever the folder is
-    write_json(
-        {"settings": folder.settings, "rounds": folder.done, "summary": summary},
-        folder.path / MANIFEST,
-    )
+    loop.folder.write_manifest(summary)
     return done
 
 

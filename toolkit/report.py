@@ -416,8 +416,8 @@ def _fields(rows: Sequence[tuple[str, Any]]) -> str:
     return f'<div class="scroll">\n<table class="fields">\n{body}\n</table>\n</div>'
 
 
-def _times(figures: Mapping[str, float | None]) -> str:
-    """Mean / p95 / max of a time [s] as one cell."""
+def _mean_p95_max(figures: Mapping[str, Any]) -> str:
+    """Mean / p95 / max of a figure (a time [s], pulses, an error [counts]) as one cell."""
     return " / ".join(_cell(figures[k]) for k in ("mean", "p95", "max"))
 
 
@@ -498,8 +498,80 @@ def html_page(verification: Verification) -> str:
     data = v.to_dict()
     table = data["table"]
     settings = data["settings"]
-    verdict = "PASSED" if v.passed else "FAILED"
     need = float(settings["min_success"])
+    parts = [
+        *_page_start(),
+        _verdict_paragraph(v.passed, _failures(v, data, need), table["max_pulses"], need),
+        '<ul class="results">',
+        *_results(v, data, need),
+        "</ul>",
+        _setup_paragraph(v.rig.name, settings, table),
+        *_runtime_figures(data),
+        *_agreement(data, v.primary),
+    ]
+    if data["pid"] is not None:
+        parts += _pid_baseline(data, v.primary)
+    if settings["perturb"]:
+        parts += _rig_uncertainty(data)
+    parts += _figure_gallery()
+    parts += _controller_table(table, v.table)
+    parts += [
+        '<p>Every figure of this page is in <a href="summary.json">summary.json</a>.</p>',
+        "</body>",
+        "</html>",
+    ]
+    return "\n".join(parts) + "\n"
+
+
+def _page_start() -> list[str]:
+    """The lines of the page up to its title: the head, with :data:`STYLE`, and the heading."""
+    return [
+        "<!DOCTYPE html>",
+        '<html lang="en">',
+        "<head>",
+        '<meta charset="utf-8">',
+        "<title>toolkit verify: closed-loop verification</title>",
+        '<meta name="viewport" content="width=device-width, initial-scale=1">',
+        f"<style>{STYLE}</style>",
+        "</head>",
+        "<body>",
+        "<h1>Closed-loop verification of the pulse controller</h1>",
+    ]
+
+
+def _failures(v: Verification, data: Mapping[str, Any], need: float) -> list[str]:
+    """Why the verification failed, one phrase per reason (none when it passed), from its
+    summary ``data`` and the success rate ``need`` each runtime must reach [-]."""
+    low = [n for n, f in data["runtimes"].items() if (f["success_rate"] or 0.0) < need]
+    why = []
+    if low:
+        why.append(f"success below the threshold for {', '.join(low)}")
+    if not v.agreed:
+        why.append("the runtimes disagree")
+    return why
+
+
+def _verdict_paragraph(passed: bool, why: Sequence[str], max_pulses: int, need: float) -> str:
+    """The verdict in a sentence: the reasons ``why`` it failed (:func:`_failures`), or that
+    every runtime reached the deadzone within ``max_pulses`` pulses [-] in a fraction ``need``
+    [-] of its episodes."""
+    verdict = "PASSED" if passed else "FAILED"
+    return (
+        f'<p class="verdict {verdict.lower()}"><strong>{verdict}</strong>: '
+        + (
+            "; ".join(why)
+            if why
+            else "every runtime reached the deadzone within max_pulses = "
+            f"{max_pulses} pulses (Corollary 2.1) in at least "
+            f"{_percents(need, need)[1]} of its episodes, and the runtimes agree"
+        )
+        + ".</p>"
+    )
+
+
+def _results(v: Verification, data: Mapping[str, Any], need: float) -> list[str]:
+    """The list items of the results, each with its verdict: every runtime's success rate
+    beside the threshold ``need`` [-], and the agreement between runtimes."""
     results = []
     for name, f in data["runtimes"].items():
         rate = f["success_rate"]
@@ -517,69 +589,15 @@ def html_page(verification: Verification) -> str:
         )
         + f": {_verdict(v.agreed)}</li>"
     )
-    low = [n for n, f in data["runtimes"].items() if (f["success_rate"] or 0.0) < need]
-    why = []
-    if low:
-        why.append(f"success below the threshold for {', '.join(low)}")
-    if not v.agreed:
-        why.append("the runtimes disagree")
-    runtime_rows = []
-    for name, f in data["runtimes"].items():
-        p, t, fe, c = f["pulses"], f["time_to_position"], f["final_error"], f["contraction"]
-        runtime_rows.append(
-            [
-                name,
-                f["episodes"],
-                _percent(f["success_rate"]),
-                _percent(f["reached_rate"]),
-                f"{_cell(p['mean'])} / {_cell(p['p95'])} / {_cell(p['max'])}",
-                f["max_pulses"],
-                f["corollary_exceeded"],
-                f"{_percent(c['fraction'])} of {c['cycles']}",
-                f"{_cell(t['mean'])} / {_cell(t['p95'])} / {_cell(t['max'])}",
-                f"{_cell(fe['mean'])} / {_cell(fe['p95'])} / {_cell(fe['max'])}",
-            ]
-        )
-    agreement_rows = []
-    for name, f in data["runtimes"].items():
-        if name == "reference":
-            source = "toolkit.controller.pulse"
-        else:
-            source = f["export"] or "a temporary export of the table"
-        agreement_rows.append(
-            [
-                name,
-                f["description"],
-                source,
-                f"{f['agreement']['differing_episodes']} of {f['episodes']}",
-                f"{f['agreement']['static_mismatches']} of {f['agreement']['static_checked']}",
-            ]
-        )
-    parts = [
-        "<!DOCTYPE html>",
-        '<html lang="en">',
-        "<head>",
-        '<meta charset="utf-8">',
-        "<title>toolkit verify: closed-loop verification</title>",
-        '<meta name="viewport" content="width=device-width, initial-scale=1">',
-        f"<style>{STYLE}</style>",
-        "</head>",
-        "<body>",
-        "<h1>Closed-loop verification of the pulse controller</h1>",
-        f'<p class="verdict {verdict.lower()}"><strong>{verdict}</strong>: '
-        + (
-            "; ".join(why)
-            if why
-            else "every runtime reached the deadzone within max_pulses = "
-            f"{table['max_pulses']} pulses (Corollary 2.1) in at least "
-            f"{_percents(need, need)[1]} of its episodes, and the runtimes agree"
-        )
-        + ".</p>",
-        '<ul class="results">',
-        *results,
-        "</ul>",
+    return results
+
+
+def _setup_paragraph(rig: str, settings: Mapping[str, Any], table: Mapping[str, Any]) -> str:
+    """What was run: the episodes, the rigs, the targets, the seed, and what counts as success
+    (from the summary's ``settings`` and ``table``, on the rig named ``rig``)."""
+    return (
         f"<p>{settings['episodes']} episodes per runtime on rig "
-        f"<code>{html.escape(v.rig.name)}</code>"
+        f"<code>{html.escape(rig)}</code>"
         + (
             f", perturbed within ±{settings['perturb']:g} on {settings['rigs']} rigs"
             if settings["perturb"]
@@ -589,119 +607,196 @@ def html_page(verification: Verification) -> str:
         f"{settings['seed']}. Each episode applies one pulse per pulse period "
         f"({table['pulse_period']:g} s) and ends inside the deadzone (±{table['deadzone']} "
         f"counts) or after {settings['max_episode_pulses']} pulses. Success: inside the "
-        f"deadzone within max_pulses = {table['max_pulses']} pulses (Corollary 2.1).</p>",
-        "<h2>Figures per runtime</h2>",
-        _table(
+        f"deadzone within max_pulses = {table['max_pulses']} pulses (Corollary 2.1).</p>"
+    )
+
+
+def _runtime_figures(data: Mapping[str, Any]) -> list[str]:
+    """The section of the figures per runtime: success, pulses, contraction, time, error."""
+    rows = []
+    for name, f in data["runtimes"].items():
+        c = f["contraction"]
+        rows.append(
             [
-                "runtime",
-                "episodes",
-                "success",
-                f"reached (≤ {settings['max_episode_pulses']})",
-                "pulses mean / p95 / max",
-                "max_pulses",
-                "over Corollary 2.1",
-                "contraction |e(n+1)| < α|e(n)|",
-                "time to position mean / p95 / max [s]",
-                "final |e| mean / p95 / max [counts]",
-            ],
-            runtime_rows,
-        ),
+                name,
+                f["episodes"],
+                _percent(f["success_rate"]),
+                _percent(f["reached_rate"]),
+                _mean_p95_max(f["pulses"]),
+                f["max_pulses"],
+                f["corollary_exceeded"],
+                f"{_percent(c['fraction'])} of {c['cycles']}",
+                _mean_p95_max(f["time_to_position"]),
+                _mean_p95_max(f["final_error"]),
+            ]
+        )
+    header = [
+        "runtime",
+        "episodes",
+        "success",
+        f"reached (≤ {data['settings']['max_episode_pulses']})",
+        "pulses mean / p95 / max",
+        "max_pulses",
+        "over Corollary 2.1",
+        "contraction |e(n+1)| < α|e(n)|",
+        "time to position mean / p95 / max [s]",
+        "final |e| mean / p95 / max [counts]",
+    ]
+    return ["<h2>Figures per runtime</h2>", _table(header, rows)]
+
+
+def _agreement(data: Mapping[str, Any], primary: str) -> list[str]:
+    """The section of the agreement between runtimes: the episodes that differ from the first
+    runtime's, ``primary``, and the errors where a pulse differs from the reference's."""
+    rows = []
+    for name, f in data["runtimes"].items():
+        if name == "reference":
+            source = "toolkit.controller.pulse"
+        else:
+            source = f["export"] or "a temporary export of the table"
+        rows.append(
+            [
+                name,
+                f["description"],
+                source,
+                f"{f['agreement']['differing_episodes']} of {f['episodes']}",
+                f"{f['agreement']['static_mismatches']} of {f['agreement']['static_checked']}",
+            ]
+        )
+    return [
         "<h2>Agreement between runtimes</h2>",
         f"<p>Episodes whose pulse sequence differs from the first runtime "
-        f"(<code>{html.escape(v.primary)}</code>) on the same seeds, and errors (every integer "
+        f"(<code>{html.escape(primary)}</code>) on the same seeds, and errors (every integer "
         "around the range and the int32 extremes) where the runtime's pulse differs from the "
         "reference bit for bit.</p>",
         _table(
             ["runtime", "code run", "export", "differing episodes", "differing errors"],
-            agreement_rows,
+            rows,
         ),
     ]
-    if data["pid"] is not None:
-        pid = data["pid"]
-        fe = pid["final_error"]
-        mine = data["runtimes"][v.primary]["final_error"]
-        parts += [
-            "<h2>Conventional baseline: PID</h2>",
-            f"<p>{html.escape(pid['gains']['rule'])}. Kp {pid['gains']['kp']:.4g} N·m/rad, "
-            f"Ki {pid['gains']['ki']:.4g} N·m/(rad·s), Kd {pid['gains']['kd']:.4g} N·m·s/rad, "
-            f"integral limit {pid['gains']['integral_limit']:g} N·m, at the sample period "
-            f"{pid['gains']['sample_period']:g} s; {pid['duration']:g} s per episode, the pulse "
-            "controller's budget (max_pulses × pulse period) unless given. "
-            + (
-                f"Proportional torque and integral limit cannot break static friction within "
-                f"{pid['stall_band']:.1f} counts of the target.</p>"
-                if pid["stall_band"] > 0
-                else "Nothing caps its torque below the static friction.</p>"
-            ),
-            _table(
-                [
-                    "controller",
-                    "final |e| mean",
-                    "p95",
-                    "max",
-                    "within the deadzone",
-                    "time to position mean / p95 / max [s]",
-                ],
-                [
-                    [
-                        f"pulse ({v.primary})",
-                        mine["mean"],
-                        mine["p95"],
-                        mine["max"],
-                        _percent(mine["within_deadzone"]),
-                        _times(data["runtimes"][v.primary]["time_to_position"]),
-                    ],
-                    [
-                        "PID",
-                        fe["mean"],
-                        fe["p95"],
-                        fe["max"],
-                        _percent(fe["within_deadzone"]),
-                        _times(pid["time_to_position"]),
-                    ],
-                ],
-            ),
-            "<p>The gain search, on tuning episodes of its own "
-            f"({html.escape(pid['search']['objective'])}):</p>",
-            _table(
-                ["bandwidth / sampling rate", "integral scale", "p95", "max", "mean", "time [s]"],
-                [
-                    [
-                        f"{c['bandwidth_fraction']:.3g}",
-                        f"{c['integral_scale']:g}",
-                        c["p95"],
-                        c["max"],
-                        c["mean"],
-                        c["time_to_position"],
-                    ]
-                    for c in pid["search"]["candidates"]
-                ],
-            ),
-            f"<p>The PID's final error is {_cell(pid['ratio_to_pulse']['mean'])}× the pulse "
-            f"controller's on the mean and {_cell(pid['ratio_to_pulse']['p95'])}× on the 95th "
-            "percentile (denominators at least one count).</p>",
-        ]
-    if settings["perturb"]:
-        rows = [
-            [g["name"], g["episodes"]]
-            + [f"{g['factors'][k]:.3f}" for k in sorted(g["factors"])]
-            + [_percent(g["success_rate"][r]) for r in data["runtimes"]]
-            for g in data["rig"]["rigs"]
-        ]
-        keys = sorted(data["rig"]["rigs"][0]["factors"]) if data["rig"]["rigs"] else []
-        parts += [
-            "<h2>Rig uncertainty</h2>",
-            "<p>Factors on the preset's inertia and friction levels, and the success rate on "
-            "each rig.</p>",
-            _table(["rig", "episodes", *keys, *[f"success {r}" for r in data["runtimes"]]], rows),
-        ]
-    parts += ["<h2>Figures</h2>"]
+
+
+def _pid_baseline(data: Mapping[str, Any], primary: str) -> list[str]:
+    """The section of the PID baseline: its gains, its errors beside those of the pulse
+    controller on the runtime ``primary``, its gain search and the ratio of the errors."""
+    pid = data["pid"]
+    return [
+        "<h2>Conventional baseline: PID</h2>",
+        _pid_gains(pid),
+        _pid_comparison(pid, data["runtimes"][primary], primary),
+        "<p>The gain search, on tuning episodes of its own "
+        f"({html.escape(pid['search']['objective'])}):</p>",
+        _pid_search(pid["search"]),
+        f"<p>The PID's final error is {_cell(pid['ratio_to_pulse']['mean'])}× the pulse "
+        f"controller's on the mean and {_cell(pid['ratio_to_pulse']['p95'])}× on the 95th "
+        "percentile (denominators at least one count).</p>",
+    ]
+
+
+def _pid_gains(pid: Mapping[str, Any]) -> str:
+    """The PID's rule, gains, sample period and episode length in a paragraph, and whether its
+    torque can break static friction near the target (from the summary's ``pid``)."""
+    gains = pid["gains"]
+    return (
+        f"<p>{html.escape(gains['rule'])}. Kp {gains['kp']:.4g} N·m/rad, "
+        f"Ki {gains['ki']:.4g} N·m/(rad·s), Kd {gains['kd']:.4g} N·m·s/rad, "
+        f"integral limit {gains['integral_limit']:g} N·m, at the sample period "
+        f"{gains['sample_period']:g} s; {pid['duration']:g} s per episode, the pulse "
+        "controller's budget (max_pulses × pulse period) unless given. "
+        + (
+            f"Proportional torque and integral limit cannot break static friction within "
+            f"{pid['stall_band']:.1f} counts of the target.</p>"
+            if pid["stall_band"] > 0
+            else "Nothing caps its torque below the static friction.</p>"
+        )
+    )
+
+
+def _pid_comparison(pid: Mapping[str, Any], pulse: Mapping[str, Any], primary: str) -> str:
+    """The final errors [counts] and times to position [s] of the pulse controller on the
+    runtime ``primary`` (its figures ``pulse``) and of the PID, as a table."""
+    mine, fe = pulse["final_error"], pid["final_error"]
+    return _table(
+        [
+            "controller",
+            "final |e| mean",
+            "p95",
+            "max",
+            "within the deadzone",
+            "time to position mean / p95 / max [s]",
+        ],
+        [
+            [
+                f"pulse ({primary})",
+                mine["mean"],
+                mine["p95"],
+                mine["max"],
+                _percent(mine["within_deadzone"]),
+                _mean_p95_max(pulse["time_to_position"]),
+            ],
+            [
+                "PID",
+                fe["mean"],
+                fe["p95"],
+                fe["max"],
+                _percent(fe["within_deadzone"]),
+                _mean_p95_max(pid["time_to_position"]),
+            ],
+        ],
+    )
+
+
+def _pid_search(search: Mapping[str, Any]) -> str:
+    """The candidates of the PID's gain search (:meth:`toolkit.sim.pid.PidSearch.to_dict`)
+    and their figures, as a table."""
+    return _table(
+        ["bandwidth / sampling rate", "integral scale", "p95", "max", "mean", "time [s]"],
+        [
+            [
+                f"{c['bandwidth_fraction']:.3g}",
+                f"{c['integral_scale']:g}",
+                c["p95"],
+                c["max"],
+                c["mean"],
+                c["time_to_position"],
+            ]
+            for c in search["candidates"]
+        ],
+    )
+
+
+def _rig_uncertainty(data: Mapping[str, Any]) -> list[str]:
+    """The section of the perturbed rigs: each rig's factors and success rate per runtime."""
+    rows = [
+        [g["name"], g["episodes"]]
+        + [f"{g['factors'][k]:.3f}" for k in sorted(g["factors"])]
+        + [_percent(g["success_rate"][r]) for r in data["runtimes"]]
+        for g in data["rig"]["rigs"]
+    ]
+    keys = sorted(data["rig"]["rigs"][0]["factors"]) if data["rig"]["rigs"] else []
+    return [
+        "<h2>Rig uncertainty</h2>",
+        "<p>Factors on the preset's inertia and friction levels, and the success rate on "
+        "each rig.</p>",
+        _table(["rig", "episodes", *keys, *[f"success {r}" for r in data["runtimes"]]], rows),
+    ]
+
+
+def _figure_gallery() -> list[str]:
+    """The section of the figures: the PNG files of :data:`FIGURES` with their captions."""
+    parts = ["<h2>Figures</h2>"]
     for name, caption in FIGURES:
         parts.append(
             f'<figure><img src="{name}" alt="{html.escape(caption)}">'
             f"<figcaption>{html.escape(caption)}</figcaption></figure>"
         )
-    parts += [
+    return parts
+
+
+def _controller_table(table: Mapping[str, Any], controller: ControllerTable) -> list[str]:
+    """The section of the controller table: its provenance (the summary's ``table``) and the
+    interpolation nodes of ``controller``."""
+    return [
         "<h2>Controller table</h2>",
         _fields(
             [
@@ -723,12 +818,8 @@ def html_page(verification: Verification) -> str:
         "the displacement each node's pulse is meant to produce, and the amplitude and duration "
         "of that pulse (– for a pulse that is not rectangular); between two nodes the controller "
         "blends their pulses (eq. 13).</p>",
-        _table(["node", "Δθ [counts]", "A [N·m]", "τ [ms]"], _nodes(v.table), kind="nodes"),
-        '<p>Every figure of this page is in <a href="summary.json">summary.json</a>.</p>',
-        "</body>",
-        "</html>",
+        _table(["node", "Δθ [counts]", "A [N·m]", "τ [ms]"], _nodes(controller), kind="nodes"),
     ]
-    return "\n".join(parts) + "\n"
 
 
 def write_report(

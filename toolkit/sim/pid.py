@@ -351,11 +351,50 @@ def run_pid(
         For mismatched starts, targets and gains, a duration shorter than a sample, or gains
         for another sample period.
     """
+    starts_a, targets_a = _episode_positions(starts, targets)
+    n = starts_a.size
+    given, each = _episode_gains(rig, gains, n)
+    total = _sample_count(rig, duration)
+    traced = _traced_episodes(trace, n)
+    plant = Plant(rig)
+    if state is None:
+        state = initial_state(rig, starts_a, seed)
+    loop = _start_loop(rig, state, each, starts_a, targets_a, traced)
+    record = _start_record(starts_a, targets_a, traced, total, deadzone)
+    _close_loop(plant, loop, record, total, deadzone, stop_at_rest, progress)
+    if progress is not None:
+        progress(n, n)
+    return PidResult(
+        starts=starts_a,
+        targets=targets_a,
+        final_errors=record.final,
+        rest_time=record.rest_time,
+        time_to_position=record.inside_since,
+        duration=total * rig.sample_period,
+        gains=given,
+        rig=rig,
+        torque=record.torque,
+        position=record.position,
+        deadzone=int(deadzone),
+    )
+
+
+def _episode_positions(
+    starts: Sequence[int] | np.ndarray, targets: Sequence[int] | np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Starts and targets as flat int64 arrays [counts]; UsageError when their sizes differ."""
     starts_a = np.asarray(starts, dtype=np.int64).reshape(-1)
     targets_a = np.asarray(targets, dtype=np.int64).reshape(-1)
     if starts_a.shape != targets_a.shape:
         raise UsageError(f"{starts_a.size} starts but {targets_a.size} targets")
-    n = starts_a.size
+    return starts_a, targets_a
+
+
+def _episode_gains(
+    rig: Rig, gains: PidGains | Sequence[PidGains] | None, n: int
+) -> tuple[PidGains | tuple[PidGains, ...], list[PidGains]]:
+    """The gains as :class:`PidResult` records them (by default :func:`tune` of ``rig``) and one
+    set per episode of ``n``; UsageError for another count or another sample period [s]."""
     given: PidGains | tuple[PidGains, ...] = (
         tune(rig) if gains is None else (gains if isinstance(gains, PidGains) else tuple(gains))
     )
@@ -368,113 +407,265 @@ def run_pid(
             raise UsageError(
                 f"PID gains for a sample period of {g.sample_period} s, the rig samples at {ts} s"
             )
+    return given, each
+
+
+def _sample_count(rig: Rig, duration: float) -> int:
+    """Sample periods in an episode of ``duration`` [s]; UsageError for fewer than one."""
+    ts = rig.sample_period
     if not math.isfinite(duration) or round(float(duration) / ts) < 1:
         raise UsageError(
             f"PID duration must be finite and at least one sample period ({ts} s), got {duration}"
         )
-    total = round(float(duration) / ts)
+    return round(float(duration) / ts)
+
+
+def _traced_episodes(trace: Sequence[int], n: int) -> list[int]:
+    """The episodes to trace, sorted, once each; UsageError for one outside the ``n`` run."""
     traced = sorted({int(i) for i in trace})
     if any(i < 0 or i >= n for i in traced):
         raise UsageError(f"traced episodes {traced} outside 0..{n - 1}")
+    return traced
 
-    plant = Plant(rig)
-    if state is None:
-        state = initial_state(rig, starts_a, seed)
-    theta, v, z, u = state.theta, state.velocity, state.bristle, state.torque
-    scale = state.friction_scale
-    gain = rig.encoder_direction * rig.count_angle  # counts -> motor-frame angle [rad]
-    kp, ki, kd = (_per_episode(each, k) for k in ("kp", "ki", "kd"))
-    limit = _per_episode(each, "integral_limit")
+
+@dataclass
+class _Loop:
+    """The joints :func:`run_pid` still integrates and their controllers, one element each.
+
+    Attributes
+    ----------
+    active : ndarray of int
+        The episode of each joint.
+    plant : PlantState
+        Their plant state.
+    target : ndarray
+        Desired position [counts].
+    previous : ndarray of int64
+        Encoder reading at the previous sample [counts].
+    integral : ndarray
+        Integral term [N·m].
+    rate : ndarray
+        Measured velocity, low-passed [rad/s].
+    command : ndarray
+        Torque commanded for the last sample [N·m].
+    quiet : ndarray of int64
+        Samples with unchanged reading and command [-].
+    kp, ki, kd : ndarray
+        Gains [N·m/rad], [N·m/(rad·s)] and [N·m·s/rad].
+    limit : ndarray
+        Largest magnitude of the integral term [N·m].
+    blend : ndarray
+        Weight of a new measurement in the derivative's first-order low-pass [-].
+    rows : dict of int to int
+        Traced episode -> its row among the joints.
+    """
+
+    active: np.ndarray
+    plant: PlantState
+    target: np.ndarray
+    previous: np.ndarray
+    integral: np.ndarray
+    rate: np.ndarray
+    command: np.ndarray
+    quiet: np.ndarray
+    kp: np.ndarray
+    ki: np.ndarray
+    kd: np.ndarray
+    limit: np.ndarray
+    blend: np.ndarray
+    rows: dict[int, int]
+
+    def keep(self, keep: np.ndarray) -> None:
+        """Go on integrating only the joints of the mask ``keep``."""
+        self.active = self.active[keep]
+        self.plant = self.plant.subset(keep)
+        self.target, self.previous = self.target[keep], self.previous[keep]
+        self.integral, self.rate = self.integral[keep], self.rate[keep]
+        self.command, self.quiet = self.command[keep], self.quiet[keep]
+        self.kp, self.ki, self.kd = self.kp[keep], self.ki[keep], self.kd[keep]
+        self.limit, self.blend = self.limit[keep], self.blend[keep]
+        position = {int(e): r for r, e in enumerate(self.active)}
+        self.rows = {i: position[i] for i in self.rows if i in position}
+
+
+@dataclass
+class _Record:
+    """What :func:`run_pid` records of every episode.
+
+    Attributes
+    ----------
+    targets : ndarray of int64
+        Desired position of each episode [counts].
+    final : ndarray of int64
+        Error at the end of each episode [counts].
+    rest_time : ndarray
+        Time each joint was found stalled, NaN until then [s].
+    inside_since : ndarray
+        Time since which the error has stayed within the deadzone, NaN outside [s].
+    torque : dict of int to ndarray
+        Command every sample of each traced episode [N·m].
+    position : dict of int to ndarray of int64
+        Encoder reading every sample of each traced episode [counts].
+    done : int
+        Episodes that have ended [-].
+    """
+
+    targets: np.ndarray
+    final: np.ndarray
+    rest_time: np.ndarray
+    inside_since: np.ndarray
+    torque: dict[int, np.ndarray]
+    position: dict[int, np.ndarray]
+    done: int = 0
+
+
+def _start_loop(
+    rig: Rig,
+    state: PlantState,
+    each: Sequence[PidGains],
+    starts: np.ndarray,
+    targets: np.ndarray,
+    traced: Sequence[int],
+) -> _Loop:
+    """Every joint integrated, from ``state`` at ``starts`` [counts] towards ``targets``
+    [counts], with its gains of ``each``, no integral, no command."""
+    n = starts.size
+    ts = rig.sample_period
     tau = _per_episode(each, "derivative_time_constant")
-    blend = ts / (tau + ts)  # first-order derivative low-pass
-    rest_speed = REST_SPEED * rig.count_angle
-    top = rig.max_torque
+    return _Loop(
+        active=np.arange(n),
+        plant=PlantState(
+            state.theta, state.velocity, state.bristle, state.torque, state.friction_scale
+        ),
+        target=targets.astype(np.float64),
+        previous=starts.copy(),
+        integral=np.zeros(n),
+        rate=np.zeros(n),
+        command=np.zeros(n),
+        quiet=np.zeros(n, dtype=np.int64),
+        kp=_per_episode(each, "kp"),
+        ki=_per_episode(each, "ki"),
+        kd=_per_episode(each, "kd"),
+        limit=_per_episode(each, "integral_limit"),
+        blend=ts / (tau + ts),  # first-order derivative low-pass
+        rows={i: i for i in traced},
+    )
 
-    active = np.arange(n)
-    target = targets_a.astype(np.float64)
-    previous = starts_a.copy()
-    integral = np.zeros(n)
-    rate = np.zeros(n)  # measured velocity, low-passed [rad/s]
-    command = np.zeros(n)
-    quiet = np.zeros(n, dtype=np.int64)  # samples with unchanged reading and command
-    final = np.empty(n, dtype=np.int64)
-    rest_time = np.full(n, np.nan)
-    inside_since = np.where(np.abs(targets_a - starts_a) <= deadzone, 0.0, np.nan)
-    torque_trace = {i: np.zeros(total) for i in traced}
-    position_trace = {i: np.zeros(total + 1, dtype=np.int64) for i in traced}
+
+def _start_record(
+    starts: np.ndarray, targets: np.ndarray, traced: Sequence[int], total: int, deadzone: int
+) -> _Record:
+    """The record before the first sample: the traced positions at ``starts`` [counts], the
+    episodes that start within ``deadzone`` [counts] of their target in position from 0."""
+    n = starts.size
+    position = {i: np.zeros(total + 1, dtype=np.int64) for i in traced}
     for i in traced:
-        position_trace[i][0] = starts_a[i]
-    rows = {i: i for i in traced}  # traced episode -> its row among the active joints
-    done = 0
+        position[i][0] = starts[i]
+    return _Record(
+        targets=targets,
+        final=np.empty(n, dtype=np.int64),
+        rest_time=np.full(n, np.nan),
+        inside_since=np.where(np.abs(targets - starts) <= deadzone, 0.0, np.nan),
+        torque={i: np.zeros(total) for i in traced},
+        position=position,
+    )
+
+
+def _close_loop(
+    plant: Plant,
+    loop: _Loop,
+    record: _Record,
+    total: int,
+    deadzone: int,
+    stop_at_rest: bool,
+    progress: Callable[[int, int], None] | None,
+) -> None:
+    """Run ``total`` samples of the loop, or until every joint is stalled for good with
+    ``stop_at_rest``, recording the episodes (in position within ``deadzone`` [counts])."""
+    rig = plant.rig
+    ts = rig.sample_period
+    rest_speed = REST_SPEED * rig.count_angle
+    targets = record.targets
     for k in range(total):
-        reading = encoder_reading(rig, theta)
-        error = (target - reading) * gain
-        measured = (reading - previous) * (gain / ts)
-        rate += blend * (measured - rate)
-        # derivative on the measurement: for a fixed target d(error)/dt = -d(position)/dt
-        wanted = kp * error + integral - kd * rate
-        new = np.clip(wanted, -top, top)
-        # clamping anti-windup: no integration while saturated in the direction of the error
-        winding = (wanted != new) & (np.sign(error) == np.sign(wanted))
-        integral = np.where(winding, integral, np.clip(integral + ki * ts * error, -limit, limit))
-        same = (reading == previous) & (np.abs(new - command) <= 1e-12 * top)
-        quiet = np.where(same, quiet + 1, 0)
-        previous = reading
-        command = new
-        for i, row in rows.items():
-            torque_trace[i][k] = command[row]
-        theta, v, z, u = plant.integrate_sample(theta, v, z, u, scale, command)
-        after = encoder_reading(rig, theta)
-        for i, row in rows.items():
-            position_trace[i][k + 1] = after[row]
-        inside = np.abs(targets_a[active] - after) <= deadzone
-        since = inside_since[active]
-        inside_since[active] = np.where(
-            inside, np.where(np.isnan(since), (k + 1) * ts, since), np.nan
+        reading = encoder_reading(rig, loop.plant.theta)
+        _control(rig, loop, reading)
+        for i, row in loop.rows.items():
+            record.torque[i][k] = loop.command[row]
+        s = loop.plant
+        s.theta, s.velocity, s.bristle, s.torque = plant.integrate_sample(
+            s.theta, s.velocity, s.bristle, s.torque, s.friction_scale, loop.command
         )
+        after = encoder_reading(rig, s.theta)
+        for i, row in loop.rows.items():
+            record.position[i][k + 1] = after[row]
+        _note_in_position(record, loop.active, after, deadzone, (k + 1) * ts)
         if k == total - 1:
-            final[active] = targets_a[active] - after
+            record.final[loop.active] = targets[loop.active] - after
             break
         if not stop_at_rest:
             continue
-        stalled = (quiet >= REST_SAMPLES) & (np.abs(v) < rest_speed) & (after == reading)
+        stalled = (
+            (loop.quiet >= REST_SAMPLES) & (np.abs(s.velocity) < rest_speed) & (after == reading)
+        )
         if stalled.any():
-            idx = active[stalled]
-            final[idx] = targets_a[idx] - after[stalled]
-            rest_time[idx] = (k + 1) * ts
-            for i in np.flatnonzero(stalled):
-                episode = int(active[i])
-                if episode in position_trace:
-                    position_trace[episode][k + 2 :] = after[i]
-                    torque_trace[episode][k + 1 :] = command[i]
-            keep = ~stalled
-            active = active[keep]
-            theta, v, z, u, scale = theta[keep], v[keep], z[keep], u[keep], scale[keep]
-            target, previous, integral = target[keep], previous[keep], integral[keep]
-            rate, command, quiet = rate[keep], command[keep], quiet[keep]
-            kp, ki, kd, limit, blend = kp[keep], ki[keep], kd[keep], limit[keep], blend[keep]
-            position = {int(e): r for r, e in enumerate(active)}
-            rows = {i: position[i] for i in rows if i in position}
-            done += int(stalled.sum())
+            _end_stalled(loop, record, stalled, after, k, ts)
             if progress is not None:
-                progress(done, n)
-            if active.size == 0:
+                progress(record.done, targets.size)
+            if loop.active.size == 0:
                 break
-    if progress is not None:
-        progress(n, n)
-    return PidResult(
-        starts=starts_a,
-        targets=targets_a,
-        final_errors=final,
-        rest_time=rest_time,
-        time_to_position=inside_since,
-        duration=total * ts,
-        gains=given,
-        rig=rig,
-        torque=torque_trace,
-        position=position_trace,
-        deadzone=int(deadzone),
+
+
+def _control(rig: Rig, loop: _Loop, reading: np.ndarray) -> None:
+    """The command of each joint for the next sample from its encoder ``reading`` [counts],
+    with its integral (clamping anti-windup), derivative and quiet samples updated."""
+    ts = rig.sample_period
+    top = rig.max_torque
+    gain = rig.encoder_direction * rig.count_angle  # counts -> motor-frame angle [rad]
+    error = (loop.target - reading) * gain
+    measured = (reading - loop.previous) * (gain / ts)
+    loop.rate += loop.blend * (measured - loop.rate)
+    # derivative on the measurement: for a fixed target d(error)/dt = -d(position)/dt
+    wanted = loop.kp * error + loop.integral - loop.kd * loop.rate
+    new = np.clip(wanted, -top, top)
+    # clamping anti-windup: no integration while saturated in the direction of the error
+    winding = (wanted != new) & (np.sign(error) == np.sign(wanted))
+    loop.integral = np.where(
+        winding,
+        loop.integral,
+        np.clip(loop.integral + loop.ki * ts * error, -loop.limit, loop.limit),
     )
+    same = (reading == loop.previous) & (np.abs(new - loop.command) <= 1e-12 * top)
+    loop.quiet = np.where(same, loop.quiet + 1, 0)
+    loop.previous = reading
+    loop.command = new
+
+
+def _note_in_position(
+    record: _Record, active: np.ndarray, after: np.ndarray, deadzone: int, time: float
+) -> None:
+    """Note at ``time`` [s] which ``active`` episodes are within ``deadzone`` [counts] of their
+    target with the readings ``after`` [counts]: since when, or NaN for those outside."""
+    inside = np.abs(record.targets[active] - after) <= deadzone
+    since = record.inside_since[active]
+    record.inside_since[active] = np.where(inside, np.where(np.isnan(since), time, since), np.nan)
+
+
+def _end_stalled(
+    loop: _Loop, record: _Record, stalled: np.ndarray, after: np.ndarray, k: int, ts: float
+) -> None:
+    """End the episodes of the ``stalled`` joints after sample ``k``: their final errors from
+    the readings ``after`` [counts], rest times (sample period ``ts`` [s]), traces held to the
+    end; then stop integrating them."""
+    idx = loop.active[stalled]
+    record.final[idx] = record.targets[idx] - after[stalled]
+    record.rest_time[idx] = (k + 1) * ts
+    for i in np.flatnonzero(stalled):
+        episode = int(loop.active[i])
+        if episode in record.position:
+            record.position[episode][k + 2 :] = after[i]
+            record.torque[episode][k + 1 :] = loop.command[i]
+    loop.keep(~stalled)
+    record.done += int(stalled.sum())
 
 
 @dataclass(frozen=True)
