@@ -8,18 +8,23 @@ BIN    := $(VENV)/bin
 OUT    := out/demo
 TK     := $(BIN)/toolkit
 LOCK   := constraints.txt
-# The build runs in the venv (setuptools and wheel from the lock), so nothing unlocked is installed.
-INSTALL = $(BIN)/python -m pip install --quiet --disable-pip-version-check --no-build-isolation -c $(LOCK)
+# uv (from the lock, installed by the venv's pip) installs the lock: the same wheels as pip, in
+# seconds rather than a minute, and their bytecode as pip compiles it (every command and node the
+# tests start would compile its imports again without it). The build runs in the venv (setuptools
+# and wheel from the lock), so nothing unlocked is installed.
+UV      = $(BIN)/uv pip install --quiet --compile-bytecode --python $(BIN)/python -c $(LOCK)
+INSTALL = $(UV) --no-build-isolation
 EXTRAS := test,mutate,fuzz
 
-.PHONY: demo test test-latest lint bench sample-data figures clean mutate fuzz lock
+.PHONY: demo test test-fast test-latest lint bench sample-data figures clean mutate fuzz lock
 
-# The venv with the lock's pip, setuptools and wheel; made again when the lock changes.
+# The venv with the lock's uv, pip, setuptools and wheel; made again when the lock changes.
 $(VENV)/.locked: $(LOCK)
 	@$(PYTHON) -c 'import ensurepip, venv' 2>/dev/null || { \
 	  echo "$(PYTHON) cannot create a virtualenv: install it with 'apt-get install python3-venv'"; exit 1; }
 	$(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install --quiet --disable-pip-version-check -c $(LOCK) pip setuptools wheel
+	$(BIN)/python -m pip install --quiet --disable-pip-version-check -c $(LOCK) uv
+	$(UV) pip setuptools wheel
 	touch $@
 
 $(VENV)/.installed: pyproject.toml $(VENV)/.locked
@@ -38,13 +43,13 @@ $(VENV)/.installed-fuzz: pyproject.toml $(VENV)/.locked
 	$(INSTALL) -e '.[test,fuzz]'
 	touch $(VENV)/.installed $(VENV)/.installed-test $@
 
-# The lock: every package (pip, setuptools and wheel too) that the newest releases within
+# The lock: every package (uv, pip, setuptools and wheel too) that the newest releases within
 # pyproject.toml's ranges give for all extras, in a throwaway venv. Commit constraints.txt with the
 # byte-level files regenerated from it (`make sample-data`, `python fuzz/make_seeds.py`).
 lock:
 	rm -rf .venv-lock
 	$(PYTHON) -m venv .venv-lock
-	.venv-lock/bin/python -m pip install --quiet --disable-pip-version-check --upgrade pip setuptools wheel
+	.venv-lock/bin/python -m pip install --quiet --disable-pip-version-check --upgrade pip setuptools wheel uv
 	.venv-lock/bin/python -m pip install --quiet --disable-pip-version-check -e '.[$(EXTRAS)]'
 	{ echo "# The lock: exact versions that make demo and make test install (pip install -c)."; \
 	  echo "# Made by 'make lock' from the newest releases within pyproject.toml's ranges; do not edit."; \
@@ -60,7 +65,7 @@ test-latest:
 	.venv-latest/bin/python -m pip install --quiet --disable-pip-version-check --upgrade pip setuptools wheel
 	.venv-latest/bin/python -m pip install --quiet --disable-pip-version-check -e '.[test]'
 	.venv-latest/bin/python -m pip freeze --exclude-editable | grep -iE '^(numpy|pandas|pyarrow|scipy|cvxpy|clarabel)=='
-	.venv-latest/bin/python -m pytest -q
+	.venv-latest/bin/python -m pytest -q -n $(JOBS) --dist loadgroup
 
 # The paper's Table 2 (sample_data/paper_table2.csv) at the paper's settings, certified on the paper
 # grid with raw extremes (as its Fig. 7b).
@@ -95,10 +100,21 @@ demo: $(VENV)/.installed
 	@echo "  paper_design/          the design restricted to the paper's data (its grid, four durations, no blends), certified"
 	@echo "  comparison.md          computed design, paper-data design, the paper's Table 2 and the PID on the same episodes"
 
+# pytest-xdist: a worker per core (JOBS=1 runs them one after another); --dist loadgroup keeps
+# the ROS tests (marked ros) in one worker. [done/total] at the end of each line of dots. The
+# tests and every command they start keep their bytecode (__pycache__/, ignored by git) even where
+# PYTHONDONTWRITEBYTECODE is set: each worker and each command would compile them again.
+JOBS ?= auto
+PYTEST = env -u PYTHONDONTWRITEBYTECODE $(BIN)/python -m pytest -q -n $(JOBS) --dist loadgroup
+
 test: $(VENV)/.installed-test
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
-	$(BIN)/python -m pytest -q
+	$(PYTEST)
+
+# The inner loop: no ROS, no cross compilers or clang, none of the slow end-to-end runs.
+test-fast: $(VENV)/.installed-test
+	$(PYTEST) -m 'not ros and not cross and not slow'
 
 lint: $(VENV)/.installed-test
 	$(BIN)/ruff check .

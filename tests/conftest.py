@@ -112,6 +112,26 @@ def synthetic_experiments(
     return pa.Table.from_pydict(columns, schema=EXPERIMENTS)
 
 
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Under pytest-xdist (``--dist loadgroup``) the ROS tests run in one worker, one after
+    another (each starts its own roscore and real-time nodes), and the long ones are handed out
+    first: the modules with ROS tests, then those with slow ones, then the rest, in collection
+    order within each."""
+    for item in items:
+        if item.get_closest_marker("ros"):
+            item.add_marker(pytest.mark.xdist_group("ros"))
+
+    def rank(item: pytest.Item) -> int:
+        return 0 if item.get_closest_marker("ros") else 1 if item.get_closest_marker("slow") else 2
+
+    # a module's tests stay together (its module-scoped fixtures are built once per worker)
+    module_rank: dict[Path, int] = {}
+    for item in items:
+        module_rank[item.path] = min(module_rank.get(item.path, 2), rank(item))
+    order = {id(item): k for k, item in enumerate(items)}
+    items.sort(key=lambda item: (module_rank[item.path], order[id(item)]))
+
+
 @pytest.fixture
 def experiments_file(tmp_path: Path) -> Path:
     """A small valid campaign (durations 0..5 ms, amplitudes -12..12 N·m, 10 repeats)."""

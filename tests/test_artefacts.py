@@ -352,6 +352,7 @@ def test_check_inputs_names_what_to_give_instead(files, tmp_path: Path) -> None:
     read_plan(twin).write(lone)
     py = tmp_path / "py"
     export(load_controller(files["controller.json"]), target="python", out=py)
+    manifest = py / ".toolkit-manifest.json"
     cases = [
         ("simulate", {"plan": tmp_path / "plan.json"},
          f"{tmp_path / 'plan.json'} is a plan (JSON); simulate expects a plan (Parquet): give "
@@ -362,8 +363,8 @@ def test_check_inputs_names_what_to_give_instead(files, tmp_path: Path) -> None:
         ("verify", {"controller": py},
          f"{py} is an export folder; verify expects a controller table (JSON): verify the "
          f"controller table it was exported from, with --export {py}"),
-        ("verify", {"controller": files["controller.json"], "export": [py / ".toolkit-manifest.json"]},
-         f"{py / '.toolkit-manifest.json'} is an output folder's manifest (JSON); verify --export "
+        ("verify", {"controller": files["controller.json"], "export": [manifest]},
+         f"{manifest} is an output folder's manifest (JSON); verify --export "
          f"expects an export folder: give its folder, {py}"),
         ("design", {"response": files["plan.parquet"]},
          f"{files['plan.parquet']} is a plan (Parquet); design expects a response table (Parquet)"),

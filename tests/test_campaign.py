@@ -26,6 +26,8 @@ from toolkit.controller import load_controller
 from toolkit.errors import DataError, InfeasibleDesign, RunnerError, UsageError
 from toolkit.io import file_sha256
 
+pytestmark = pytest.mark.slow  # end-to-end runs: make test, not make test-fast
+
 SAMPLE = Path(__file__).resolve().parent.parent / "sample_data"
 LOGS = [SAMPLE / "paper_campaign.parquet", SAMPLE / "fine_campaign.parquet"]
 TOOLKIT = [sys.executable, "-m", "toolkit"]

@@ -170,6 +170,7 @@ def test_bad_nodes(tmp_path: Path) -> None:
         assert where is None or where in str(err.value)
 
 
+@pytest.mark.slow
 def test_cli_writes_the_table_and_refuses_bad_input(tmp_path: Path) -> None:
     resp = response_file()
     out = tmp_path / "table2.json"

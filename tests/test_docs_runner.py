@@ -24,6 +24,8 @@ from toolkit.errors import RunnerError
 from toolkit.ingest import ingest, read_experiments
 from toolkit.plans import Plan, read_plan
 
+pytestmark = pytest.mark.slow  # end-to-end runs: make test, not make test-fast
+
 ROOT = Path(__file__).resolve().parents[1]
 PAGE = ROOT / "docs" / "runner.md"
 
@@ -36,6 +38,7 @@ import pickle
 import numpy as np
 
 from toolkit.sim import Plant, PlantState, encoder_reading, load_rig
+
 
 RIG = load_rig("paper")
 PLANT = Plant(RIG)

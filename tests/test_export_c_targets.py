@@ -42,6 +42,8 @@ from tests.test_export_c import SOURCES, STRICT, TEST, awkward_table, toy_table
 from toolkit.controller import ControllerTable
 from toolkit.export import export
 
+pytestmark = pytest.mark.cross
+
 # ---------------------------------------------------------------------------------------------
 # Tools
 # ---------------------------------------------------------------------------------------------

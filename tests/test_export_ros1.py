@@ -189,6 +189,7 @@ def test_rosparam_yaml_holds_the_table_exactly(toy_package: Path) -> None:
     assert params["range"] == table.range and params["max_pulses"] == table.max_pulses
 
 
+@pytest.mark.ros
 def test_launch_file_loads_the_parameters_with_roslaunch(toy_package: Path) -> None:
     if not Path("/usr/bin/roslaunch").exists():
         require("roslaunch is not installed (Debian: apt-get install ros-core)")
@@ -442,6 +443,7 @@ def test_rig_bridge_applies_a_pulse_when_the_command_returns_to_zero() -> None:
 # ---------------------------------------------------------------------------------------------
 # A catkin build of the package
 # ---------------------------------------------------------------------------------------------
+@pytest.mark.ros
 def test_catkin_make_builds_and_installs_the_package(toy_package: Path, tmp_path: Path) -> None:
     if not Path("/usr/bin/catkin_make").exists():
         require("catkin_make is not installed (Debian: apt-get install catkin)")
@@ -640,6 +642,49 @@ class Ros:
             self._use_port(_free_port(default=False))
         raise AssertionError(f"roscore did not start on a port of its own: {self.log('roscore')}")
 
+    def _node(self, name: str) -> xmlrpc.client.ServerProxy:
+        """The XML-RPC API of a node of this session's graph, by its name (``/rig``)."""
+        code, message, uri = xmlrpc.client.ServerProxy(self.uri).lookupNode("/test", name)
+        if code != 1:
+            raise LookupError(f"node {name}: {message}")
+        return xmlrpc.client.ServerProxy(uri)
+
+    def sent(self, publisher: str, topic: str, subscriber: str) -> int | None:
+        """Messages node ``publisher`` has sent on ``topic`` to the nodes whose names begin with
+        ``subscriber`` (``/record`` for ``rosbag record``), by the publisher's own bus
+        statistics; None while no such subscriber is connected (or the node is not up yet)."""
+        try:
+            node = self._node(publisher)
+            _, _, info = node.getBusInfo("/test")
+            _, _, (published, _, _) = node.getBusStats("/test")
+        except (LookupError, OSError):
+            return None
+        ids = {c[0] for c in info if c[4] == topic and str(c[1]).startswith(subscriber)}
+        if not ids:
+            return None
+        counts = [n for t, _, conns in published if t == topic for i, _, n, _ in conns if i in ids]
+        return sum(counts) if counts else None
+
+    def wait_sent(
+        self, publisher: str, topic: str, subscriber: str, more: int = 0, timeout: float = 60
+    ) -> None:
+        """Wait until ``subscriber`` is connected to ``publisher`` on ``topic`` and, with
+        ``more``, has been sent that many more messages from now: the event a recorder's log
+        waits for (it holds what it was sent), not a sleep."""
+        deadline = time.monotonic() + timeout
+        start = None
+        while time.monotonic() < deadline:
+            now = self.sent(publisher, topic, subscriber)
+            if now is not None:
+                start = now if start is None else start
+                if now - start >= more:
+                    return
+            time.sleep(0.02)
+        raise AssertionError(
+            f"{subscriber} was sent {None if start is None else now - start} of {more} more "
+            f"messages on {topic} from {publisher} within {timeout} s"
+        )
+
     def log(self, name: str) -> str:
         path = self.home / f"{name}.log"
         return path.read_text(errors="replace")[-4000:] if path.exists() else ""
@@ -792,6 +837,7 @@ def _position_targets(
     return _records(rig_log), ros.log("node")
 
 
+@pytest.mark.ros
 def test_both_nodes_position_the_simulated_joint_end_to_end(
     paper_table: ControllerTable, paper_build: tuple[Path, Path], tmp_path: Path
 ) -> None:
@@ -822,6 +868,7 @@ def _refused(ros: Ros, name: str, cmd: list[str]) -> str:
     return ros.log(name)
 
 
+@pytest.mark.ros
 def test_cpp_node_refuses_parameters_of_another_table(
     paper_build: tuple[Path, Path], toy_package: Path, tmp_path: Path
 ) -> None:
@@ -844,6 +891,7 @@ def test_cpp_node_refuses_parameters_of_another_table(
         assert "re-export, then rebuild" in log
 
 
+@pytest.mark.ros
 def test_both_nodes_refuse_a_sample_period_this_machine_cannot_hold(
     tmp_path: Path,
 ) -> None:
@@ -1237,6 +1285,7 @@ def _log_lines(log: str, until: float) -> list[tuple[float, str]]:
     return sorted(lines)
 
 
+@pytest.mark.ros
 def test_both_nodes_ride_out_faults_under_ros1(
     paper_table: ControllerTable, paper_build: tuple[Path, Path], tmp_path: Path
 ) -> None:
@@ -1534,6 +1583,7 @@ SOAK_RSS_BOUND_KB = 2048
 """Largest growth of the node's VmRSS allowed from the first sample to the last [kB]."""
 
 
+@pytest.mark.ros
 def test_both_nodes_soak_through_many_targets(
     paper_table: ControllerTable, paper_build: tuple[Path, Path], tmp_path: Path
 ) -> None:

@@ -105,6 +105,7 @@ def _wait(proc: subprocess.Popen, seconds: float, what: str, log: str) -> None:
         raise AssertionError(f"{what} did not finish in {seconds} s: {log}") from None
 
 
+@pytest.mark.ros
 def test_runner_executes_a_plan_and_its_bag_gives_the_same_experiments(tmp_path: Path) -> None:
     require(_ros1_missing())
     if not Path("/usr/bin/rosbag").exists():
@@ -138,7 +139,7 @@ def test_runner_executes_a_plan_and_its_bag_gives_the_same_experiments(tmp_path:
             ["rosbag", "record", "--tcpnodelay", "-O", str(bag), "/joint_states",
              "/effort_command"],
         )  # fmt: skip
-        time.sleep(2.0)  # the recorder subscribed
+        ros.wait_sent("/rig", "/joint_states", "/record")  # the recorder subscribed
         first = ros.spawn("runner", runner)
         deadline = time.monotonic() + 60
         while len(_rows(out)) < 3 and time.monotonic() < deadline:
@@ -154,7 +155,8 @@ def test_runner_executes_a_plan_and_its_bag_gives_the_same_experiments(tmp_path:
         _wait(second, 120, "the resumed runner", ros.log("runner2"))
         assert second.returncode == 0, ros.log("runner2")
         assert f"9 experiments in {plan_json}, {stopped} already in {out}" in ros.log("runner2")
-        time.sleep(2.0)  # the recorder has the rest after the last pulse (more than settle)
+        # the recorder has the rest after the last pulse: 20 more states (0.2 s, settle 0.05 s)
+        ros.wait_sent("/rig", "/joint_states", "/record", more=20)
         stop_recorder(ros, recorder, bag)
     rows = _rows(out)
     records = _records(rig_log)
@@ -193,6 +195,7 @@ def test_runner_executes_a_plan_and_its_bag_gives_the_same_experiments(tmp_path:
     assert len(from_rig) == 3 and list(from_rig["n"]) == [3, 3, 3]
 
 
+@pytest.mark.ros
 def test_runner_refuses_a_plan_that_is_not_json(tmp_path: Path) -> None:
     require(_ros1_missing())
     package = tmp_path / "pulse_controller"
@@ -246,6 +249,7 @@ def test_plan_json_lists_the_samples_to_emit(tmp_path: Path, kind: str) -> None:
     assert json.loads(path.read_text()) == doc
 
 
+@pytest.mark.ros
 def test_runner_needs_only_rospy_and_the_standard_library(tmp_path: Path) -> None:
     import ast
 
@@ -278,6 +282,7 @@ def test_runner_needs_only_rospy_and_the_standard_library(tmp_path: Path) -> Non
         assert "/pulse_controller_runner/rest_margin: 0.02" in out.stdout
 
 
+@pytest.mark.ros
 def test_controller_at_work_recorded_in_a_bag_is_field_checked(
     paper_table: ControllerTable,
     tmp_path: Path,
@@ -308,9 +313,10 @@ def test_controller_at_work_recorded_in_a_bag_is_field_checked(
             ["rosbag", "record", "--tcpnodelay", "-O", str(bag), "/joint_states",
              "/effort_command"],
         )  # fmt: skip
-        time.sleep(2.0)
+        ros.wait_sent("/rig", "/joint_states", "/record")
         node = ros.spawn("node", [SYSTEM_PYTHON, str(package / "scripts/pulse_controller_node")])
-        time.sleep(3.0)  # the recorder connected to the node's effort publisher
+        # the recorder connected to the node's effort publisher
+        ros.wait_sent("/pulse_controller", "/effort_command", "/record")
         marks = []  # (pulses applied before the target was set, target)
         for target in targets:
             marks.append((len(_records(rig_log)), target))
@@ -330,7 +336,8 @@ def test_controller_at_work_recorded_in_a_bag_is_field_checked(
             time.sleep(8 * paper_table.pulse_period)  # settled: no pulse follows
             ros.stop(pub)
         ros.stop(node)
-        time.sleep(2.0)  # the recorder has the rest after the last pulse (more than settle)
+        # the recorder has the rest after the last pulse: 50 more states (0.1 s at 500 Hz)
+        ros.wait_sent("/rig", "/joint_states", "/record", more=50)
         stop_recorder(ros, recorder, bag)
     records = _records(rig_log)
     assert len(records) >= len(targets)

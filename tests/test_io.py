@@ -245,6 +245,7 @@ def _kill_when(cmd: list[str], dest: Path, marker: str, delay: float) -> bool:
     prefix = f".{dest.name}."
     try:
         while proc.poll() is None:
+            time.sleep(0.0002)  # a look every 0.2 ms, not a core spinning beside the command
             if any(n.startswith(prefix) and n.endswith(marker) for n in os.listdir(dest.parent)):
                 if delay:
                     time.sleep(delay)
@@ -308,6 +309,7 @@ def _writing_commands(tmp: Path) -> list[tuple[str, Path, list[str], list[str], 
     ]  # fmt: skip
 
 
+@pytest.mark.slow
 def test_commands_killed_while_writing_leave_the_old_output_or_the_new(tmp_path: Path) -> None:
     inputs = tmp_path / "inputs"
     inputs.mkdir()
@@ -326,14 +328,17 @@ def test_commands_killed_while_writing_leave_the_old_output_or_the_new(tmp_path:
         subprocess.run(old_cmd, check=True, capture_output=True)
         old = _state(dest)
         assert old != new, name
+        kept = work / "kept"  # the old output, copied as it is, to put back
+        (shutil.copytree if dest.is_dir() else shutil.copy2)(dest, kept)
         for delay in (0.0, 0.01):
             killed = _kill_when(new_cmd, dest, marker, delay)
             state = _state(dest)
             assert state == old or state == new, (name, delay, killed)
             kills += killed
-            if state == new:  # the command finished: write the old output again
+            if state == new:  # the command finished: the old output back, as the command wrote it
                 shutil.rmtree(dest) if dest.is_dir() else dest.unlink()
-                subprocess.run(old_cmd, check=True, capture_output=True)
+                (shutil.copytree if kept.is_dir() else shutil.copy2)(kept, dest)
+                assert _state(dest) == old
     # most kills landed inside the write (a fast command may finish within a delay)
     assert kills >= len(commands) + 2, kills
 

@@ -176,13 +176,35 @@ def test_the_lock_pins_every_dependency_within_its_range() -> None:
 
 
 def test_make_installs_from_the_lock() -> None:
-    """Every pip install of the Makefile's venv goes through the lock (``-c $(LOCK)``)."""
+    """Every install of the Makefile's venv goes through the lock (``-c $(LOCK)``): the venv's
+    pip installs uv, and uv (``$(UV)``, which ``$(INSTALL)`` is) everything else."""
     makefile = (ROOT / "Makefile").read_text(encoding="utf-8")
-    installs = [
-        line for line in makefile.splitlines() if "$(BIN)/python -m pip install" in line
-    ] + [line for line in makefile.splitlines() if line.startswith("INSTALL")]
+    lines = makefile.splitlines()
+    installs = [line for line in lines if "$(BIN)/python -m pip install" in line]
+    installs += [line for line in lines if re.match(r"UV\s*=", line)]
     assert len(installs) >= 2
     for line in installs:
         assert "-c $(LOCK)" in line, line
+    assert re.search(r"^INSTALL\s*=\s*\$\(UV\)", makefile, re.M)
     assert re.search(r"^LOCK\s*:=\s*constraints\.txt$", makefile, re.M)
     assert "$(INSTALL) -e '.[test]'" in makefile
+
+
+def test_the_venv_holds_the_locks_versions() -> None:
+    """What the tests run on is the lock: every installed distribution the lock names has the
+    lock's version (the extras not installed are simply absent)."""
+    from importlib import metadata
+
+    lock = {}
+    for line in (ROOT / "constraints.txt").read_text(encoding="utf-8").splitlines():
+        if line and not line.startswith("#"):
+            name, version = line.split("==")
+            lock[re.sub(r"[-_.]+", "-", name).lower()] = version
+    installed = {
+        re.sub(r"[-_.]+", "-", d.metadata["Name"]).lower(): d.version
+        for d in metadata.distributions()
+    }
+    if Path(sys.prefix).resolve() != (ROOT / ".venv").resolve():
+        pytest.skip(f"{sys.prefix} is not the venv make installs from the lock (.venv)")
+    off = {n: (v, lock[n]) for n, v in installed.items() if n in lock and v != lock[n]}
+    assert not off, f"installed (version, lock's version): {off}"

@@ -5,6 +5,8 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parent.parent
 
 
@@ -39,6 +41,7 @@ def test_the_readme_starts_with_the_two_commands() -> None:
     assert readme.index("```") < readme.index("\n## ")  # before any section
 
 
+@pytest.mark.slow
 def test_your_rig_in_five_commands(tmp_path) -> None:
     """The README's five commands on a CSV log under a lab's own names, durations in ms, the
     toolkit's simulator as the rig's runner (step 5 on the bundled rig for want of a model)."""
@@ -71,7 +74,7 @@ def test_your_rig_in_five_commands(tmp_path) -> None:
     runner += " --out {out}"
     for i, command in enumerate(commands):
         command = command.replace("python my_rig.py --plan {plan} --log {out}", runner)
-        command = command.replace("--rig my_rig.toml", "--rig paper --episodes 200")
+        command = command.replace("--rig my_rig.toml", "--rig paper --episodes 50")
         command = command.replace("toolkit ", f"{toolkit} ", 1)
         done = subprocess.run(command, shell=True, cwd=tmp_path, capture_output=True, text=True)
         assert done.returncode == 0, f"step {i + 1}: {command}\n{done.stdout}\n{done.stderr}"

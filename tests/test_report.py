@@ -32,6 +32,7 @@ def _files(folder: Path) -> dict[str, bytes]:
     return {p.name: p.read_bytes() for p in sorted(folder.iterdir())}
 
 
+@pytest.mark.slow
 def test_report_folder(tmp_path: Path) -> None:
     v = paper_verification()
     index = v.write_report(tmp_path / "report")
@@ -62,6 +63,7 @@ def test_report_folder(tmp_path: Path) -> None:
     assert _files(tmp_path / "again") == files
 
 
+@pytest.mark.slow
 def test_same_seed_gives_a_byte_identical_report(tmp_path: Path) -> None:
     args = {"runtimes": "reference,python", "episodes": 30, "seed": 2, "pid": False}
     write_report(verify(certified_table(), **args), tmp_path / "a")
@@ -124,6 +126,7 @@ def _bounds_lhs(cert: dict[str, Any]) -> dict[int, float]:
     return out
 
 
+@pytest.mark.slow
 def test_plots_by_name() -> None:
     """Each figure shows the data it names, recomputed here from the verification."""
     assert KINDS == ("episodes", "pulses", "final_error", "contraction", "margin")  # all below

@@ -91,6 +91,7 @@ def seeded_runs() -> PidResult:
     return run_pid(rig, starts, targets, capped(rig), duration=0.3, seed=2)
 
 
+@pytest.mark.slow
 def test_pid_capped_below_static_friction_stalls_tens_of_counts_short() -> None:
     """Where the PID stops, episode by episode (physics) and per seed (statistics).
 
@@ -163,6 +164,7 @@ def test_traces_and_limits() -> None:
 FAIR_INSIDE = 0.9  # the chance of ending within 4 counts is at least this
 
 
+@pytest.mark.slow
 def test_fair_pid_reaches_the_deadzone_on_the_bundled_rig() -> None:
     """A finding, not a premise: with the integral free to exceed static friction, the PID is
     not stuck at ±30 counts on this rig. Per seed of 48 episodes, the episodes ending within 4
@@ -182,6 +184,7 @@ def test_fair_pid_reaches_the_deadzone_on_the_bundled_rig() -> None:
     assert np.mean(final <= 4) > FAIR_INSIDE
 
 
+@pytest.mark.slow
 def test_per_episode_gains_run_as_separate_runs() -> None:
     """One lockstep run with a set of gains per episode gives what a run per set gives."""
     rig = load_rig("paper")

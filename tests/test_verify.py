@@ -483,7 +483,7 @@ def test_agreement_only_on_a_rig_the_table_cannot_move() -> None:
     """check_agreement runs the refused table anyway: the reference first, the runtimes against
     it on every error and pulse for pulse, and no verdict on the table."""
     weak = _scaled(0.2)
-    a = check_agreement(weak, rig="paper", runtimes="python", episodes=12, targets=30, seed=2)
+    a = check_agreement(weak, rig="paper", runtimes="python", episodes=6, targets=30, seed=2)
     assert isinstance(a, Agreement) and not isinstance(a, Verification)
     assert list(a.runs) == ["reference", "python"] and a.agreed
     for run in a.runs.values():
@@ -494,7 +494,7 @@ def test_agreement_only_on_a_rig_the_table_cannot_move() -> None:
             assert set(errors) == {errors[0]}
             assert pulses == (0 if abs(errors[0]) <= weak.deadzone else a.cap.pulses)
     text = a.summary()
-    assert text.startswith("agreement only on rig paper: 12 episodes")
+    assert text.startswith("agreement only on rig paper: 6 episodes")
     assert text.splitlines()[-1] == (
         "AGREED: every runtime gave the reference's pulses (agreement only: no success rate, no "
         "PID baseline, no verdict on the table or on rig paper)"

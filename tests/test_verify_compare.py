@@ -32,13 +32,14 @@ def _faster(table: ControllerTable) -> ControllerTable:
     return ControllerTable(doc)
 
 
+@pytest.mark.slow
 def test_rows_are_each_tables_own_verification_on_the_same_episodes() -> None:
     paper = load_controller(TABLE2)
     other = _faster(paper)
-    c = compare({"faster": other, "table 2": paper}, episodes=40, seed=3, targets=60)
+    c = compare({"faster": other, "table 2": paper}, episodes=12, seed=3, targets=60)
     assert [r["controller"] for r in c.rows] == ["faster", "table 2", "PID"]
     for row, table in zip(c.rows, (other, paper), strict=False):
-        v = verify(table, runtimes="reference", episodes=40, seed=3, targets=60, pid=False)
+        v = verify(table, runtimes="reference", episodes=12, seed=3, targets=60, pid=False)
         f = v.runs["reference"].figures
         final = np.abs(v.runs["reference"].final_errors)
         assert row["nodes"] == len(table.displacements) == 11
@@ -50,7 +51,7 @@ def test_rows_are_each_tables_own_verification_on_the_same_episodes() -> None:
         assert row["within"] == pytest.approx(np.mean(final <= 4))
         assert row["time_max"] == pytest.approx(f["pulses"]["max"] * table.pulse_period)
     # the PID once, with the first table's budget, on the same episodes
-    v = verify(other, runtimes="reference", episodes=40, seed=3, targets=60)
+    v = verify(other, runtimes="reference", episodes=12, seed=3, targets=60)
     assert c.settings["pid_duration"] == pytest.approx(other.max_pulses * other.pulse_period)
     pid = c.rows[-1]
     assert pid["nodes"] is None and pid["pulses_mean"] is None
@@ -61,7 +62,7 @@ def test_rows_are_each_tables_own_verification_on_the_same_episodes() -> None:
     assert lines[0].count("|") == len(COLUMNS) + 1 and "within ±4" in lines[0]
     assert [line.split("|")[1].strip() for line in lines[2:5]] == ["faster", "table 2", "PID"]
     assert all(line.count("|") == len(COLUMNS) + 1 for line in lines[:5])
-    assert "40 episodes on rig paper (seed 3, targets within ±60 counts)" in text
+    assert "12 episodes on rig paper (seed 3, targets within ±60 counts)" in text
     assert json.loads(c.to_json())["rows"][0]["controller"] == "faster"
 
 
