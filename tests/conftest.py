@@ -112,14 +112,31 @@ def synthetic_experiments(
     return pa.Table.from_pydict(columns, schema=EXPERIMENTS)
 
 
+def _shares_a_module_fixture(item: pytest.Item) -> bool:
+    """Whether a test uses a fixture of its own module built once for many tests (module or
+    session scope): such tests go to one worker, which builds it once."""
+    module = getattr(getattr(item, "module", None), "__name__", None)
+    info = getattr(item, "_fixtureinfo", None)
+    if module is None or info is None:
+        return False
+    for defs in info.name2fixturedefs.values():
+        fixture = defs[-1]
+        if fixture.scope in ("module", "session") and fixture.func.__module__ == module:
+            return True
+    return False
+
+
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     """Under pytest-xdist (``--dist loadgroup``) the ROS tests run in one worker, one after
-    another (each starts its own roscore and real-time nodes), and the long ones are handed out
+    another (each starts its own roscore and real-time nodes); the tests that share a fixture of
+    their module run in one worker, which builds it once; and the long ones are handed out
     first: the modules with ROS tests, then those with slow ones, then the rest, in collection
     order within each."""
     for item in items:
         if item.get_closest_marker("ros"):
             item.add_marker(pytest.mark.xdist_group("ros"))
+        elif _shares_a_module_fixture(item):
+            item.add_marker(pytest.mark.xdist_group(item.path.stem))
 
     def rank(item: pytest.Item) -> int:
         return 0 if item.get_closest_marker("ros") else 1 if item.get_closest_marker("slow") else 2

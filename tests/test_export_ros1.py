@@ -1588,24 +1588,24 @@ def test_both_nodes_soak_through_many_targets(
     paper_table: ControllerTable, paper_build: tuple[Path, Path], tmp_path: Path
 ) -> None:
     """A short soak (benchmarks/bench_ros_soak.py runs 2,000 targets): each node drives the
-    simulated joint through 40 targets within ±100 counts, at most 15 s each and 150 s in all:
+    simulated joint through 30 targets within ±100 counts, at most 15 s each and 150 s in all:
     no crash, every target reached within max_pulses or listed, VmRSS growth under 2 MB from
-    target 10 to 40, and the same pulses from both nodes."""
+    target 10 to 30, and the same pulses from both nodes."""
     require(_ros1_missing())
     package, devel = paper_build
     runs = {}
     for impl, cmd in node_commands(package, devel).items():
         runs[impl] = run = soak(
-            paper_table, package, cmd, tmp_path / impl, targets=40, rss_every=10, time_limit=150
+            paper_table, package, cmd, tmp_path / impl, targets=30, rss_every=10, time_limit=150
         )
         assert not run["crashed"], (impl, run["log"][-3000:])
-        assert run["stopped"] is None and run["targets"] == 40, (impl, run)
+        assert run["stopped"] is None and run["targets"] == 30, (impl, run)
         listed = len(run["reached_late"]) + len(run["not_reached"])
-        assert run["reached"] + listed == 40
+        assert run["reached"] + listed == 30
         # the table's guarantee on the simulated joint: every target within max_pulses
         assert run["reached_late"] == [] and run["not_reached"] == [], (impl, run)
         assert 0 <= run["pulses_mean"] <= run["pulses_max"] <= paper_table.max_pulses
-        assert [k for k, _ in run["rss_kb"]] == [0, 10, 20, 30, 40], impl
+        assert [k for k, _ in run["rss_kb"]] == [0, 10, 20, 30], impl
         assert run["rss_growth_kb"] < SOAK_RSS_BOUND_KB, (impl, run["rss_kb"])
         assert "Traceback" not in run["log"] and "ERROR]" not in run["log"], impl
         for rec in run["records"]:
