@@ -85,6 +85,24 @@ def _rig_table(records: list[dict]) -> pa.Table:
     )
 
 
+#: The controller node's error at each pulse period (std_msgs/Int64 [counts]).
+ERROR_TOPIC = "/pulse_controller/error"
+
+
+def _messages(bag: Path, topic: str) -> list:
+    """The ``data`` of every message of a topic of a ROS 1 bag, in log order."""
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    with AnyReader([bag], default_typestore=get_typestore(Stores.ROS1_NOETIC)) as reader:
+        connections = [c for c in reader.connections if c.topic == topic]
+        assert connections, f"no {topic} in {bag}"
+        return [
+            reader.deserialize(raw, c.msgtype).data
+            for c, _, raw in reader.messages(connections=connections)
+        ]
+
+
 def stop_recorder(ros, recorder: subprocess.Popen, bag: Path) -> None:
     """SIGINT to ``rosbag record`` and wait (up to 60 s) until it has closed the bag: its C++
     recorder writes ``NAME.bag.active`` and renames it when done. The Python wrapper around it
@@ -311,15 +329,14 @@ def test_controller_at_work_recorded_in_a_bag_is_field_checked(
         recorder = ros.spawn(
             "rosbag",
             ["rosbag", "record", "--tcpnodelay", "-O", str(bag), "/joint_states",
-             "/effort_command"],
+             "/effort_command", ERROR_TOPIC],
         )  # fmt: skip
         ros.wait_sent("/rig", "/joint_states", "/record")
         node = ros.spawn("node", [SYSTEM_PYTHON, str(package / "scripts/pulse_controller_node")])
-        # the recorder connected to the node's effort publisher
+        # the recorder connected to the node's effort and error publishers
         ros.wait_sent("/pulse_controller", "/effort_command", "/record")
-        marks = []  # (pulses applied before the target was set, target)
+        ros.wait_sent("/pulse_controller", ERROR_TOPIC, "/record")
         for target in targets:
-            marks.append((len(_records(rig_log)), target))
             pub = ros.spawn(
                 "target", ["rostopic", "pub", "-l", "/target", "std_msgs/Int64", f"data: {target}"]
             )
@@ -358,13 +375,15 @@ def test_controller_at_work_recorded_in_a_bag_is_field_checked(
         assert logged[(before, after)] == torque
     check = field_check(paper_table, bag, bag=options)
     seen = check.frame[check.frame["n"] > 0]
-    # the error each pulse was emitted for: its target minus the reading before it
-    emitted = set()
-    for i, rec in enumerate(records):
-        target = [t for n, t in marks if n <= i][-1]
-        error = target - rec["reading_before"]
+    # the error each pulse was emitted for, as the node published it (~error, every pulse
+    # period): the target minus the latest reading it had, the reading before the pulse when its
+    # states come on time (under load a late one can be a reading of the joint still moving)
+    errors = _messages(bag, ERROR_TOPIC)
+    pulsed = [e for e in errors if len(paper_table.pulse(e))]
+    assert len(pulsed) == len(records), (errors, [r["samples"] for r in records])
+    for rec, error in zip(records, pulsed, strict=True):
         assert rec["samples"] == [float(v) for v in paper_table.pulse(error)]
-        emitted.add(error)
+    emitted = set(pulsed)
     # exercised: exactly the d whose pulse is among the pulses the bag holds
     in_bag = {tuple(t) for t in cut.table.column("torque").to_pylist()}
     expected = {
