@@ -22,6 +22,7 @@ import toolkit.ingest.columns as columns_module
 import toolkit.ingest.duplicates as duplicates_module
 import toolkit.ingest.experiments as experiments_module
 import toolkit.ingest.formats as formats_module
+import toolkit.ingest.log as log_module
 import toolkit.ingest.rules as rules_module
 import toolkit.ingest.steady as steady_module
 import toolkit.schemas as schemas_module
@@ -848,6 +849,7 @@ def test_a_fraction_is_named_by_its_number(tmp_path):
 #: The modules of the experiments reader: read_experiments and the steps it calls.
 READER = (
     experiments_module,
+    log_module,
     columns_module,
     formats_module,
     rules_module,

@@ -46,7 +46,8 @@ from toolkit.controller import (
 from toolkit.design.model import BLEND_TOLERANCE
 from toolkit.errors import DataError, InfeasibleDesign, UsageError
 from toolkit.ingest.bags import BagOptions, is_bag, read_bag
-from toolkit.ingest.experiments import Experiments, read_experiments
+from toolkit.ingest.experiments import read_experiments
+from toolkit.ingest.log import Experiments
 from toolkit.io import read_parquet_hashed
 from toolkit.plans import Plan, PulseSet, plan_frame
 from toolkit.response import as_response, from_arrow

@@ -69,6 +69,7 @@ MODULES: dict[str, tuple[str, tuple[str, ...]]] = {
 PARTS: dict[str, tuple[str, ...]] = {
     "experiments": (
         "toolkit/ingest/experiments.py",
+        "toolkit/ingest/log.py",
         "toolkit/ingest/columns.py",
         "toolkit/ingest/formats.py",
         "toolkit/ingest/rules.py",

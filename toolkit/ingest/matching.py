@@ -19,7 +19,7 @@ import pyarrow as pa
 import pyarrow.compute as pc
 
 from toolkit.errors import DataError
-from toolkit.ingest.experiments import Experiments
+from toolkit.ingest.log import Experiments
 from toolkit.ingest.rules import AMPLITUDE_DECIMALS, DURATION_DECIMALS, _null
 from toolkit.keys import combine_keys
 

@@ -24,7 +24,7 @@ from toolkit.ingest.columns import _Mapping, _one_array
 from toolkit.ingest.duplicates import _first_duplicate
 
 if TYPE_CHECKING:
-    from toolkit.ingest.experiments import Experiments
+    from toolkit.ingest.log import Experiments
 
 __all__ = ["AMPLITUDE_DECIMALS", "DURATION_DECIMALS"]
 

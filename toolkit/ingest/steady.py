@@ -19,7 +19,7 @@ from toolkit.errors import DataError
 from toolkit.ingest.rules import _null
 
 if TYPE_CHECKING:
-    from toolkit.ingest.experiments import Experiments
+    from toolkit.ingest.log import Experiments
 
 __all__ = ["SETTLE_WINDOW"]
 

@@ -163,7 +163,7 @@ class Response:
         -------
         str
         """
-        return summary_text(self, verbose)
+        return summary_text(self.table, self.metadata, self.position_check, self.warnings, verbose)
 
     def plot(self, durations: Sequence[float] | None = None, ax: Axes | None = None) -> Axes:
         """Centre, min and max (and the fits) against amplitude, a colour per duration (Fig. 6).

@@ -12,26 +12,35 @@ from __future__ import annotations
 import math
 import re
 from collections.abc import Mapping, Sequence
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 import pandas as pd
 
 from toolkit.response.position import POSITION_ALPHA
 
-if TYPE_CHECKING:
-    from toolkit.response.artefact import Response
-
 __all__ = ["summary_text"]
 
 
-def summary_text(response: Response, verbose: bool = False) -> str:
+def summary_text(
+    table: pd.DataFrame,
+    metadata: Mapping[str, Any] | None,
+    position_check: pd.DataFrame,
+    warnings: Sequence[str],
+    verbose: bool = False,
+) -> str:
     """A short readable summary of a response (:meth:`toolkit.response.Response.summary`).
 
     Parameters
     ----------
-    response : Response
-        The response to describe.
+    table : pandas.DataFrame
+        The response table, one row per pulse shape.
+    metadata : mapping or None
+        Its metadata (what was read, xi, the notes).
+    position_check : pandas.DataFrame
+        The initial-position check, one row per pulse duration [s].
+    warnings : sequence of str
+        The warnings of the reading.
     verbose : bool
         Add the statistics of every shape, a table per kind and duration, and every warning.
 
@@ -39,14 +48,14 @@ def summary_text(response: Response, verbose: bool = False) -> str:
     -------
     str
     """
-    t = response.table
-    meta = response.metadata or {}
+    t = table
+    meta = metadata or {}
     labels = _blend_labels(t[t["kind"] == "general"])
     lines = _reading_lines(t, meta)
     lines += _shape_lines(t, meta, labels, verbose)
     if verbose:
         lines += _shape_tables(t, labels)
-    lines += _finding_lines(response, meta, labels, verbose)
+    lines += _finding_lines(position_check, warnings, meta, labels, verbose)
     return "\n".join(lines)
 
 
@@ -140,12 +149,15 @@ def _shape_tables(t: pd.DataFrame, labels: Mapping[str, str]) -> list[str]:
 
 
 def _finding_lines(
-    response: Response, meta: Mapping[str, Any], labels: Mapping[str, str], verbose: bool
+    position_check: pd.DataFrame,
+    warnings: Sequence[str],
+    meta: Mapping[str, Any],
+    labels: Mapping[str, str],
+    verbose: bool,
 ) -> list[str]:
     """Xi, the initial-position check, the (first) warnings and the notes of the reading."""
     lines = [_readable(_format_xi(meta.get("xi", {})), labels)]
-    lines.append(_format_check(response.position_check))
-    warnings = response.warnings
+    lines.append(_format_check(position_check))
     shown_warnings = warnings if verbose else warnings[:5]
     for w in shown_warnings:
         lines.append(f"warning: {_readable(w, labels)}")
