@@ -108,6 +108,51 @@ def test_an_interrupted_campaign_keeps_its_rounds_and_resumes(tmp_path) -> None:
     assert result.converged
 
 
+#: The bundled rig as a command line, with RigRunner("paper", 1)'s seeds; a motor fault while the
+#: file $RIG_FAULT exists.
+FIXABLE = """
+import os, sys
+from toolkit.io import write_parquet
+from toolkit.sim import simulate
+plan, out, index = sys.argv[1:]
+if os.path.exists(os.environ["RIG_FAULT"]):
+    sys.exit("motor fault F3")
+write_parquet(simulate("paper", plan, seed=1000 + int(index), trajectories=True), out)
+"""
+
+
+def test_a_campaign_failed_in_round_0_resumes_there_with_the_same_bytes(
+    done, tmp_path, monkeypatch
+) -> None:
+    """The runner fails in the first round (exit 1): the folder is the campaign's all the same
+    (its campaign.json is written before the first round), and once the rig is fixed the same
+    runner resumes at round 0 and ends with the files of the campaign that never failed (the
+    same seeds, measured in-process by the rig: only the runner's name differs)."""
+    _, uninterrupted, _ = done
+    script, fault, out = tmp_path / "rig.py", tmp_path / "fault", tmp_path / "c"
+    script.write_text(FIXABLE)
+    fault.touch()
+    monkeypatch.setenv("RIG_FAULT", str(fault))
+    runner = CommandRunner(
+        f"{shlex.quote(sys.executable)} {shlex.quote(str(script))} {{plan}} {{out}} {{round}}"
+    )
+    with pytest.raises(RunnerError, match=r"round 0: exit code 1 measuring .*\(motor fault F3\)"):
+        campaign(LOGS, alpha=0.5, range=128, out=out, runner=runner)
+    assert json.loads((out / MANIFEST).read_text())["rounds"] == []
+    fault.unlink()
+    result = campaign(LOGS, alpha=0.5, range=128, out=out, runner=runner)
+    assert result.converged
+    names = sorted(p.name for p in uninterrupted.iterdir())
+    assert sorted(p.name for p in out.iterdir()) == names
+    for name in names:
+        if name != MANIFEST:
+            assert (out / name).read_bytes() == (uninterrupted / name).read_bytes(), name
+    mine, theirs = (json.loads((f / MANIFEST).read_text()) for f in (out, uninterrupted))
+    assert mine["settings"].pop("runner") == runner.name
+    theirs["settings"].pop("runner")
+    assert mine == theirs
+
+
 def test_a_folder_of_another_campaign_is_refused(done) -> None:
     _, folder, _ = done
     with pytest.raises(UsageError, match="other settings"):
@@ -156,8 +201,11 @@ def _bad(script: str, tmp_path: Path) -> tuple[subprocess.CompletedProcess, Path
     ("script", "message"),
     [
         ("import sys; sys.exit('motor fault')", "exit code 1 measuring .* \\(motor fault\\)"),
-        ("pass", "wrote no experiments file"),
-        ("import sys; open(sys.argv[2], 'w').write('not parquet')", "runner .*, round 0: .*part"),
+        ("pass", "wrote no experiments file .*/c/round00_blends_runner\\.parquet$"),
+        (
+            "import sys; open(sys.argv[2], 'w').write('not parquet')",
+            "runner .*, round 0: .*/c/round00_blends_runner\\.parquet",
+        ),
         (
             "import sys, toolkit.sim as s, pyarrow.parquet as q\n"
             "q.write_table(s.simulate('paper', 'paper', reps=1), sys.argv[2])",
@@ -179,9 +227,11 @@ def test_a_bad_runner_is_named_with_its_round(tmp_path, script, message) -> None
     assert len(errors) == 1 and "Traceback" not in done.stderr
     assert "runner '" in errors[0] and "round 0" in errors[0]
     assert re.search(message, errors[0]), errors[0]
+    assert ".part" not in done.stderr  # the files named are the ones the runner was given
     assert not (out / "certified.json").exists()
     assert not (out / "round00_blends.parquet").exists()
     assert not list(out.glob(".*.part"))
+    assert (out / MANIFEST).exists()  # the folder is the campaign's: it resumes at round 0
 
 
 def test_a_runner_without_placeholders_is_refused() -> None:
@@ -229,9 +279,10 @@ def test_a_runner_gets_the_plan_as_json_and_may_write_csv(tmp_path) -> None:
     got = read_experiments(out)
     assert got.table.num_rows == 4
     assert got.table.column("torque").to_pylist() == [[9.0, 9.0]] * 2 + [[-12.0] * 3] * 2
-    assert not (tmp_path / "log.parquet.csv").exists() and (tmp_path / "plan.json").exists()
+    assert (tmp_path / "plan.json").exists()
+    assert (tmp_path / "log.csv").exists()  # left for a campaign to remove once it checked it
     silent = CommandRunner(f"{shlex.quote(sys.executable)} -c pass {{plan_json}} {{out_csv}}")
-    with pytest.raises(RunnerError, match=r"round 0: it wrote no .*log2\.parquet\.csv"):
+    with pytest.raises(RunnerError, match=r"round 0: it wrote no .*log2\.csv"):
         silent(plan_path, tmp_path / "log2.parquet", 0)
 
 

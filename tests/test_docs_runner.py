@@ -121,7 +121,7 @@ def _plan(tmp_path: Path) -> Path:
 
 def test_the_example_runner_measures_a_plan_the_campaign_accepts(runner, tmp_path: Path) -> None:
     plan = _plan(tmp_path)
-    log = tmp_path / ".round03_validate.parquet.part"
+    log = tmp_path / "round03_validate_runner.parquet"  # the name a campaign gives it
     runner(plan, log, 3)
     assert _check_log(runner.name, 3, read_plan(plan), log, None) == 14
     exp = read_experiments(log)

@@ -25,12 +25,12 @@ ROOT = Path(__file__).resolve().parent.parent / "toolkit"
 
 LAYERS: tuple[tuple[str, ...], ...] = (
     ("toolkit._version", "toolkit.errors", "toolkit._stage", "toolkit.keys", "toolkit.background"),
-    ("toolkit.io", "toolkit._checks", "toolkit.schemas", "toolkit.artefacts"),
+    ("toolkit.io", "toolkit._checks", "toolkit.schemas", "toolkit.artefacts", "toolkit._process"),
     ("toolkit.condition", "toolkit.plans"),
     ("toolkit.controller", "toolkit.sim"),
     ("toolkit.response",),
     ("toolkit.ingest", "toolkit.design"),
-    ("toolkit.certify", "toolkit.export"),
+    ("toolkit.certify", "toolkit.export", "toolkit.runners"),
     ("toolkit.verify", "toolkit.campaign"),
     ("toolkit.plots",),
     ("toolkit.report",),

@@ -13,14 +13,17 @@ experiment budget is spent. The rounds::
     validate   ... again with the last validation log as evidence, until certified == design
 
 Every round's plan, experiments, response, controller and certificate stay in the campaign
-folder; ``campaign.json`` records the rounds, so a campaign resumes where it was interrupted: a
-round whose plan is the same as before and whose experiments file is intact is not measured
-again. ``certified.json`` is the final table, written only when a certificate holds.
+folder; ``campaign.json`` records the settings (written before the first runner starts) and the
+rounds, so a campaign resumes where it was interrupted, in its first round too: a round whose
+plan is the same as before and whose experiments file is intact is not measured again.
+``certified.json`` is the final table, written only when a certificate holds.
 
-Measurements go through a runner: the bundled rig (:class:`RigRunner`) or any command line
-(:class:`CommandRunner`) with the placeholders ``{plan}`` (the plan to measure, Parquet),
-``{out}`` (the experiments file it must write) and ``{round}``; that is how a real rig plugs in
-(docs/runner.md is the runner's contract).
+Measurements go through a runner (:mod:`toolkit.runners`): the bundled rig (:class:`RigRunner`)
+or any command line (:class:`CommandRunner`) with the placeholders ``{plan}`` (the plan to
+measure, Parquet), ``{out}`` (the experiments file it must write) and ``{round}``; that is how a
+real rig plugs in (docs/runner.md is the runner's contract). The runner writes
+``roundNN_KIND_runner.parquet`` (or ``.csv``); it becomes the round's log ``roundNN_KIND.parquet``
+once checked against the plan.
 """
 
 from __future__ import annotations
@@ -28,8 +31,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import shlex
-import subprocess
+import signal
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -47,6 +49,7 @@ from toolkit.design import Design, design
 from toolkit.design.blends import plan_blends
 from toolkit.errors import (
     InfeasibleDesign,
+    Interrupted,
     MissingFileError,
     RunnerError,
     ToolkitError,
@@ -62,7 +65,14 @@ from toolkit.io import (
     write_parquet,
 )
 from toolkit.plans import Plan, read_plan
-from toolkit.sim import Rig, simulate
+from toolkit.runners import (
+    RUNNER_PULSE_PERIODS_PER_EXPERIMENT,
+    RUNNER_SECONDS_PER_EXPERIMENT,
+    RUNNER_TIMEOUT_FLOOR,
+    CommandRunner,
+    RigRunner,
+    runner_timeout,
+)
 from toolkit.sim.shapes import grid_shapes
 
 if TYPE_CHECKING:
@@ -71,12 +81,16 @@ if TYPE_CHECKING:
 __all__ = [
     "DEFAULT_BUDGET",
     "MANIFEST",
+    "RUNNER_PULSE_PERIODS_PER_EXPERIMENT",
+    "RUNNER_SECONDS_PER_EXPERIMENT",
+    "RUNNER_TIMEOUT_FLOOR",
     "Campaign",
     "CommandRunner",
     "RigRunner",
     "Round",
     "campaign",
     "identification_plan",
+    "runner_timeout",
 ]
 
 DEFAULT_BUDGET = 40_000
@@ -89,99 +103,6 @@ leaves room for about ten validation rounds.
 
 MANIFEST = "campaign.json"
 """The record of a campaign's rounds in its folder."""
-
-
-@dataclass(frozen=True)
-class RigRunner:
-    """Measure plans on the bundled simulated rig.
-
-    Attributes
-    ----------
-    rig : str or Rig
-        A preset name or TOML file (:func:`toolkit.sim.rig.load_rig`), or a rig.
-    seed : int
-        The campaign's seed; round k measures with seed ``1000 * seed + k``.
-    """
-
-    rig: str | Rig = "paper"
-    seed: int = 1
-
-    @property
-    def name(self) -> str:
-        """How the runner is named in messages."""
-        return f"rig {self.rig.name if isinstance(self.rig, Rig) else self.rig}"
-
-    def __call__(self, plan: Path, out: Path, round: int) -> None:
-        """Measure the plan (with trajectories) and write the experiments to ``out``."""
-        table = simulate(self.rig, plan, seed=1000 * self.seed + round, trajectories=True)
-        write_parquet(table, out)
-
-
-@dataclass(frozen=True)
-class CommandRunner:
-    """Measure plans with any command line: the plan, the log to write and the round filled in.
-
-    The command runs in a shell (pipes and redirections work), with the paths quoted. It gets the
-    plan as ``{plan}`` (Parquet) or ``{plan_json}`` (the same plan as JSON, for runners without
-    pyarrow, such as the experiment runner of the ROS 1 export), and writes the experiments to
-    ``{out}`` (Parquet) or ``{out_csv}`` (CSV in the experiments schema, read as ``toolkit
-    ingest`` reads CSV). It must exit 0 and write exactly the plan's pulses. ``{round}`` is the
-    round's number. A CSV is left in place until it has been read, so a runner that resumes
-    its output (the ROS 1 runner does) resumes a round the campaign was stopped in.
-
-    Attributes
-    ----------
-    command : str
-        The command line, e.g. ``"python my_rig.py --plan {plan} --log {out}"`` or ``"rosrun
-        pulse_controller pulse_controller_runner _plan:={plan_json} _out:={out_csv}"``.
-    """
-
-    command: str
-
-    def __post_init__(self) -> None:
-        for one_of in (("{plan}", "{plan_json}"), ("{out}", "{out_csv}")):
-            if not any(p in self.command for p in one_of):
-                raise UsageError(
-                    f"--runner {self.command!r} needs the placeholder {' or '.join(one_of)}"
-                )
-        try:
-            self.command.format(plan="p", plan_json="j", out="o", out_csv="c", round=0)
-        except (KeyError, IndexError, ValueError) as err:
-            raise UsageError(
-                f"--runner {self.command!r}: only {{plan}}, {{plan_json}}, {{out}}, {{out_csv}} "
-                f"and {{round}} may be filled in ({err!r})"
-            ) from None
-
-    @property
-    def name(self) -> str:
-        """How the runner is named in messages."""
-        return f"runner {self.command!r}"
-
-    def __call__(self, plan: Path, out: Path, round: int) -> None:
-        """Run the command; a non-zero exit is a RunnerError with the command's last words."""
-        plan_json = plan.with_suffix(".json")
-        if "{plan_json}" in self.command:
-            read_plan(plan).write(plan_json)
-        out_csv = out.with_name(f"{out.name}.csv")
-        line = self.command.format(
-            plan=shlex.quote(str(plan)),
-            plan_json=shlex.quote(str(plan_json)),
-            out=shlex.quote(str(out)),
-            out_csv=shlex.quote(str(out_csv)),
-            round=round,
-        )
-        done = subprocess.run(line, shell=True, capture_output=True, text=True, check=False)
-        if done.returncode != 0:
-            tail = (done.stderr or done.stdout).strip().splitlines()[-1:] or ["no output"]
-            raise RunnerError(
-                f"{self.name}, round {round}: exit code {done.returncode} measuring {plan} "
-                f"({tail[0]})"
-            )
-        if "{out_csv}" in self.command:
-            if not out_csv.is_file():
-                raise RunnerError(f"{self.name}, round {round}: it wrote no {out_csv}")
-            write_parquet(read_experiments(out_csv).table, out)
-            out_csv.unlink()
 
 
 Runner = Callable[[Path, Path, int], None]
@@ -365,15 +286,25 @@ def _shape_keys(table: pa.Table, period: float | None) -> list[tuple]:
     return keys
 
 
-def _check_log(runner_name: str, index: int, plan: Plan, log: Path, period: float | None) -> int:
-    """The runner's experiments are the plan's: every shape, its repeats, nothing else."""
+def _check_log(
+    runner_name: str,
+    index: int,
+    plan: Plan,
+    log: Path,
+    period: float | None,
+    shown: Path | None = None,
+) -> int:
+    """The runner's experiments are the plan's: every shape, its repeats, nothing else. The
+    messages name ``shown``, the file the runner was told to write (its CSV, read into ``log``),
+    or ``log``."""
     where = f"{runner_name}, round {index}"
     if not log.exists():
-        raise RunnerError(f"{where}: wrote no experiments file {log}")
+        raise RunnerError(f"{where}: wrote no experiments file {shown or log}")
     try:
         exp = read_experiments([log])
     except ToolkitError as err:
         raise RunnerError(f"{where}: {err}") from None
+    named = shown or log
     table = exp.table
     if period is None:
         periods = [p for p in plan.frame["sample_period"] if pd.notna(p)]
@@ -391,14 +322,14 @@ def _check_log(runner_name: str, index: int, plan: Plan, log: Path, period: floa
     foreign = [k for k in got if k not in want]
     if foreign:
         raise RunnerError(
-            f"{where}: {log} holds {sum(got[k] for k in foreign)} experiments of pulse shapes "
+            f"{where}: {named} holds {sum(got[k] for k in foreign)} experiments of pulse shapes "
             f"the plan does not ask for (first: {_describe(foreign[0])})"
         )
     short = [k for k, n in want.items() if got.get(k, 0) < n]
     if short:
         k = short[0]
         raise RunnerError(
-            f"{where}: {log} has {got.get(k, 0)} of the {want[k]} experiments the plan asks for "
+            f"{where}: {named} has {got.get(k, 0)} of the {want[k]} experiments the plan asks for "
             f"of {_describe(k)} ({len(short)} shapes short)"
         )
     return int(table.num_rows)
@@ -450,6 +381,13 @@ class _Folder:
 
     def file(self, index: int, what: str) -> Path:
         return self.path / f"round{index:02d}_{what}"
+
+    def begin(self) -> None:
+        """Write the manifest, without rounds, before a runner first measures in the folder:
+        from then on it is this campaign's, and resumes with the same options wherever it was
+        stopped, in its first round too."""
+        if not (self.path / MANIFEST).exists():
+            self.write_manifest([])
 
     def reusable(self, index: int, plan_sha: str) -> dict[str, Any] | None:
         """The recorded round ``index`` when its plan is the same and its log intact."""
@@ -514,7 +452,8 @@ def campaign(
         The campaign folder: every round's files, ``campaign.json`` and ``certified.json``.
     runner : callable(plan, out, round), optional
         Measures a plan into an experiments file (:class:`RigRunner` of the paper rig by
-        default, :class:`CommandRunner` for a real rig).
+        default, :class:`CommandRunner` for a real rig; a CommandRunner is also given the
+        round's pulse period, for its default time limit).
     budget : int
         Experiments the campaign may measure [-]; the logs given do not count.
     repeats : int
@@ -535,8 +474,11 @@ def campaign(
     Raises
     ------
     RunnerError
-        The runner failed or wrote something else than the plan's experiments; the files of
-        earlier rounds stay as they were (exit 2).
+        The runner failed, ran past its time limit or wrote something else than the plan's
+        experiments; the files of earlier rounds stay as they were (exit 2).
+    Interrupted
+        SIGINT or SIGTERM while the runner measured: the runner was ended first, and the
+        same call resumes at that round (the CLI exits 130 or 143).
     InfeasibleDesign
         No design exists on the evidence (a range beyond the rig's reach included), or none
         held on fresh data within the budget: the message carries the diagnosis; no
@@ -556,7 +498,16 @@ def campaign(
     settings = _settings(a, rng, given, mapping, name, budget, repeats, validation_repeats, options)
     folder = _Folder(Path(out), settings, given)
     evidence, given_count = _read_given(folder, given, mapping)
-    loop = _Loop(folder, run, name, budget, evidence, options.get("sample_period"), progress)
+    loop = _Loop(
+        folder,
+        run,
+        name,
+        budget,
+        evidence,
+        options.get("sample_period"),
+        progress,
+        options.get("pulse_period"),
+    )
     if not given:
         _identify(loop, repeats)
     response = _measure_blends(loop, ingest(evidence), a, rng, repeats, options)
@@ -634,6 +585,7 @@ class _Loop:
         evidence: list[Path],
         period: float | None,
         progress: Callable[[str], None] | None,
+        pulse_period: float | None = None,
     ) -> None:
         self.folder = folder
         self.run = run
@@ -641,6 +593,7 @@ class _Loop:
         self.budget = budget
         self.evidence = evidence
         self.period = period  # of the rectangular pulses, when the design options give it [s]
+        self.pulse_period = pulse_period  # given, or of the design being validated [s]
         self.say = progress or (lambda _line: None)
         self.rounds: list[Round] = []
         self.spent = 0
@@ -674,22 +627,39 @@ class _Loop:
     def _run(
         self, index: int, kind: str, plan: Plan, plan_sha: str, log_path: Path
     ) -> dict[str, Any]:
-        """Have the runner measure round ``index``'s plan into ``log_path`` (through a partial
-        file, checked against the plan); the round's record."""
+        """Have the runner measure round ``index``'s plan into the round's runner file
+        (``roundNN_KIND_runner.parquet``, or its CSV), check it against the plan and put it in
+        place as ``log_path``; the round's record. The runner's file stays when it fails the
+        check, for its messages name it; the next run of the round starts afresh."""
         plan_path = self.folder.file(index, f"{kind}_plan.parquet")
         plan.write(plan_path)
-        part = log_path.with_name(f".{log_path.name}.part")
-        part.unlink(missing_ok=True)
+        measured = self.folder.file(index, f"{kind}_runner.parquet")
+        measured.unlink(missing_ok=True)
+        command = self.run if isinstance(self.run, CommandRunner) else None
+        told = command.wrote(measured) if command is not None else measured
+        self.folder.begin()
         try:
-            self.run(plan_path, part, index)
-            got = _check_log(self.name, index, read_plan(plan_path), part, self.period)
+            if command is not None:
+                command(plan_path, measured, index, pulse_period=self.pulse_period)
+            else:
+                self.run(plan_path, measured, index)
+            shown = told if told != measured else None
+            got = _check_log(self.name, index, read_plan(plan_path), measured, self.period, shown)
         except RunnerError:
-            part.unlink(missing_ok=True)
             raise
         except ToolkitError as err:
-            part.unlink(missing_ok=True)
             raise RunnerError(f"{self.name}, round {index}: {err}") from None
-        os.replace(part, log_path)
+        except KeyboardInterrupt as err:
+            signum = err.signum if isinstance(err, Interrupted) else signal.SIGINT
+            raise Interrupted(
+                signum,
+                f"{self.name}, round {index}: stopped by {signal.Signals(signum).name} while "
+                f"it measured {plan_path} (the runner was ended); run the same command again to "
+                f"resume at round {index}",
+            ) from None
+        os.replace(measured, log_path)
+        if told != measured:
+            told.unlink(missing_ok=True)
         return {
             "index": index,
             "kind": kind,
@@ -776,6 +746,7 @@ def _validate(
         index = len(loop.rounds)
         response.write(loop.folder.file(index, "response.parquet"))
         result.write(loop.folder.file(index, "controller.json"))
+        loop.pulse_period = result.table.pulse_period  # the default time limit's [s]
         r = loop.measure("validate", plan_validation(result.table, repeats=repeats))
         if r is None:
             break

@@ -623,6 +623,13 @@ def campaign(
             "(CSV), {round}."
         ),
     ] = None,
+    runner_timeout: Annotated[
+        float | None,
+        typer.Option(
+            help="Stop a --runner that runs longer than this in a round [s]; default: 300 s + "
+            "max(2 s, 20 pulse periods) per experiment of the round's plan."
+        ),
+    ] = None,
     budget: Annotated[int, typer.Option(help="Experiments the campaign may measure.")] = 40_000,
     seed: Annotated[int, typer.Option(help="Seed of the bundled rig's rounds.")] = 1,
     deadzone: Deadzone = "auto",
@@ -642,6 +649,7 @@ def campaign(
     """Run identify, plan, measure, design, validate and certify until the certificate holds."""
     from toolkit.campaign import CommandRunner, RigRunner
     from toolkit.campaign import campaign as run
+    from toolkit.errors import Interrupted
 
     refuse_overwrite("--out", out, [*(logs or []), _file(rig)])
     options: dict[str, Any] = {"deadzone": deadzone, "objective": objective}
@@ -653,20 +661,30 @@ def campaign(
     ):
         if value is not None:
             options[key] = value
-    measure = CommandRunner(runner) if runner is not None else RigRunner(rig, seed)
+    if runner_timeout is not None and runner is None:
+        raise UsageError("--runner-timeout goes with --runner")
+    measure = (
+        CommandRunner(runner, timeout=runner_timeout)
+        if runner is not None
+        else RigRunner(rig, seed)
+    )
     from toolkit.ingest import parse_mapping
 
-    result = run(
-        logs or [],
-        mapping=parse_mapping(map_ or []) or None,
-        alpha=alpha,
-        range=range_,
-        out=out,
-        runner=measure,
-        budget=budget,
-        design_options=options,
-        progress=None if as_json else typer.echo,
-    )
+    try:
+        result = run(
+            logs or [],
+            mapping=parse_mapping(map_ or []) or None,
+            alpha=alpha,
+            range=range_,
+            out=out,
+            runner=measure,
+            budget=budget,
+            design_options=options,
+            progress=None if as_json else typer.echo,
+        )
+    except Interrupted as err:
+        _fail(str(err), err.exit_code)
+        raise  # unreachable
     if as_json:
         typer.echo(json.dumps(result.to_dict(), sort_keys=True))
     else:

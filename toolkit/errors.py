@@ -8,11 +8,13 @@ exit code: 2 for usage and data errors, 1 for a well-posed problem without a sol
 from __future__ import annotations
 
 import os
+import signal
 
 __all__ = [
     "DataError",
     "FitError",
     "InfeasibleDesign",
+    "Interrupted",
     "MissingFileError",
     "RunnerError",
     "ToolkitError",
@@ -107,3 +109,27 @@ class RunnerError(ToolkitError, RuntimeError):
 
     The message names the runner, the round and the file (``toolkit campaign``); exit code 2.
     """
+
+
+class Interrupted(KeyboardInterrupt):
+    """SIGINT or SIGTERM stopped a campaign while its runner measured; the runner was ended first.
+
+    A ``KeyboardInterrupt``, so that what handles Ctrl-C handles SIGTERM alike. The CLI prints the
+    message and exits with 128 + the signal's number (130 for SIGINT, 143 for SIGTERM).
+
+    Parameters
+    ----------
+    signum : int
+        The signal that stopped it.
+    message : str, optional
+        What was stopped, and how to go on (default: the signal's name).
+    """
+
+    def __init__(self, signum: int, message: str = "") -> None:
+        self.signum = int(signum)
+        super().__init__(message or f"stopped by {signal.Signals(self.signum).name}")
+
+    @property
+    def exit_code(self) -> int:
+        """The exit status of a process stopped by the signal: 128 + its number."""
+        return 128 + self.signum
