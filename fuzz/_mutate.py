@@ -25,6 +25,8 @@ import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
+from fuzz._inert import HOSTILE
+
 __all__ = [
     "Choices",
     "mutate_json",
@@ -86,8 +88,11 @@ INTS = (
     2**63 - 1,
     -(2**63),
 )
-#: Strings a reader may trip over.
-STRINGS = ("", " ", "0", "-1", "1e400", "nan", "inf", "null", "é", "\x00", "a" * 300, "rig,1")
+#: Strings a reader may trip over, and those that would be code in a generated file.
+STRINGS = (
+    *("", " ", "0", "-1", "1e400", "nan", "inf", "null", "é", "\x00", "a" * 300, "rig,1"),
+    *HOSTILE,
+)
 #: JSON number tokens Python's json reads as inf, big integers and NaN.
 RAW_TOKENS = ("1e400", "-1e400", "NaN", "Infinity", "-Infinity", "-0", "1E+2", "9" * 400)
 
@@ -171,9 +176,20 @@ def _int(value: Any, c: Choices) -> int:
     return int(c.pick(INTS))
 
 
-def _string(value: Any, others: Sequence[Any], c: Choices) -> str:
+def _utf8(text: str) -> bool:
+    try:
+        text.encode("utf-8")
+    except UnicodeEncodeError:
+        return False
+    return True
+
+
+def _string(value: Any, others: Sequence[Any], c: Choices, *, utf8: bool = False) -> str:
+    """A replacement string; ``utf8``: one that UTF-8 can encode (an Arrow string cell)."""
     strings = [o for o in others if isinstance(o, str)]
     options = [*STRINGS, *(strings[:1] if strings else ())]
+    if utf8:
+        options = [o for o in options if _utf8(o)]
     if isinstance(value, str) and value:
         options += [value.upper(), value + value[-1], value[:-1], " " + value]
     return c.pick(options) if not c.chance(6) else c.text(40)
@@ -213,7 +229,7 @@ def _typed(value: Any, type_: pa.DataType, others: Sequence[Any], c: Choices) ->
     if pa.types.is_boolean(type_):
         return not value if isinstance(value, bool) else c.chance(2)
     if pa.types.is_string(type_) or pa.types.is_large_string(type_):
-        return _string(value, others, c)
+        return _string(value, others, c, utf8=True)
     if pa.types.is_list(type_) or pa.types.is_large_list(type_):
         return _list(value, type_.value_type, c)
     return None

@@ -120,6 +120,7 @@ def build(out: Path, clang: str | None = None) -> Path:
             dac_bits=bits,
             dac_full_scale=full_scale,
             force=True,
+            uncertified=True,  # the seeds are designs, and hand-made tables
         )
     exe = out / "fuzz_pulse"
     sources = [

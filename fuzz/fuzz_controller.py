@@ -3,8 +3,12 @@
 Every input is written as ``controller.json`` and read by each command that takes a controller
 table (:func:`toolkit.controller.load_controller`):
 
-* ``toolkit export controller.json --target python --out python``
-* ``toolkit export controller.json --target c --dac-bits 16 --dac-full-scale 100 --out c``
+* ``toolkit export controller.json --uncertified --target python --out python``, and the same
+  with ``--target c --dac-bits 16 --dac-full-scale 100``, ``--target ros1 --counts-per-rev 4096
+  --joint-name j1`` and ``--target ros2 --counts-per-rev 4096``; each export written must hold no
+  hostile text (the marker ``PWNED`` of :data:`fuzz._inert.HOSTILE`, which the mutator puts in
+  strings) and every generated file must still parse in its language
+  (:func:`fuzz._inert.check_inert`)
 * ``toolkit plan controller.json --validate --repeats 1 --out validation_plan.parquet``
 * ``toolkit certify controller.json fuzz/data/validation.parquet --out certified.json`` (a
   validation log of the seed table ``seed-design.json``, :mod:`fuzz.make_seeds`)
@@ -23,7 +27,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from fuzz._cli import run_checked, workdir
+from fuzz._cli import ContractViolation, run_checked, workdir
+from fuzz._inert import check_inert
 from fuzz._mutate import mutate_json
 
 __all__ = ["LONGEST_PULSE_PERIOD", "TARGET", "VALIDATION", "check", "mutate"]
@@ -62,20 +67,29 @@ def check(data: bytes) -> None:
     with workdir() as work:
         table = str(work / "controller.json")
         (work / "controller.json").write_bytes(data)
-        out = {name: str(work / name) for name in ("python", "c", "plan.parquet", "cert.json")}
-        run_checked(
-            ["export", table, "--target", "python", "--out", out["python"]],
-            work=work,
-            outputs=["python"],
-        )
-        run_checked(
-            [
-                *("export", table, "--target", "c"),
-                *("--dac-bits", "16", "--dac-full-scale", "100", "--out", out["c"]),
-            ],
-            work=work,
-            outputs=["c"],
-        )
+        names = ("python", "c", "ros1", "ros2", "plan.parquet", "cert.json")
+        out = {name: str(work / name) for name in names}
+        exports = {
+            "python": [],
+            "c": ["--dac-bits", "16", "--dac-full-scale", "100"],
+            "ros1": ["--counts-per-rev", "4096", "--joint-name", "j1"],
+            "ros2": ["--counts-per-rev", "4096"],
+        }
+        for target, options in exports.items():
+            done = run_checked(
+                [
+                    *("export", table, "--uncertified", "--target", target),
+                    *options,
+                    *("--out", out[target]),
+                ],
+                work=work,
+                outputs=[target],
+            )
+            if done.code == 0:
+                try:
+                    check_inert(work / target)
+                except AssertionError as err:
+                    raise ContractViolation(f"export --target {target}: {err}") from None
         run_checked(
             ["plan", table, "--validate", "--repeats", "1", "--out", out["plan.parquet"]],
             work=work,

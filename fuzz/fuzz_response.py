@@ -1,6 +1,7 @@
 """Fuzz harness of the response reader: the input is a response table given to ``design``.
 
-``toolkit design response.parquet --alpha 0.5 --range 128 --out controller.json``. Structure-aware
+``toolkit design response.parquet --alpha 0.5 --range 128 --out controller.json
+--allow-few-repeats`` (the design itself, not its refusal of a small log). Structure-aware
 mutations: :func:`fuzz._mutate.mutate_parquet` (cells, types, columns, rows, the
 ``toolkit.response`` metadata JSON, writer options).
 
@@ -46,6 +47,7 @@ def check(data: bytes) -> None:
                 "128",
                 "--out",
                 str(work / "controller.json"),
+                "--allow-few-repeats",  # fuzz the design, not its refusal of small logs
             ],
             work=work,
             outputs=["controller.json"],

@@ -19,13 +19,16 @@ Usage::
 from __future__ import annotations
 
 import argparse
+import copy
 import csv
 import io
+import json
 import struct
 import sys
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 ROOT = Path(__file__).resolve().parent.parent
 if str(ROOT) not in sys.path:
@@ -130,6 +133,7 @@ def seeds() -> dict[str, dict[str, bytes]]:
         "pulse": {...}, "data": {"validation.parquet": ...}}``.
     """
     from tests.test_export_c import awkward_table, toy_table
+    from tests.toy import sealed
     from toolkit.certify import certify, plan_validation
     from toolkit.condition import max_pulses
     from toolkit.controller import ControllerTable
@@ -162,7 +166,7 @@ def seeds() -> dict[str, dict[str, bytes]]:
     with tempfile.TemporaryDirectory() as tmp:
         response_path = Path(tmp) / "response.parquet"
         response_path.write_bytes(response_file)
-        designed = design(response_path, alpha=0.5, range=128)
+        designed = design(response_path, alpha=0.5, range=128, allow_few_repeats=True)
         table = designed.table
         validation_plan = plan_validation(table, repeats=2)
         shapes = read_plan(_store(validation_plan, Path(tmp) / "validation_plan.parquet"))
@@ -194,18 +198,22 @@ def seeds() -> dict[str, dict[str, bytes]]:
         "worst": None,
         "worst_displacement": None,
     }
+    # evidence made by hand: each of d = -1, 1 measured exactly, (10)'s left-hand side 0
+    cert = doc["certificate"]
+    cert.update(lower=[-1.0, None, 1.0], upper=[-1.0, None, 1.0], lhs=[0.0, None, 0.0])
     doc["nodes"] = [
         {"displacement": -(2**23), "torque": [1.5, -2.25], "amplitude": None, "duration": None},
         {"displacement": 0, "torque": [], "amplitude": None, "duration": None},
         {"displacement": 2**23, "torque": [-3.0], "amplitude": None, "duration": None},
     ]
-    wide = ControllerTable(doc)
+    wide = ControllerTable(sealed(doc))
     out["controller"] = {
         "seed-design.json": designed.to_json().encode("utf-8"),
         "seed-certified.json": certified.to_json().encode("utf-8"),
         "seed-toy.json": _json(toy),
         "seed-awkward.json": _json(awkward_table(5, huge=True)),
         "seed-wide.json": _json(wide),
+        **_hostile_seeds(wide.to_dict()),
     }
     tables = {"toy": toy, "awkward": awkward_table(5, huge=True), "wide": wide}
     out["pulse"] = {
@@ -218,6 +226,27 @@ def seeds() -> dict[str, dict[str, bytes]]:
         for e, cap in ((5, 64), (0, -1))
     )
     return out
+
+
+def _hostile_seeds(doc: dict[str, Any]) -> dict[str, bytes]:
+    """The wide seed with hostile text (:data:`fuzz._inert.HOSTILE`): where it is refused
+    (the version, written into generated comments) and where it is data (a shape, the input's
+    name, an option's key), which the exports must leave out of their code."""
+    from fuzz._inert import HOSTILE
+
+    version = copy.deepcopy(doc)
+    version["provenance"]["toolkit_version"] = HOSTILE[0]
+    text = copy.deepcopy(doc)
+    text["nodes"][1]["shape_id"] = HOSTILE[2]
+    text["certificate"]["evidence"][0] = HOSTILE[11]
+    text["provenance"]["input"] = HOSTILE[1]
+    text["provenance"]["options"][HOSTILE[9]] = HOSTILE[5]
+    return {
+        "seed-hostile-version.json": json.dumps(
+            version, sort_keys=True, separators=(",", ":")
+        ).encode(),
+        "seed-hostile-text.json": json.dumps(text, sort_keys=True, separators=(",", ":")).encode(),
+    }
 
 
 def _store(plan: object, path: Path) -> Path:

@@ -320,7 +320,12 @@ def test_what_tells_the_other_files_and_folders_the_toolkit_writes(files, tmp_pa
 
     plan_json = tmp_path / "plan.json"
     read_plan(files["plan.parquet"]).write(plan_json)
-    export(load_controller(files["controller.json"]), target="python", out=tmp_path / "py")
+    export(
+        load_controller(files["controller.json"]),
+        target="python",
+        uncertified=True,
+        out=tmp_path / "py",
+    )
     bag2 = tmp_path / "bag2"
     bag2.mkdir()
     (bag2 / "metadata.yaml").write_text("rosbag2_bagfile_information: {}\n")
@@ -351,7 +356,7 @@ def test_check_inputs_names_what_to_give_instead(files, tmp_path: Path) -> None:
     lone = tmp_path / "lone.json"
     read_plan(twin).write(lone)
     py = tmp_path / "py"
-    export(load_controller(files["controller.json"]), target="python", out=py)
+    export(load_controller(files["controller.json"]), target="python", uncertified=True, out=py)
     manifest = py / ".toolkit-manifest.json"
     cases = [
         ("simulate", {"plan": tmp_path / "plan.json"},

@@ -209,7 +209,10 @@ def test_help_gives_the_unit_the_library_documents() -> None:
         (["plan", "{missing}.parquet", "--out", "{tmp}/p.parquet"], "file"),
         (["plan", "{missing}.json", "--validate", "--out", "{tmp}/p.parquet"], "file"),
         (["certify", "{missing}.json", "{missing}.parquet", "--out", "{tmp}/c.json"], "file"),
-        (["export", "{missing}.json", "--target", "c", "--out", "{tmp}/e"], "file"),
+        (
+            ["export", "{missing}.json", "--uncertified", "--target", "c", "--out", "{tmp}/e"],
+            "file",
+        ),
         (["verify", "{missing}.json", "--runtime", "reference"], "file"),
         (["simulate", "--plan", "{missing}.parquet", "--out", "{tmp}/x.parquet"], "file"),
         (["simulate", "--rig", "{missing}.toml", "--out", "{tmp}/x.parquet"], "file"),
@@ -317,6 +320,7 @@ def test_a_rectangular_log_without_periods_names_the_option(
     )
     assert result.exit_code == 2 and option in result.output and not out.exists()
     given = ["--sample-period", "0.001"] if not with_period else ["--pulse-period", "0.1"]
+    given.append("--allow-few-repeats")  # three repeats a shape
     result = runner.invoke(
         app, ["design", str(response), "--alpha", "0.8", "--range", "60", "--out", str(out), *given]
     )
@@ -365,7 +369,7 @@ RESPONSE_NOT_CONTROLLER = (
     ("command", "message"),
     [
         (
-            ["export", "{response}", "--target", "c", "--out", "{tmp}/export"],
+            ["export", "{response}", "--uncertified", "--target", "c", "--out", "{tmp}/export"],
             RESPONSE_NOT_CONTROLLER.replace("{stage}", "export"),
         ),
         (
@@ -416,7 +420,15 @@ RESPONSE_NOT_CONTROLLER = (
             "toolkit plan writes one",
         ),
         (
-            ["export", "{experiments}", "--target", "python", "--out", "{tmp}/export"],
+            [
+                "export",
+                "{experiments}",
+                "--uncertified",
+                "--target",
+                "python",
+                "--out",
+                "{tmp}/export",
+            ],
             "{experiments} is an experiments log (Parquet); export expects a controller table "
             "(JSON): run toolkit ingest, then toolkit design, first",
         ),
@@ -486,11 +498,24 @@ def test_the_wrong_artefact_from_the_installed_command(stage_files: dict[str, Pa
         ),
         (["campaign", "{experiments}", "--out", "{experiments}"], "--out", "{experiments}"),
         (
-            ["export", "{controller}", "--target", "c", "--out", "{controller}"],
+            ["export", "{controller}", "--uncertified", "--target", "c", "--out", "{controller}"],
             "--out",
             "{controller}",
         ),
-        (["export", "{controller}", "--target", "c", "--out", "{folder}", "--force"], None, None),
+        (
+            [
+                "export",
+                "{controller}",
+                "--uncertified",
+                "--target",
+                "c",
+                "--out",
+                "{folder}",
+                "--force",
+            ],
+            None,
+            None,
+        ),
         (["verify", "{controller}", "--report", "{folder}", "--force"], None, None),
     ],
 )

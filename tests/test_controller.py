@@ -70,7 +70,7 @@ def make_doc(
             "worst": None,
             "worst_displacement": None,
         },
-        "provenance": {"input_sha256": "0" * 64, "toolkit_version": "test", "options": {}},
+        "provenance": {"input_sha256": "0" * 64, "toolkit_version": "0.0.0", "options": {}},
     }
 
 

@@ -571,7 +571,14 @@ def test_with_the_ingest_stage(tmp_path: Path) -> None:
     columns = {"inflated": ("lower", "upper"), "raw": ("min", "max")}
     columns["fitted"] = ("fit_lower", "fit_upper")
     for statistics, (lo, hi) in columns.items():
-        d = design(resp, alpha=0.5, range=128, statistics=statistics, pulse_period=0.1)
+        d = design(
+            resp,
+            alpha=0.5,
+            range=128,
+            statistics=statistics,
+            pulse_period=0.1,
+            allow_few_repeats=True,  # the conftest campaign pools 12 to 15 experiments a shape
+        )
         worst = max(lhs_from_table(frame, d, lo, hi).values())
         assert d.worst == pytest.approx(worst, rel=1e-9)
         assert worst < 0.5 and d.deadzone <= 4

@@ -22,7 +22,7 @@ import numpy as np
 import pytest
 
 from tests.conftest import IN_CI, needs_gcc
-from tests.toy import synthetic_response
+from tests.toy import sealed, synthetic_response
 from toolkit.controller import INT32_MAX, INT32_MIN, MAX_TORQUE, ControllerTable, pulse
 from toolkit.design import design
 from toolkit.errors import DataError, UsageError
@@ -89,8 +89,7 @@ def awkward_table(seed: int, *, huge: bool = False, span: int = 300) -> Controll
                 "duration": None,
             }
         )
-    doc = {**doc, "nodes": nodes}
-    return ControllerTable(doc)
+    return ControllerTable(sealed({**doc, "nodes": nodes}))
 
 
 def bits(samples: np.ndarray) -> list[int]:
@@ -129,7 +128,7 @@ TEST = "tests/test_pulse_controller.c"
 def toy_c(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The toy table exported to C with a 12-bit DAC table."""
     out = tmp_path_factory.mktemp("c") / "toy"
-    export(toy_table(), target="c", out=out, dac_bits=12, dac_full_scale=20.0)
+    export(toy_table(), target="c", uncertified=True, out=out, dac_bits=12, dac_full_scale=20.0)
     return out
 
 
@@ -137,7 +136,7 @@ def toy_c(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def awkward_c(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """An awkward table (torques at the schema's bound included) exported to C, symbol renamed."""
     out = tmp_path_factory.mktemp("c") / "awkward"
-    export(awkward_table(5, huge=True), target="c", out=out, name="rig_table")
+    export(awkward_table(5, huge=True), target="c", uncertified=True, out=out, name="rig_table")
     return out
 
 
@@ -225,8 +224,8 @@ def test_reexport_is_byte_identical_and_in_memory_equals_file(tmp_path: Path) ->
     path = tmp_path / "controller.json"
     table.write(path)
     a, b = tmp_path / "a", tmp_path / "b"
-    export(path, target="c", out=a, dac_bits=16, dac_full_scale=25.0)
-    export(table, target="c", out=b, dac_bits=16, dac_full_scale=25.0)
+    export(path, target="c", uncertified=True, out=a, dac_bits=16, dac_full_scale=25.0)
+    export(table, target="c", uncertified=True, out=b, dac_bits=16, dac_full_scale=25.0)
     fa = {p.relative_to(a): p.read_bytes() for p in a.rglob("*") if p.is_file()}
     fb = {p.relative_to(b): p.read_bytes() for p in b.rglob("*") if p.is_file()}
     assert fa == fb
@@ -330,7 +329,7 @@ def test_gnu_mode_on_an_fma_target_still_matches(toy_c: Path, tmp_path: Path) ->
     if not re.search(r"\bfma\b", cpu):
         pytest.skip("this CPU has no FMA instructions")
     folder = tmp_path / "gnu"
-    export(awkward_table(11), target="c", out=folder)
+    export(awkward_table(11), target="c", uncertified=True, out=folder)
     flags = ["-std=gnu99", "-O3", "-march=haswell", "-ffp-contract=fast", "-Wall", "-Werror"]
     gcc([*flags, "-S", "-o", "runtime.s", "pulse_controller.c"], folder)
     assert "vfmadd" not in (folder / "runtime.s").read_text()
@@ -556,7 +555,7 @@ def test_dac_options_are_checked(tmp_path: Path) -> None:
     for options, message in bad:
         out = tmp_path / "never"
         with pytest.raises(UsageError, match=message):
-            export(table, target="c", out=out, **options)
+            export(table, target="c", uncertified=True, out=out, **options)
         assert not out.exists()
     dac = dac_table(table, 12, peak)  # exactly full scale is fine
     assert max(abs(c) for q in dac.codes for c in q) == dac.code_max
@@ -569,11 +568,11 @@ def test_table_symbol_must_be_a_c_identifier(tmp_path: Path) -> None:
     for name in ["9lives", "my-table", "int", "__x", "_Table", "pc_pulse", "a" * 32, "tablé", ""]:
         out = tmp_path / "x"
         with pytest.raises(UsageError):
-            export(toy_table(), target="c", out=out, name=name)
+            export(toy_table(), target="c", uncertified=True, out=out, name=name)
         assert not out.exists()
     assert check_c_identifier("motor_1_table") == "motor_1_table"
     out = tmp_path / "ok"
-    export(toy_table(), target="c", out=out, name="motor_1_table")
+    export(toy_table(), target="c", uncertified=True, out=out, name="motor_1_table")
     header = (out / "pulse_table.h").read_text()
     assert "extern const pc_table motor_1_table;" in header
     assert "#define MOTOR_1_TABLE_CAPACITY 10" in header
@@ -584,9 +583,9 @@ def test_schema_failures_and_unknown_options_write_nothing(tmp_path: Path) -> No
     doc["deadzone"] = -1
     out = tmp_path / "never"
     with pytest.raises(DataError):
-        export(doc, target="c", out=out)
+        export(doc, target="c", uncertified=True, out=out)
     with pytest.raises(UsageError, match="unknown option"):
-        export(toy_table(), target="c", out=out, counts_per_rev=4096)
+        export(toy_table(), target="c", uncertified=True, out=out, counts_per_rev=4096)
     assert not out.exists()
 
 
@@ -730,7 +729,7 @@ def test_nodes_far_beyond_the_range_get_sampled_vectors_that_pass(tmp_path: Path
     wide = Path(__file__).resolve().parents[1] / "fuzz" / "corpus" / "controller" / "seed-wide.json"
     table = ControllerTable(json.loads(wide.read_text()))
     out = tmp_path / "wide"
-    result = export(table, target="c", out=out, dac_bits=16, dac_full_scale=100.0)
+    result = export(table, target="c", uncertified=True, out=out, dac_bits=16, dac_full_scale=100.0)
     errors = vector_errors(table)
     assert len(errors) < 40_000 and errors[-2:] == [INT32_MIN, INT32_MAX]
     assert (out / "test_vectors/pulse.txt").stat().st_size < 2_000_000

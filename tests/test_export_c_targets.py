@@ -136,7 +136,7 @@ def count_vectors(folder: Path) -> int:
 def make_export(root: Path, table: ControllerTable, **options: object) -> Export:
     """Export ``table`` to C under ``root`` with ``options`` and count its vectors."""
     folder = root / "export"
-    export(table, target="c", out=folder, **options)
+    export(table, target="c", uncertified=True, out=folder, **options)
     return Export(folder, count_vectors(folder / "test_vectors"))
 
 

@@ -74,7 +74,7 @@ def load(path: Path) -> ModuleType:
 )
 def test_isolated_interpreter_matches_the_reference_on_every_error(make, tmp_path: Path) -> None:
     table: ControllerTable = make()
-    result = export(table, target="python", out=tmp_path / "py")
+    result = export(table, target="python", uncertified=True, out=tmp_path / "py")
     module_file = tmp_path / "py" / "pulse_controller.py"
     assert result.files == (tmp_path / "py" / "README.md", module_file)
     errors = vector_errors(table)
@@ -103,7 +103,7 @@ def test_module_constants_provenance_and_lint(tmp_path: Path) -> None:
     table = toy_table()
     path = tmp_path / "controller.json"
     table.write(path)
-    export(path, target="python", out=tmp_path / "py", name="motor_pulse")
+    export(path, target="python", uncertified=True, out=tmp_path / "py", name="motor_pulse")
     module_file = tmp_path / "py" / "motor_pulse.py"
     m = load(module_file)
     assert m.TABLE_SHA256 == hashlib.sha256(path.read_bytes()).hexdigest()
@@ -140,7 +140,7 @@ def test_module_constants_provenance_and_lint(tmp_path: Path) -> None:
 
 def test_argument_types_saturation_and_the_class(tmp_path: Path) -> None:
     table = toy_table()
-    export(table, target="python", out=tmp_path / "py")
+    export(table, target="python", uncertified=True, out=tmp_path / "py")
     m = load(tmp_path / "py" / "pulse_controller.py")
     for bad in (1.5, "3", None, True):
         with pytest.raises(TypeError):
@@ -189,20 +189,20 @@ def test_targets_and_their_options() -> None:
 def test_unknown_target_bad_name_and_schema_failure_write_nothing(tmp_path: Path) -> None:
     out = tmp_path / "never"
     with pytest.raises(UsageError, match="unknown target 'matlab'"):
-        export(toy_table(), target="matlab", out=out)
+        export(toy_table(), target="matlab", uncertified=True, out=out)
     for name in ("class", "my-module", "2x", "modulé"):
         with pytest.raises(UsageError, match="not a valid Python module name"):
-            export(toy_table(), target="python", out=out, name=name)
+            export(toy_table(), target="python", uncertified=True, out=out, name=name)
     bad = tmp_path / "bad.json"
     bad.write_text("{not json")
     with pytest.raises(DataError, match="not JSON"):
-        export(bad, target="python", out=out)
+        export(bad, target="python", uncertified=True, out=out)
     doc = toy_table().to_dict()
     doc["nodes"][0]["displacement"] = doc["nodes"][1]["displacement"]
     path = tmp_path / "unsorted.json"
     path.write_text(json.dumps(doc))
     with pytest.raises(DataError, match="increase strictly"):
-        export(path, target="python", out=out)
+        export(path, target="python", uncertified=True, out=out)
     assert not out.exists()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.json", "unsorted.json"]
 
@@ -210,27 +210,27 @@ def test_unknown_target_bad_name_and_schema_failure_write_nothing(tmp_path: Path
 def test_existing_output_needs_force(tmp_path: Path) -> None:
     out = tmp_path / "out"
     out.mkdir()
-    export(toy_table(), target="python", out=out)  # an empty folder is fine
+    export(toy_table(), target="python", uncertified=True, out=out)  # an empty folder is fine
     before = (out / "pulse_controller.py").read_bytes()
     (out / "notes.txt").write_text("keep me")
     with pytest.raises(UsageError, match="not empty"):
-        export(awkward_table(3), target="python", out=out)
+        export(awkward_table(3), target="python", uncertified=True, out=out)
     assert (out / "pulse_controller.py").read_bytes() == before
     assert (out / "notes.txt").exists()
     # --force replaces only what the toolkit wrote: the user's notes stop it, naming them
     with pytest.raises(UsageError, match=r"holds notes\.txt, which the toolkit did not write"):
-        export(awkward_table(3), target="python", out=out, force=True)
+        export(awkward_table(3), target="python", uncertified=True, out=out, force=True)
     assert (out / "pulse_controller.py").read_bytes() == before
     assert (out / "notes.txt").read_text() == "keep me"
     (out / "notes.txt").unlink()
-    result = export(awkward_table(3), target="python", out=out, force=True)
+    result = export(awkward_table(3), target="python", uncertified=True, out=out, force=True)
     assert isinstance(result, ExportResult) and result.target == "python"
     assert (out / "pulse_controller.py").read_bytes() != before
     assert "python runtime" in result.summary and str(out) in result.summary
     file = tmp_path / "file"
     file.write_text("x")
     with pytest.raises(UsageError, match="not a directory"):
-        export(toy_table(), target="python", out=file, force=True)
+        export(toy_table(), target="python", uncertified=True, out=file, force=True)
     assert not any(p.name.startswith(".out.") for p in tmp_path.iterdir())  # no leftovers
 
 
@@ -239,10 +239,10 @@ def test_modes_and_determinism_do_not_depend_on_umask(tmp_path: Path) -> None:
 
     old = os.umask(0o077)
     try:
-        export(toy_table(), target="python", out=tmp_path / "a")
+        export(toy_table(), target="python", uncertified=True, out=tmp_path / "a")
     finally:
         os.umask(old)
-    export(toy_table(), target="python", out=tmp_path / "b")
+    export(toy_table(), target="python", uncertified=True, out=tmp_path / "b")
     for name in ("pulse_controller.py", "README.md"):
         a, b = tmp_path / "a" / name, tmp_path / "b" / name
         assert a.read_bytes() == b.read_bytes()
@@ -266,7 +266,7 @@ def test_none_options_are_ignored_and_yaml_floats_have_a_dot() -> None:
 
 def test_export_result_frame_and_pulse_map(tmp_path: Path) -> None:
     table = toy_table()
-    result = export(table, target="python", out=tmp_path / "py")
+    result = export(table, target="python", uncertified=True, out=tmp_path / "py")
     frame = result.to_frame()
     assert frame["path"].tolist() == sorted(frame["path"])
     assert "pulse_controller.py" in set(frame["path"])

@@ -100,7 +100,14 @@ def paper_table(tmp_path_factory: pytest.TempPathFactory) -> ControllerTable:
 @pytest.fixture(scope="module")
 def toy_package(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("ros1") / "pulse_controller"
-    export(toy_table(), target="ros1", out=out, counts_per_rev=1024000, joint_name="joint1")
+    export(
+        toy_table(),
+        target="ros1",
+        uncertified=True,
+        out=out,
+        counts_per_rev=1024000,
+        joint_name="joint1",
+    )
     return out
 
 
@@ -133,7 +140,7 @@ def test_package_layout_manifest_and_provenance(toy_package: Path, tmp_path: Pat
         "src/pulse_controller_node.cpp",
     ]
     # the C runtime is the C export's, byte for byte
-    export(toy_table(), target="c", out=tmp_path / "c")
+    export(toy_table(), target="c", uncertified=True, out=tmp_path / "c")
     for f in ros1.C_RUNTIME_FILES:
         assert (toy_package / "src/c" / f).read_bytes() == (tmp_path / "c" / f).read_bytes(), f
     pkg = validate_package_xml(toy_package / "package.xml")
@@ -217,21 +224,38 @@ def test_names_and_options_are_checked(tmp_path: Path) -> None:
     out = tmp_path / "never"
     for name in ("Pulse", "pulse-controller", "1pulse", "p", "pulse__ctl", "pulse_", "_p"):
         with pytest.raises(UsageError, match="ROS package name"):
-            export(toy_table(), target="ros1", out=out, name=name, counts_per_rev=4096)
+            export(
+                toy_table(),
+                target="ros1",
+                uncertified=True,
+                out=out,
+                name=name,
+                counts_per_rev=4096,
+            )
     with pytest.raises(UsageError, match="counts_per_rev"):
-        export(toy_table(), target="ros1", out=out)
+        export(toy_table(), target="ros1", uncertified=True, out=out)
     for bad in (0, -5, 4096.0, True, "4096"):
         with pytest.raises(UsageError, match="counts_per_rev"):
-            export(toy_table(), target="ros1", out=out, counts_per_rev=bad)
+            export(toy_table(), target="ros1", uncertified=True, out=out, counts_per_rev=bad)
     with pytest.raises(UsageError, match="e-mail"):
-        export(toy_table(), target="ros1", out=out, counts_per_rev=4096, maintainer_email="x")
+        export(
+            toy_table(),
+            target="ros1",
+            uncertified=True,
+            out=out,
+            counts_per_rev=4096,
+            maintainer_email="x",
+        )
     with pytest.raises(UsageError, match="unknown option"):
-        export(toy_table(), target="ros1", out=out, counts_per_rev=4096, dac_bits=12)
+        export(
+            toy_table(), target="ros1", uncertified=True, out=out, counts_per_rev=4096, dac_bits=12
+        )
     assert not out.exists()
     ok = tmp_path / "arm_joint2"
     export(
         toy_table(),
         target="ros1",
+        uncertified=True,
         out=ok,
         name="arm_joint2",
         counts_per_rev=4096,
@@ -246,7 +270,9 @@ def test_names_and_options_are_checked(tmp_path: Path) -> None:
 def test_reexport_is_byte_identical(tmp_path: Path) -> None:
     trees = []
     for name in ("a", "b"):
-        export(toy_table(), target="ros1", out=tmp_path / name, counts_per_rev=2000)
+        export(
+            toy_table(), target="ros1", uncertified=True, out=tmp_path / name, counts_per_rev=2000
+        )
         root = tmp_path / name
         trees.append({p.relative_to(root): p.read_bytes() for p in root.rglob("*") if p.is_file()})
     assert trees[0] == trees[1]
@@ -770,7 +796,12 @@ def paper_build(
     package = root / "pulse_controller"
     rig = load_rig("paper")
     export(
-        paper_table, target="ros1", out=package, counts_per_rev=rig.counts_per_rev, joint_name="j1"
+        paper_table,
+        target="ros1",
+        uncertified=True,
+        out=package,
+        counts_per_rev=rig.counts_per_rev,
+        joint_name="j1",
     )
     return package, catkin_build(package, root / "ws")
 
@@ -904,7 +935,7 @@ def test_both_nodes_refuse_a_sample_period_this_machine_cannot_hold(
     for node in doc["nodes"]:  # the same samples, each a microsecond long
         node["duration"] = len(node["torque"]) * 1e-6
     package = tmp_path / "pulse_controller"
-    export(ControllerTable(doc), target="ros1", out=package, counts_per_rev=4096)
+    export(ControllerTable(doc), target="ros1", uncertified=True, out=package, counts_per_rev=4096)
     devel = catkin_build(package, tmp_path / "ws")
     home = tmp_path / "home"
     home.mkdir()

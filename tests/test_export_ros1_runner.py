@@ -130,8 +130,8 @@ def test_runner_executes_a_plan_and_its_bag_gives_the_same_experiments(tmp_path:
         require("rosbag is not installed (Debian: apt-get install python3-rosbag)")
     import_or_skip("rosbags", "rosbags is not installed (pip install 'pulse-toolkit[bags]')")
     package = tmp_path / "pulse_controller"
-    export(toy_table(), target="ros1", out=package, counts_per_rev=RIG.counts_per_rev,
-           joint_name="j1")  # fmt: skip
+    export(toy_table(), target="ros1", uncertified=True, out=package,
+           counts_per_rev=RIG.counts_per_rev, joint_name="j1")  # fmt: skip
     plan = _plan()
     plan_json = tmp_path / "plan.json"
     plan.write(plan_json)
@@ -217,7 +217,9 @@ def test_runner_executes_a_plan_and_its_bag_gives_the_same_experiments(tmp_path:
 def test_runner_refuses_a_plan_that_is_not_json(tmp_path: Path) -> None:
     require(_ros1_missing())
     package = tmp_path / "pulse_controller"
-    export(toy_table(), target="ros1", out=package, counts_per_rev=RIG.counts_per_rev)
+    export(
+        toy_table(), target="ros1", uncertified=True, out=package, counts_per_rev=RIG.counts_per_rev
+    )
     plan = tmp_path / "plan.parquet"
     _plan().write(plan)
     home = tmp_path / "home"
@@ -272,7 +274,14 @@ def test_runner_needs_only_rospy_and_the_standard_library(tmp_path: Path) -> Non
     import ast
 
     package = tmp_path / "pulse_controller"
-    export(toy_table(), target="ros1", out=package, counts_per_rev=4096, joint_name="j1")
+    export(
+        toy_table(),
+        target="ros1",
+        uncertified=True,
+        out=package,
+        counts_per_rev=4096,
+        joint_name="j1",
+    )
     script = package / "scripts/pulse_controller_runner"
     assert os.access(script, os.X_OK) and script.read_text().startswith("#!/usr/bin/env python3")
     imported = set()
@@ -314,8 +323,8 @@ def test_controller_at_work_recorded_in_a_bag_is_field_checked(
         require("rosbag is not installed (Debian: apt-get install python3-rosbag)")
     import_or_skip("rosbags", "rosbags is not installed (pip install 'pulse-toolkit[bags]')")
     package = tmp_path / "pulse_controller"
-    export(paper_table, target="ros1", out=package, counts_per_rev=RIG.counts_per_rev,
-           joint_name="j1")  # fmt: skip
+    export(paper_table, target="ros1", uncertified=True, out=package,
+           counts_per_rev=RIG.counts_per_rev, joint_name="j1")  # fmt: skip
     start = 500_000
     targets = [start + d for d in (90, 20, -60, 40, -110, -20, 70)]
     rig_log, bag = tmp_path / "rig.jsonl", tmp_path / "work.bag"

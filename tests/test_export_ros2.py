@@ -17,6 +17,7 @@ import pytest
 import yaml
 
 from tests.test_export_c import awkward_table, toy_table
+from tests.toy import sealed
 from toolkit.controller import ControllerTable, pulse
 from toolkit.errors import UsageError
 from toolkit.export import export
@@ -47,7 +48,14 @@ def validate_package_xml(path: Path):
 @pytest.fixture(scope="module")
 def package(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("ros2") / "pulse_controller"
-    export(toy_table(), target="ros2", out=out, counts_per_rev=1024000, joint_name="joint1")
+    export(
+        toy_table(),
+        target="ros2",
+        uncertified=True,
+        out=out,
+        counts_per_rev=1024000,
+        joint_name="joint1",
+    )
     return out
 
 
@@ -203,21 +211,34 @@ def test_launch_file_names_the_node_as_the_parameters_do(package: Path) -> None:
 def test_options_names_and_determinism(tmp_path: Path) -> None:
     out = tmp_path / "never"
     with pytest.raises(UsageError, match="counts_per_rev"):
-        export(toy_table(), target="ros2", out=out)
+        export(toy_table(), target="ros2", uncertified=True, out=out)
     with pytest.raises(UsageError, match="ROS package name"):
-        export(toy_table(), target="ros2", out=out, name="Arm", counts_per_rev=10)
+        export(toy_table(), target="ros2", uncertified=True, out=out, name="Arm", counts_per_rev=10)
     doc = toy_table().to_dict()
     doc["nodes"] = [
         {"displacement": -3, "torque": [], "amplitude": None, "duration": None},
         {"displacement": 4, "torque": [], "amplitude": None, "duration": None},
     ]
     with pytest.raises(UsageError, match="no torque samples"):
-        export(ControllerTable(doc), target="ros2", out=out, counts_per_rev=10)
+        export(
+            ControllerTable(sealed(doc)),
+            target="ros2",
+            uncertified=True,
+            out=out,
+            counts_per_rev=10,
+        )
     assert not out.exists()
     trees = []
     for name in ("a", "b"):
         root = tmp_path / name
-        export(awkward_table(4), target="ros2", out=root, name="wrist", counts_per_rev=4096)
+        export(
+            awkward_table(4),
+            target="ros2",
+            uncertified=True,
+            out=root,
+            name="wrist",
+            counts_per_rev=4096,
+        )
         trees.append({q.relative_to(root): q.read_bytes() for q in root.rglob("*") if q.is_file()})
     assert trees[0] == trees[1]
     assert Path("wrist/node.py") in trees[0] and Path("launch/wrist.launch.py") in trees[0]

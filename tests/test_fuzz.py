@@ -83,7 +83,7 @@ def test_contract_refuses_files_left_beside_the_outputs() -> None:
     """A file the command wrote that is none of its outputs (a temporary file left behind)."""
     table = str(CORPUS / "controller" / "seed-wide.json")
     with workdir() as work:
-        args = ["export", table, "--target", "python", "--out", str(work / "py")]
+        args = ["export", table, "--uncertified", "--target", "python", "--out", str(work / "py")]
         with pytest.raises(ContractViolation, match=r"left behind \['py'\]"):
             run_checked(args, work=work, outputs=[])
 

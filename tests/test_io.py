@@ -53,7 +53,7 @@ def tree(folder: Path) -> dict[str, bytes]:
 def test_every_output_folder_lists_its_files_and_hashes(tmp_path: Path) -> None:
     for target in ("c", "python"):
         out = tmp_path / target
-        export(toy_table(), target=target, out=out)
+        export(toy_table(), target=target, uncertified=True, out=out)
         files = tree(out)
         manifest = json.loads(files.pop(MANIFEST))
         assert manifest == {
@@ -66,18 +66,18 @@ def test_every_output_folder_lists_its_files_and_hashes(tmp_path: Path) -> None:
 
 def test_force_replaces_the_toolkits_own_folder(tmp_path: Path) -> None:
     out = tmp_path / "c"
-    export(toy_table(), target="c", out=out)
+    export(toy_table(), target="c", uncertified=True, out=out)
     (out / "README.md").unlink()  # a listed file the user removed: fine
     pycache = out / "__pycache__"
     pycache.mkdir()
     (pycache / "x.cpython-311.pyc").write_bytes(b"cache")  # Python's cache: fine
-    export(awkward_table(2), target="c", out=out, force=True)
+    export(awkward_table(2), target="c", uncertified=True, out=out, force=True)
     assert tree(out) == tree_of_fresh(tmp_path / "fresh", awkward_table(2))
     assert sorted(p.name for p in tmp_path.iterdir()) == ["c", "fresh"]  # nothing left aside
 
 
 def tree_of_fresh(out: Path, table: object) -> dict[str, bytes]:
-    export(table, target="c", out=out)  # type: ignore[arg-type]
+    export(table, target="c", uncertified=True, out=out)  # type: ignore[arg-type]
     return tree(out)
 
 
@@ -107,11 +107,11 @@ def tree_of_fresh(out: Path, table: object) -> dict[str, bytes]:
 )
 def test_force_refuses_a_folder_with_anything_else(tmp_path: Path, make, says: str) -> None:
     out = tmp_path / "c"
-    export(toy_table(), target="c", out=out)
+    export(toy_table(), target="c", uncertified=True, out=out)
     make(out)
     before = tree(out)
     with pytest.raises(UsageError, match=re.escape(says)):
-        export(awkward_table(2), target="c", out=out, force=True)
+        export(awkward_table(2), target="c", uncertified=True, out=out, force=True)
     assert tree(out) == before  # nothing deleted, nothing written
     assert sorted(p.name for p in tmp_path.iterdir()) == ["c"]
 
@@ -123,11 +123,22 @@ def test_a_folder_the_toolkit_did_not_write_is_refused_by_name(tmp_path: Path) -
     (ws / "CMakeLists.txt").write_text("# catkin")
     with pytest.raises(FileExistsError, match=r"not a folder the toolkit wrote .* CMakeLists.txt"):
         check_replaceable(ws)
-    result = _cli(["export", _table_file(tmp_path), "--target", "python", "--out", str(ws)])
+    result = _cli(
+        ["export", _table_file(tmp_path), "--uncertified", "--target", "python", "--out", str(ws)]
+    )
     assert result.exit_code == 2
     assert "not empty (use --force" in result.stderr
     result = _cli(
-        ["export", _table_file(tmp_path), "--target", "python", "--out", str(ws), "--force"]
+        [
+            "export",
+            _table_file(tmp_path),
+            "--uncertified",
+            "--target",
+            "python",
+            "--out",
+            str(ws),
+            "--force",
+        ]
     )
     assert result.exit_code == 2
     (line,) = result.stderr.splitlines()
@@ -302,8 +313,10 @@ def _writing_commands(tmp: Path) -> list[tuple[str, Path, list[str], list[str], 
                          "--out", str(des)],
          [TOOLKIT, "design", str(response), "--alpha", "0.5", "--range", "128", "--out",
           str(des)], ".tmp"),
-        ("export", exp, [TOOLKIT, "export", str(other), "--target", "c", "--out", str(exp)],
-         [TOOLKIT, "export", str(table), "--target", "c", "--out", str(exp), "--force"], ".tmp"),
+        ("export", exp,
+         [TOOLKIT, "export", str(other), "--uncertified", "--target", "c", "--out", str(exp)],
+         [TOOLKIT, "export", str(table), "--uncertified", "--target", "c", "--out", str(exp),
+          "--force"], ".tmp"),
         ("verify", rep, [*verify, str(other), "--seed", "1", "--report", str(rep)],
          [*verify, str(table), "--seed", "2", "--report", str(rep), "--force"], ".tmp"),
     ]  # fmt: skip

@@ -28,6 +28,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("toolkit.io", "toolkit._checks", "toolkit.schemas", "toolkit.artefacts"),
     ("toolkit.condition", "toolkit.plans"),
     ("toolkit.controller", "toolkit.sim"),
+    ("toolkit.evidence",),
     ("toolkit.response",),
     ("toolkit.ingest", "toolkit.design"),
     ("toolkit.certify", "toolkit.export"),

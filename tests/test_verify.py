@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from tests.conftest import needs_gcc
+from tests.toy import sealed
 from toolkit.certify import certify, plan_validation
 from toolkit.condition import max_pulses as corollary_pulses
 from toolkit.controller import INT32_MAX, INT32_MIN, ControllerTable
@@ -187,7 +188,7 @@ def _edit_python_export(folder: Path) -> None:
 
 def test_a_runtime_that_differs_is_caught(tmp_path: Path) -> None:
     table = certified_table()
-    export(table, target="python", out=tmp_path / "py")
+    export(table, target="python", uncertified=True, out=tmp_path / "py")
     _edit_python_export(tmp_path / "py")
     v = verify(
         table,
@@ -207,7 +208,7 @@ def test_a_runtime_that_differs_is_caught(tmp_path: Path) -> None:
 
 
 def test_export_of_another_table_is_refused(tmp_path: Path) -> None:
-    export(designed_table(), target="python", out=tmp_path / "py")
+    export(designed_table(), target="python", uncertified=True, out=tmp_path / "py")
     with pytest.raises(DataError, match="re-export") as err:
         verify(certified_table(), runtimes="python", exports=[tmp_path / "py"], episodes=5)
     assert str(tmp_path / "py") in str(err.value)
@@ -215,7 +216,13 @@ def test_export_of_another_table_is_refused(tmp_path: Path) -> None:
 
 
 def test_ros1_export_for_another_encoder_is_refused(tmp_path: Path) -> None:
-    export(certified_table(), target="ros1", out=tmp_path / "ros", counts_per_rev=262144)
+    export(
+        certified_table(),
+        target="ros1",
+        uncertified=True,
+        out=tmp_path / "ros",
+        counts_per_rev=262144,
+    )
     with pytest.raises(DataError, match="counts_per_rev") as err:
         verify(certified_table(), runtimes="ros1", exports=[tmp_path / "ros"], episodes=5)
     assert err.value.column == "counts_per_rev"
@@ -224,8 +231,15 @@ def test_ros1_export_for_another_encoder_is_refused(tmp_path: Path) -> None:
 @needs_gcc
 def test_given_exports_are_run_and_detected(tmp_path: Path) -> None:
     table = certified_table()
-    export(table, target="c", out=tmp_path / "c", name="MY_TABLE")
-    export(table, target="ros1", out=tmp_path / "r", counts_per_rev=1024000, name="arm_pulses")
+    export(table, target="c", uncertified=True, out=tmp_path / "c", name="MY_TABLE")
+    export(
+        table,
+        target="ros1",
+        uncertified=True,
+        out=tmp_path / "r",
+        counts_per_rev=1024000,
+        name="arm_pulses",
+    )
     assert export_kind(tmp_path / "c") == "c"
     assert export_kind(tmp_path / "r") == "ros1"
     v = verify(
@@ -287,7 +301,7 @@ def _scaled(factor: float, *, keep_ends: bool = False) -> ControllerTable:
         if node["amplitude"]:
             node["amplitude"] = float(np.float32(node["amplitude"] * factor))
             node["torque"] = [node["amplitude"]] * len(node["torque"])
-    return ControllerTable(doc)
+    return ControllerTable(sealed(doc))
 
 
 def test_weak_table_fails_min_success() -> None:
@@ -508,7 +522,7 @@ def test_agreement_only_on_a_rig_the_table_cannot_move() -> None:
 
 def test_agreement_only_catches_a_runtime_that_differs(tmp_path: Path) -> None:
     table = certified_table()
-    export(table, target="python", out=tmp_path / "py")
+    export(table, target="python", uncertified=True, out=tmp_path / "py")
     _edit_python_export(tmp_path / "py")
     a = check_agreement(table, runtimes="python", exports=[tmp_path / "py"], episodes=60, seed=2)
     assert list(a.runs) == ["reference", "python"] and not a.agreed
@@ -540,7 +554,7 @@ def test_cli_verify_refuses_the_rig_and_agreement_only_answers(tmp_path: Path) -
     assert result.stderr == "error: --report needs the success figures: not with --agreement-only\n"
     table = tmp_path / "certified.json"
     certified_table().write(table)
-    export(certified_table(), target="python", out=tmp_path / "py")
+    export(certified_table(), target="python", uncertified=True, out=tmp_path / "py")
     _edit_python_export(tmp_path / "py")
     other = ["verify", str(table), "--export", str(tmp_path / "py"), "--episodes", "6"]
     result = runner.invoke(app, [*other, "--agreement-only"])

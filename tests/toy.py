@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import copy
 import math
 import struct
 
 import numpy as np
 import pandas as pd
+
+from toolkit.evidence import nodes_sha256
 
 PERIOD = 1e-3
 
@@ -198,3 +201,25 @@ def general_rows(pulses: dict[int, list[float]], half: float = 0.5) -> pd.DataFr
             }
         )
     return pd.DataFrame(rows)
+
+
+def sealed(doc: dict) -> dict:
+    """A hand-edited controller document with its evidence rewritten to match its nodes.
+
+    The tests that edit nodes (awkward float32 pulses, a weakened table) are about the runtimes
+    or the closed loop, not the evidence: this forges what :func:`toolkit.evidence.check_evidence`
+    checks (the nodes' digest, the strongest and longest pulse measured), as only a test should.
+    """
+    doc = copy.deepcopy(doc)
+    torques = [np.abs(np.asarray(n["torque"], dtype=np.float64)) for n in doc["nodes"]]
+    cert = doc["certificate"]
+    cert["nodes_sha256"] = nodes_sha256(doc["nodes"])
+    cert["measured"] = {
+        "torque": max([cert["measured"]["torque"], *(float(t.max()) for t in torques if t.size)]),
+        "duration": max(
+            [cert["measured"]["duration"], *(t.size * doc["sample_period"] for t in torques)]
+        ),
+    }
+    if doc.get("out_of_sample") is not None:
+        doc["out_of_sample"]["nodes_sha256"] = cert["nodes_sha256"]
+    return doc

@@ -45,6 +45,7 @@ from toolkit.controller import (
 )
 from toolkit.design.model import BLEND_TOLERANCE
 from toolkit.errors import DataError, InfeasibleDesign, UsageError
+from toolkit.evidence import nodes_sha256
 from toolkit.ingest.bags import BagOptions, is_bag, read_bag
 from toolkit.ingest.experiments import read_experiments
 from toolkit.ingest.log import Experiments
@@ -602,6 +603,7 @@ def certify(
         "input_sha256": sha,
     }
     doc = table.to_dict()
+    oos["nodes_sha256"] = nodes_sha256(doc["nodes"])
     doc["deadzone"] = new_dz
     doc["range"] = new_rng
     doc["max_pulses"] = chosen["max_pulses"]

@@ -356,6 +356,13 @@ def design(
     max_nodes: MaxNodes = None,
     pulse_period: PulsePeriod = None,
     sample_period: SamplePeriod = None,
+    allow_few_repeats: Annotated[
+        bool,
+        typer.Option(
+            help="Design even when the bounds of the shapes the table rests on come from fewer "
+            "repeats than their coverage needs (refused otherwise, exit 1)."
+        ),
+    ] = False,
     plot: Annotated[
         Path | None, typer.Option(help="Write the margin curve (like Fig. 7b) to this PNG.")
     ] = None,
@@ -407,6 +414,7 @@ def design(
         max_nodes=max_nodes,
         pulse_period=pulse_period,
         sample_period=sample_period,
+        allow_few_repeats=allow_few_repeats,
     )
     _write_design(result, out, plot)
 
@@ -690,6 +698,13 @@ def export(
             help="Replace an output folder the toolkit wrote (refused if it holds anything else)."
         ),
     ] = False,
+    uncertified: Annotated[
+        bool,
+        typer.Option(
+            help="Export a design that toolkit certify has not checked on fresh experiments; "
+            "every generated file says it is not certified."
+        ),
+    ] = False,
     dac_bits: Annotated[
         int | None, typer.Option(help="C: integer DAC runtime of this width, no FPU [bits].")
     ] = None,
@@ -719,6 +734,7 @@ def export(
         out=out,
         name=name,
         force=force,
+        uncertified=uncertified,
         dac_bits=dac_bits,
         dac_full_scale=dac_full_scale,
         counts_per_rev=counts_per_rev,

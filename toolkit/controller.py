@@ -38,6 +38,7 @@ import itertools
 import json
 import math
 import os
+import re
 from collections.abc import Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -60,6 +61,7 @@ __all__ = [
     "MAX_TORQUE",
     "SCHEMA_FILE",
     "SCHEMA_VERSION",
+    "VERSION_PATTERN",
     "ControllerTable",
     "TableDocument",
     "agreement_errors",
@@ -118,10 +120,37 @@ _MAX_DEPTH = 64
 """Deepest nesting of a controller document, the top object at 0 (the toolkit writes 4) [-]."""
 
 
+VERSION_PATTERN = re.compile(
+    r"[0-9]+(\.[0-9]+)*((a|b|rc)[0-9]+)?(\.post[0-9]+)?(\.dev[0-9]+)?(\+[a-z0-9]+(\.[a-z0-9]+)*)?"
+)
+"""A PEP 440 version, as ``provenance.toolkit_version`` must be (matched whole): it is written
+into the comments of generated files, so nothing else may reach them."""
+
+_CONTROL = re.compile("[\x00-\x1f\x7f-\x9f\u200e\u200f\u2028-\u202e\u2066-\u2069]")
+"""Control characters, line separators and bidirectional controls (which can make text in a
+comment display as code), refused in every string of a controller document."""
+
+
+def _check_text(value: str, where: str, file: str | None) -> None:
+    """A string of the document: valid Unicode (no lone surrogate) without control characters."""
+    try:
+        value.encode("utf-8")
+    except UnicodeEncodeError:
+        raise DataError("a string that is not valid Unicode", file=file, column=where) from None
+    bad = _CONTROL.search(value)
+    if bad:
+        raise DataError(
+            f"control character {bad.group()!r} in a string (at {bad.start()})",
+            file=file,
+            column=where,
+        )
+
+
 def _check_numbers(data: Mapping[str, Any], file: str | None) -> None:
     """Refuse a number that is no finite float64 (NaN, Infinity and 1e400, which Python's json
-    reads and the schema's bounds let pass; an integer beyond the float64 range) and nesting
-    deeper than :data:`_MAX_DEPTH` (copying the document would exhaust the recursion limit)."""
+    reads and the schema's bounds let pass; an integer beyond the float64 range), a string or a
+    key with a control character or a lone surrogate, and nesting deeper than
+    :data:`_MAX_DEPTH` (copying the document would exhaust the recursion limit)."""
     stack: list[tuple[Any, str, int]] = [(data, "", 0)]
     while stack:
         value, where, depth = stack.pop()
@@ -129,7 +158,11 @@ def _check_numbers(data: Mapping[str, Any], file: str | None) -> None:
             raise DataError(
                 f"nested more than {_MAX_DEPTH} levels deep", file=file, column=where.lstrip("/")
             )
-        if isinstance(value, Mapping):
+        if isinstance(value, str):
+            _check_text(value, where.lstrip("/") or "(document)", file)
+        elif isinstance(value, Mapping):
+            for k in value:
+                _check_text(str(k), f"{where}/{k!r}".lstrip("/"), file)
             stack.extend((v, f"{where}/{k}", depth + 1) for k, v in reversed(list(value.items())))
         elif isinstance(value, list):
             stack.extend(
@@ -177,6 +210,11 @@ def validate_controller(data: Mapping[str, Any], *, file: str | None = None) -> 
         where = "/".join(str(p) for p in err.absolute_path) or "(document)"
         raise DataError(f"schema violation: {err.message}", file=file, column=where)
 
+    version = data["provenance"]["toolkit_version"]
+    if not VERSION_PATTERN.fullmatch(version):
+        raise DataError(
+            f"{version!r} is not a PEP 440 version", file=file, column="provenance/toolkit_version"
+        )
     nodes = data["nodes"]
     disp = [n["displacement"] for n in nodes]
     for i in range(1, len(disp)):

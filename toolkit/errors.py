@@ -11,6 +11,8 @@ import os
 
 __all__ = [
     "DataError",
+    "EvidenceError",
+    "FewRepeats",
     "FitError",
     "InfeasibleDesign",
     "MissingFileError",
@@ -90,8 +92,20 @@ class MissingFileError(ToolkitError, FileNotFoundError):
         return str(self.args[0])
 
 
+class EvidenceError(DataError):
+    """A controller table that states more than the evidence it carries supports: a deadzone or
+    range where its certificate's bounds break condition (10), nodes other than the measured ones,
+    a node stronger or longer than any pulse measured (``toolkit export``, ``toolkit verify``)."""
+
+
 class InfeasibleDesign(ToolkitError, ValueError):
     """No node set satisfies condition (10) at the requested alpha and deadzone."""
+
+    exit_code = 1
+
+
+class FewRepeats(ToolkitError, ValueError):
+    """A design whose bounds rest on fewer repeats than their coverage and confidence need."""
 
     exit_code = 1
 

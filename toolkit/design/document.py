@@ -19,6 +19,7 @@ from toolkit.condition import lhs_bounds, max_pulses
 from toolkit.controller import SCHEMA_VERSION, ControllerTable
 from toolkit.design.model import ResponseModel
 from toolkit.errors import DataError, UsageError
+from toolkit.evidence import measured_limits, nodes_sha256
 
 __all__ = [
     "PULSE_PERIOD_STEP",
@@ -225,6 +226,11 @@ def controller_document(
     dict
         The document; ``max_pulses`` from Corollary 2.1.
     """
+    certificate = {
+        **certificate,
+        "nodes_sha256": nodes_sha256(nodes),
+        "measured": measured_pulses(model),
+    }
     return {
         "schema_version": SCHEMA_VERSION,
         "alpha": alpha,
@@ -245,6 +251,38 @@ def controller_document(
             "response_metadata": metadata_digest(model.data.metadata),
         },
     }
+
+
+NOT_CERTIFIED = "Design only — not certified"
+"""How a design's summary starts: nothing has checked it on fresh experiments yet (``toolkit
+certify`` does; ``toolkit export`` of it needs ``--uncertified``)."""
+
+
+def measured_pulses(model: ResponseModel) -> dict[str, float]:
+    """The strongest and the longest pulse of the response table (``certificate.measured``).
+
+    Parameters
+    ----------
+    model : ResponseModel
+        The model of the design: its response table and sample period [s].
+
+    Returns
+    -------
+    dict
+        ``torque`` [N·m] and ``duration`` [s] (:func:`toolkit.evidence.measured_limits`).
+    """
+    df = model.data.table
+    rect = (df["kind"] == "rectangular").to_numpy()
+    amplitudes = df["amplitude"].to_numpy(dtype=np.float64, na_value=np.nan)[rect].tolist()
+    durations = df["duration"].to_numpy(dtype=np.float64, na_value=np.nan)[rect].tolist()
+    if "torque" in df.columns:
+        for samples in df.loc[~rect, "torque"]:
+            if samples is None or (isinstance(samples, float) and math.isnan(samples)):
+                continue
+            values = np.asarray(samples, dtype=np.float64)
+            amplitudes.append(float(np.max(np.abs(values))) if values.size else 0.0)
+            durations.append(values.size * model.period)
+    return measured_limits(np.asarray(amplitudes), np.asarray(durations))
 
 
 class MarginPlot:

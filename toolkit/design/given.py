@@ -26,6 +26,7 @@ from toolkit._checks import check_alpha, check_count, check_deadzone, check_posi
 from toolkit.condition import worst
 from toolkit.controller import ControllerTable, TableDocument, float32_list
 from toolkit.design.document import (
+    NOT_CERTIFIED,
     MarginPlot,
     controller_document,
     nodes_text,
@@ -94,7 +95,8 @@ class GivenTable(MarginPlot, TableDocument):
         unmeasured = set(self.unmeasured)
         broken = [d for d in self.failures if d not in unmeasured]
         text = (
-            f"{len(self.nodes)} given nodes at alpha {t.alpha:g}, range {t.range}: deadzone "
+            f"{NOT_CERTIFIED}: {len(self.nodes)} given nodes at alpha {t.alpha:g}, range "
+            f"{t.range}: deadzone "
             f"{t.deadzone} counts, max_pulses {t.max_pulses}, worst measured left-hand side of "
             f"(10) {self.worst:.4f} ({t.statistics} statistics)"
         )

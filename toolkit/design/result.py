@@ -14,7 +14,7 @@ import numpy as np
 import pandas as pd
 
 from toolkit.controller import ControllerTable, TableDocument
-from toolkit.design.document import MarginPlot, nodes_text
+from toolkit.design.document import NOT_CERTIFIED, MarginPlot, nodes_text
 from toolkit.design.graph import NodeGraph
 from toolkit.design.model import ResponseModel
 from toolkit.design.paths import Chain
@@ -46,6 +46,9 @@ class Design(MarginPlot, TableDocument):
         The node graph of each direction, keyed by sign (+1, -1).
     paths : dict of int to Chain
         The chosen node chain of each direction, keyed by sign.
+    few_repeats : dict of str to int
+        Shapes the table rests on whose bounds come from fewer experiments than their coverage
+        needs, with the experiments they have (designed with ``allow_few_repeats``) [-].
     """
 
     def __init__(
@@ -66,6 +69,7 @@ class Design(MarginPlot, TableDocument):
         self.paths = paths
         self.candidates = model.n_candidates
         self.segments = int(sum(g.src.size for g in graphs.values()))
+        self.few_repeats: dict[str, int] = {}
 
     alpha = property(lambda self: self.table.alpha, doc="Convergence rate α.")
     range = property(lambda self: self.table.range, doc="Θ* [counts].")
@@ -107,10 +111,17 @@ class Design(MarginPlot, TableDocument):
         else:
             how = "fewest-nodes objective"
         return (
-            f"{len(self.nodes)} nodes at alpha {self.alpha:g}, range {self.range}: deadzone "
+            f"{NOT_CERTIFIED}: {len(self.nodes)} nodes at alpha {self.alpha:g}, range "
+            f"{self.range}: deadzone "
             f"{self.deadzone} counts, max_pulses {self.max_pulses}, worst left-hand side of (10) "
             f"{self.worst:.4f} ({how}; {self.statistics} statistics, {self.candidates} "
             f"candidates, {self.segments} segments); pulse period {self.table.pulse_period:g} s"
+            + (
+                f"; {len(self.few_repeats)} shape(s) it rests on have fewer repeats than their "
+                "bounds need (allowed)"
+                if self.few_repeats
+                else ""
+            )
         )
 
     def __repr__(self) -> str:

@@ -27,6 +27,7 @@ from toolkit._checks import (
     check_positive,
 )
 from toolkit.condition import design_alpha
+from toolkit.controller import ControllerTable
 from toolkit.design.certificate import certified_design
 from toolkit.design.diagnosis import Diagnosis, diagnose
 from toolkit.design.graph import TERMINAL, NodeGraph, build_graph
@@ -40,7 +41,7 @@ from toolkit.design.paths import (
     smallest_deadzone,
 )
 from toolkit.design.result import Design
-from toolkit.errors import InfeasibleDesign
+from toolkit.errors import FewRepeats, InfeasibleDesign
 
 __all__ = ["DEFAULT_NODE_BUDGET", "TIE_BREAKS", "design"]
 
@@ -72,6 +73,7 @@ def design(
     between: str = "linear",
     blend_tolerance: float = BLEND_TOLERANCE,
     max_nodes: int | None = None,
+    allow_few_repeats: bool = False,
 ) -> Design:
     """The node set satisfying condition (10) with a reserve (or the fewest nodes), certified.
 
@@ -117,6 +119,11 @@ def design(
         at most this many nodes, then the fewest nodes; with ``deadzone="auto"``, the smallest
         deadzone at which the budget suffices. :data:`DEFAULT_NODE_BUDGET` for the ``reserve``
         objective; none for ``fewest``.
+    allow_few_repeats : bool
+        Design even when the bounds of the shapes the table rests on (its nodes and measured
+        blends) come from fewer experiments than their coverage and confidence need (the response
+        metadata's ``bounds.min_pool``: pooled experiments for inflated bounds, repeats of the
+        shape for raw extremes); the summary then says how many shapes fall short.
 
     Returns
     -------
@@ -128,6 +135,9 @@ def design(
         Bad options or data (exit code 2).
     InfeasibleDesign
         No node set at the design alpha and the deadzone; ``err.diagnosis`` says why (exit 1).
+    FewRepeats
+        The bounds the table rests on come from too few experiments (without
+        ``allow_few_repeats``): the message names the shapes and the repeats needed (exit 1).
     """
     a = check_alpha(alpha)
     rng = check_count(range, "range", minimum=1)
@@ -157,7 +167,7 @@ def design(
         dz = dz_req
     graphs, ends = _with_end_nodes(graphs, obj, dz, budget)
     paths = _node_chains(model, graphs, dz, budget, tie, alpha=a, reserve=res)
-    return certified_design(
+    result = certified_design(
         model,
         graphs,
         paths,
@@ -189,6 +199,68 @@ def design(
             "blend_tolerance": model.blend_tolerance,
             "max_nodes": budget,
         },
+    )
+    result.few_repeats = few_repeats(model, result.table)
+    if result.few_repeats and not allow_few_repeats:
+        raise FewRepeats(_few_repeats_text(model, result.few_repeats))
+    return result
+
+
+def few_repeats(model: ResponseModel, table: ControllerTable) -> dict[str, int]:
+    """The shapes the table rests on whose bounds come from too few experiments.
+
+    The shapes are those of its nodes and of the pulses its certificate measured exactly
+    (blends); each needs ``min_pool`` experiments (the response metadata: the smallest N with
+    1 - coverage**N >= confidence): pooled ones for inflated or fitted bounds (the shapes the
+    response lists under ``bounds.below_confidence``), repeats of the shape for raw extremes.
+
+    Parameters
+    ----------
+    model : ResponseModel
+        The design's response model.
+    table : ControllerTable
+        The designed table.
+
+    Returns
+    -------
+    dict of str to int
+        Shape -> the experiments its bounds rest on (pooled, or repeats) [-], in table order.
+    """
+    bounds = (model.data.metadata or {}).get("bounds") or {}
+    need = int(bounds.get("min_pool") or 0)
+    used = [n.get("shape_id") for n in table.to_dict()["nodes"]]
+    used += list(table.certificate["evidence"])
+    shapes = list(dict.fromkeys(s for s in used if s is not None))
+    frame = model.data.table
+    repeats = dict(zip(frame["shape_id"].astype(str), frame["n"].astype(int), strict=True))
+    if table.statistics == "raw":
+        return {s: repeats[s] for s in shapes if s in repeats and repeats[s] < need}
+    short = bounds.get("below_confidence") or {}
+    coverage = float(bounds.get("coverage", 0.9))
+    pooled = {s: _pool_of(float(c), coverage) for s, c in short.items()}
+    return {s: pooled[s] for s in shapes if s in pooled}
+
+
+def _pool_of(confidence: float, coverage: float) -> int:
+    """The pool size N whose pooled extreme reaches ``confidence``: 1 - coverage**N [-]."""
+    if not 0.0 < confidence < 1.0:
+        return 0
+    return round(np.log1p(-confidence) / np.log(coverage))
+
+
+def _few_repeats_text(model: ResponseModel, short: dict[str, int]) -> str:
+    """The refusal of a design on too few repeats: the shapes, what they have, what they need."""
+    bounds = (model.data.metadata or {}).get("bounds") or {}
+    need = int(bounds.get("min_pool") or 0)
+    cov, conf = float(bounds.get("coverage", 0.9)), float(bounds.get("confidence", 0.9))
+    what = "repeats" if model.statistics == "raw" else "pooled experiments"
+    shown = ", ".join(f"{s} ({n})" for s, n in list(short.items())[:8])
+    more = f" and {len(short) - 8} more" if len(short) > 8 else ""
+    return (
+        f"the bounds of {len(short)} shape(s) the table rests on come from fewer {what} than "
+        f"{cov:.0%}/{conf:.0%} bounds need ({need}): {shown}{more}; measure more repeats of them "
+        "(toolkit simulate or your rig, then toolkit ingest), or design anyway with "
+        "--allow-few-repeats (allow_few_repeats=True), which the summary then states"
     )
 
 

@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from toolkit._version import __version__
-from toolkit.controller import ControllerTable, table_sha256
+from toolkit.controller import VERSION_PATTERN, ControllerTable, table_sha256
 from toolkit.errors import DataError, UsageError
 from toolkit.io import atomic_directory, check_output_folder
 
@@ -51,6 +51,7 @@ __all__ = [
     "check_ros_package_name",
     "f32_bits",
     "import_file",
+    "markdown_text",
     "provenance",
     "py_float",
     "read_provenance",
@@ -94,10 +95,11 @@ def render(relpath: str, values: Mapping[str, Any]) -> str:
     values : mapping
         Placeholder name -> value (converted with ``str``).
     """
-    text = Template(template_text(relpath)).substitute({k: str(v) for k, v in values.items()})
-    if "@@" in text:
-        raise RuntimeError(f"template {relpath}: unfilled placeholder left in the output")
-    return text
+    template = Template(template_text(relpath))
+    if not template.is_valid():  # a stray @@ in the template file itself
+        raise RuntimeError(f"template {relpath}: a malformed placeholder")
+    # one pass: a value that contains "@@{name}" is text, never a placeholder
+    return template.substitute({k: str(v) for k, v in values.items()})
 
 
 # ---------------------------------------------------------------------------------------------
@@ -152,9 +154,26 @@ class Provenance:
     certified: bool
     nodes: int
 
+    def __post_init__(self) -> None:
+        for name in ("designed_with", "exported_with"):
+            if not VERSION_PATTERN.fullmatch(getattr(self, name)):
+                raise DataError(f"{getattr(self, name)!r} is not a PEP 440 version", column=name)
+        for line in self.lines():
+            if not _INERT_LINE.fullmatch(line) or "--" in line:
+                raise DataError(f"provenance line {line!r} is not plain text for a comment")
+
     def lines(self) -> list[str]:
-        """Plain ASCII lines for a header comment."""
-        cert = "out-of-sample certificate (toolkit certify)" if self.certified else "design only"
+        """Plain ASCII lines for a header comment.
+
+        Every line is made of letters, digits, spaces and ``.,;:()+_=/-`` alone (never ``--``):
+        inert in a C, C++, Make, CMake, shell, YAML or Python comment, a Python docstring and an
+        XML comment (checked when the provenance is made).
+        """
+        cert = (
+            "out-of-sample certificate (toolkit certify)"
+            if self.certified
+            else "NOT CERTIFIED: design only, exported as uncertified on request"
+        )
         return [
             f"{TABLE_SHA_LINE}{self.table_sha256}",
             f"{INPUT_SHA_LINE}{self.input_sha256}",
@@ -184,6 +203,10 @@ class Provenance:
             f"{self.range} counts, deadzone {self.deadzone} counts, max_pulses "
             f"{self.max_pulses}"
         )
+
+
+_INERT_LINE = re.compile(r"[A-Za-z0-9 .,;:()+_=/-]*")
+"""The characters of a provenance line (:meth:`Provenance.lines`)."""
 
 
 def read_provenance(text: str) -> tuple[str | None, str | None]:
@@ -220,7 +243,7 @@ def provenance(table: ControllerTable) -> Provenance:
     return Provenance(
         table_sha256=table_sha256(table),
         input_sha256=str(prov.get("input_sha256", "")),
-        designed_with=str(prov.get("toolkit_version", "unknown")),
+        designed_with=str(prov["toolkit_version"]),
         exported_with=__version__,
         alpha=table.alpha,
         range=table.range,
@@ -673,6 +696,18 @@ def xml_text(text: str) -> str:
     return (
         text.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;").replace('"', "&quot;")
     )
+
+
+def markdown_text(text: str) -> str:
+    """Text for a README's Markdown (a table cell): every ASCII punctuation mark backslash-escaped.
+
+    Parameters
+    ----------
+    text : str
+        The text (printable); CommonMark reads each escaped mark as itself, so the text can open
+        no code span, link, HTML tag or emphasis, nor split the table's row.
+    """
+    return re.sub(r"([!-/:-@\[-`{-~])", r"\\\1", text)
 
 
 def yaml_string(text: str) -> str:

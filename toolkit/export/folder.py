@@ -15,6 +15,7 @@ import pandas as pd
 
 from toolkit.controller import ControllerTable, as_controller
 from toolkit.errors import MissingFileError, UsageError
+from toolkit.evidence import check_evidence
 from toolkit.export.common import check_output, write_bundle
 from toolkit.export.targets import TARGETS, build_bundle
 
@@ -95,6 +96,7 @@ def export(
     out: str | os.PathLike[str],
     name: str | None = None,
     force: bool = False,
+    uncertified: bool = False,
     **options: Any,
 ) -> ExportResult:
     """Export a controller table as a runtime package.
@@ -113,6 +115,10 @@ def export(
         REP 144.
     force : bool
         Replace a non-empty output folder.
+    uncertified : bool
+        Export a table that carries no out-of-sample certificate (a design, not yet checked on
+        fresh experiments by ``toolkit certify``); every generated file then says it is not
+        certified. Without it such a table is refused.
     **options
         Target options; None values are ignored. C: ``dac_bits`` [bits] and
         ``dac_full_scale`` [N·m] (together) for the integer DAC runtime. ROS 1 and ROS 2:
@@ -127,22 +133,35 @@ def export(
     ------
     DataError
         The table fails its schema.
+    EvidenceError
+        The table states a deadzone, range or nodes its certificates do not support
+        (:func:`toolkit.evidence.check_evidence`).
     UsageError
         Unknown target or option, a bad name or option value, an output folder that exists and
-        is not empty (without ``force``). Nothing is written.
+        is not empty (without ``force``), a table without an out-of-sample certificate (without
+        ``uncertified``). Nothing is written.
     """
     out_path = Path(out)
     if target not in TARGETS:
         raise UsageError(f"unknown target {target!r} (known targets: {', '.join(TARGETS)})")
+    table = as_controller(controller)
+    check_evidence(table)
+    if table.out_of_sample is None and not uncertified:
+        raise UsageError(
+            f"{table.file or 'the table'} is a design, not certified: nothing has checked its "
+            f"deadzone {table.deadzone} on fresh experiments; certify it (toolkit plan --validate, "
+            "measure the plan, toolkit certify) or export it as it is with --uncertified "
+            "(uncertified=True), which every generated file then states"
+        )
     check_output(out_path, force)
-    bundle = build_bundle(controller, target=target, name=name, **options)
+    bundle = build_bundle(table, target=target, name=name, **options)
     files = write_bundle(bundle, out_path, force=force)
     return ExportResult(
         target=target,
         out=out_path,
         files=tuple(files),
         summary=f"{bundle.summary}\n-> {out_path}",
-        table=as_controller(controller),
+        table=table,
     )
 
 

@@ -30,6 +30,7 @@ import numpy as np
 from toolkit._checks import check_fraction, check_int
 from toolkit.controller import ControllerTable, as_controller
 from toolkit.errors import UsageError
+from toolkit.evidence import check_evidence
 from toolkit.export.c import find_compiler
 from toolkit.export.common import Runtime
 from toolkit.sim import Rig, load_rig, run_episodes
@@ -124,6 +125,7 @@ def _check_inputs(
     caller's own options.
     """
     table = as_controller(controller)
+    check_evidence(table)
     the_rig = rig if isinstance(rig, Rig) else load_rig(rig)
     names = parse_runtimes(runtimes)
     if first is not None:

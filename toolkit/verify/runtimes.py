@@ -224,7 +224,8 @@ def open_runtime(
         if name == "ros1":
             options["counts_per_rev"] = rig.counts_per_rev
         folder = Path(workdir) / f"export-{name}"
-        export(table, target=EXPORT_TARGETS[name], out=folder, **options)
+        # verify checks designs too: its own scratch export states what the table is
+        export(table, target=EXPORT_TARGETS[name], out=folder, uncertified=True, **options)
     assert folder is not None
     runtime: Runtime
     if name == "python":
