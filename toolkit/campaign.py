@@ -765,7 +765,11 @@ def _validate(
     last_error: InfeasibleDesign | None = None
     while True:
         try:
-            result: Design = design(response, alpha=alpha, range=rng, **options)
+            # the campaign's promise rests on each round's fresh validation, never on the
+            # design's own repeats: a design on few of them only costs a round
+            result: Design = design(
+                response, alpha=alpha, range=rng, allow_few_repeats=True, **options
+            )
         except InfeasibleDesign as err:
             if certified is None:
                 raise InfeasibleDesign(

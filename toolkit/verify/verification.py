@@ -234,7 +234,13 @@ class Agreement:
             f"{what} on rig {self.rig.name}{perturbed}: {self.settings['episodes']} episodes, "
             f"targets within ±{self.settings['targets']} counts, seed {self.settings['seed']}; "
             f"deadzone {t.deadzone} counts, alpha {t.alpha:g}, max_pulses {t.max_pulses}, pulse "
-            f"period {t.pulse_period:g} s\n  {self.cap.text}"
+            f"period {t.pulse_period:g} s; "
+            + (
+                "out-of-sample certificate (toolkit certify)"
+                if t.out_of_sample is not None
+                else "design only — not certified"
+            )
+            + f"\n  {self.cap.text}"
         )
 
     def _agreement_lines(self) -> list[str]:
