@@ -320,10 +320,48 @@ def test_a_rectangular_log_without_periods_names_the_option(
     result = runner.invoke(
         app, ["design", str(response), "--alpha", "0.8", "--range", "60", "--out", str(out), *given]
     )
-    if with_period:
+    if with_period:  # nothing to check the pulse period against: the summary says so
         assert result.exit_code == 0, result.output
+        assert result.output.splitlines()[-2] == (
+            "warning: pulse period 0.1 s given and not checked: the response table has no "
+            "settling times (the log has no trajectories), so nothing shows the joint at rest "
+            "before the next pulse; log the position records (trajectories) to check it"
+        )
     else:  # the sample period given, the pulse period is the next thing named
         assert result.exit_code == 2 and rest in result.output
+
+
+@pytest.mark.parametrize(
+    "extra",
+    [
+        ["design", "--sample-period", "1e-9"],
+        ["design", "--sample-period", "1e-9", "--deadzone", "4", "--nodes", "{nodes}"],
+        ["plan", "--sample-period", "1e-9"],
+    ],
+    ids=["design", "design-nodes", "plan"],
+)
+def test_an_absurd_sample_period_fails_fast_naming_the_limit(
+    response_file: Path, tmp_path: Path, extra: list[str]
+) -> None:
+    """Issue 26: ``design --sample-period 1e-9`` ran past 120 s. The installed command, with a
+    timeout only as a safety net: exit 2, one line naming the limit, nothing written."""
+    import subprocess
+    import sys
+
+    nodes = tmp_path / "nodes.csv"
+    nodes.write_text("amplitude,duration,displacement\n-12,0.005,34\n", encoding="utf-8")
+    out = tmp_path / "out.json"
+    command, *options = (a.format(nodes=nodes) for a in extra)
+    toolkit = Path(sys.executable).parent / "toolkit"
+    args = [str(toolkit), command, str(response_file), *options, "--out", str(out)]
+    result = subprocess.run(args, capture_output=True, text=True, timeout=60)
+    assert result.returncode == 2, result.stderr
+    assert result.stderr.splitlines() == [
+        "error: --sample-period 1e-09 s makes the 0.01 s pulses 1e+07 samples long, beyond the "
+        "10000 samples a pulse may last (MAX_PULSE_SAMPLES): give the control sample period in "
+        "seconds (the paper's: 0.001)"
+    ]
+    assert not out.exists()
 
 
 # ---------------------------------------------------------------------------------------------

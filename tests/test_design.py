@@ -646,12 +646,81 @@ def test_a_range_beyond_the_rigs_reach_has_no_design(toy) -> None:
     assert err.value.exit_code == 1 and "a range of at most" in str(err.value)
 
 
-def test_a_node_pulse_longer_than_the_pulse_period_is_refused(toy) -> None:
-    d = design(toy, alpha=0.5, range=128)
-    longest = float(d.nodes["duration"].max())
+def test_a_node_pulse_longer_than_the_pulse_period_is_refused(toy, toy_design) -> None:
+    longest = float(toy_design.nodes["duration"].max())
     with pytest.raises(UsageError, match="does not fit in the pulse period"):
         design(toy, alpha=0.5, range=128, pulse_period=longest / 2)
-    assert design(toy, alpha=0.5, range=128, pulse_period=longest).table.pulse_period == longest
+    unsettled = toy.assign(settling_time=np.nan)  # no settling time to hold the period against
+    assert design(unsettled, alpha=0.5, range=128, pulse_period=longest).table.pulse_period == (
+        longest
+    )
+
+
+def test_a_pulse_period_shorter_than_the_settling_time_is_refused(toy, toy_design) -> None:
+    """Issue 26: a pulse period given was never held against the settling times; shorter, the
+    next pulse starts while the joint still moves, outside the model of (10)."""
+    derived = toy_design.table.to_dict()["pulse_period_rule"]
+    settle = derived["longest_settling_time"]
+    assert derived["source"] == "settling_time" and toy_design.table.pulse_period >= settle
+    with pytest.raises(UsageError) as err:
+        design(toy, alpha=0.5, range=128, pulse_period=settle * 0.9)
+    assert str(err.value) == (
+        f"--pulse-period {settle * 0.9:g} s is shorter than the longest settling time of the "
+        f"pulses the design emits, {settle:g} s: the next pulse would start before the joint is "
+        "at rest, outside the model of condition (10) (every pulse from rest); give "
+        f"--pulse-period {settle:g} or more, or leave it out ({toy_design.table.pulse_period:g} "
+        "s: the longest settling time rounded up to 0.01 s)"
+    )
+    given = design(toy, alpha=0.5, range=128, pulse_period=settle)
+    assert given.table.to_dict()["pulse_period_rule"] == {
+        "source": "given",
+        "longest_settling_time": settle,
+        "step": None,
+        "checked": True,
+    }
+    assert "warning" not in given.summary() and "warning" not in toy_design.summary()
+
+
+def test_a_pulse_period_nothing_can_check_is_said_in_the_summary(toy) -> None:
+    """Issue 26: --pulse-period 0.02 for a log without trajectories went without a word."""
+    d = design(toy.assign(settling_time=np.nan), alpha=0.5, range=128, pulse_period=0.02)
+    assert d.table.to_dict()["pulse_period_rule"] == {
+        "source": "given",
+        "longest_settling_time": None,
+        "step": None,
+        "checked": False,
+    }
+    assert d.summary().splitlines()[1:] == [
+        "warning: pulse period 0.02 s given and not checked: the response table has no settling "
+        "times (the log has no trajectories), so nothing shows the joint at rest before the next "
+        "pulse; log the position records (trajectories) to check it"
+    ]
+
+
+def test_a_sample_period_that_makes_pulses_too_long_is_refused_before_any_search(toy) -> None:
+    """Issue 26: ``--sample-period 1e-9`` made the 10 ms pulses 10**7 samples and the design
+    ran past 120 s building them; refused now by the model, before the search."""
+    with pytest.raises(UsageError) as err:
+        ResponseModel(as_response(toy), sample_period=1e-9)
+    assert str(err.value) == (
+        "--sample-period 1e-09 s makes the 0.01 s pulses 1e+07 samples long, beyond the 10000 "
+        "samples a pulse may last (MAX_PULSE_SAMPLES): give the control sample period in seconds "
+        "(the paper's: 0.001)"
+    )
+    with pytest.raises(UsageError, match=r"MAX_PULSE_SAMPLES"):
+        design(toy, alpha=0.5, range=128, sample_period=1e-9)
+    # at the limit: 10 ms at 1 µs is 10000 samples
+    assert ResponseModel(as_response(toy), sample_period=1e-6).allowed_samples[-1] == 10_000
+    # a table whose own sample period is absurd names the row of the longest pulse
+    edited = toy.assign(sample_period=1e-9)
+    with pytest.raises(DataError) as err:
+        design(edited, alpha=0.5, range=128)
+    first_10ms = int(np.flatnonzero(toy["duration"].to_numpy() == 0.01)[0])
+    assert (err.value.column, err.value.row) == ("duration", first_10ms)
+    assert err.value.message == (
+        "duration 0.01 s is 1e+07 sample periods of 1e-09 s, beyond the 10000 samples a pulse "
+        "may last (MAX_PULSE_SAMPLES)"
+    )
 
 
 def test_a_settling_time_beyond_any_pulse_period_is_a_data_error() -> None:
@@ -661,11 +730,11 @@ def test_a_settling_time_beyond_any_pulse_period_is_a_data_error() -> None:
     with pytest.raises(DataError) as err:
         design(frame, alpha=0.5, range=128, objective="fewest")
     assert err.value.column == "settling_time"
-    assert "settling time 1e+307 s is beyond any pulse period; give --pulse-period" in str(
-        err.value
+    assert "settling time 1e+307 s is beyond any pulse period (a joint at rest after a pulse " in (
+        str(err.value)
     )
-    given = design(frame, alpha=0.5, range=128, objective="fewest", pulse_period=0.1)
-    assert given.table.pulse_period == 0.1
+    with pytest.raises(DataError, match="beyond any pulse period"):  # no period is long enough
+        design(frame, alpha=0.5, range=128, objective="fewest", pulse_period=0.1)
 
 
 def test_an_amplitude_beyond_the_tables_torque_bound_is_refused_by_row() -> None:
@@ -691,6 +760,6 @@ def test_a_duration_of_no_whole_sample_count_is_refused_without_warnings() -> No
     frame.loc[0, "duration"] = 1e308
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        with pytest.raises(DataError, match=r"duration 1e\+308 s is not a multiple") as err:
+        with pytest.raises(DataError, match=r"duration 1e\+308 s is inf sample periods") as err:
             design(frame, alpha=0.5, range=128, objective="fewest")
     assert (err.value.column, err.value.row) == ("duration", 0)

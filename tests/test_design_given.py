@@ -136,6 +136,12 @@ def test_bad_nodes(tmp_path: Path) -> None:
     rect = list(TABLE_2)
     with pytest.raises(DataError, match="not a whole number of sample periods"):
         given_nodes(response(), [(20.0, 0.0055, -135)], **SETTINGS)
+    with pytest.raises(DataError) as err:  # refused before a pulse of 10**9 samples is built
+        given_nodes(response(), [(20.0, 1e6, -135)], **SETTINGS)
+    assert str(err.value) == (
+        "node -135: duration 1e+06 s is 1e+09 sample periods of 0.001 s, beyond the 10000 "
+        "samples a pulse may last (MAX_PULSE_SAMPLES)"
+    )
     with pytest.raises(DataError, match=r"node -135 \(20.5 N·m, 5 ms\) is not in the response"):
         given_nodes(response(), [(20.5, 0.005, -135)], **SETTINGS)
     with pytest.raises(DataError, match="two nodes at one displacement"):

@@ -7,7 +7,7 @@ import json
 import math
 import re
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import NamedTuple
 
@@ -280,6 +280,14 @@ _START = _GOOD.column("initial_position")[_LAST].as_py()
 _TRAJ = _small(trajectories=True)  # the same with position records, no final_position
 _OTHER = _small(seed=1)  # another file of the campaign: its ids are syn-1-...
 _COLUMNS = ", ".join(_GOOD.column_names)
+_TEN = _replace(_GOOD, "duration", pa.array(np.full(_GOOD.num_rows, 10.0)))  # 10000 periods
+_FIVE = _replace(  # pulses of 5 s at 0.5 ms: 10000 periods each
+    _replace(_GOOD, "duration", pa.array(np.full(_GOOD.num_rows, 5.0))),
+    "sample_period",
+    pa.array(np.full(_GOOD.num_rows, 0.0005)),
+)
+_UNCLOCKED = _replace(_GOOD, "sample_period", pa.nulls(_GOOD.num_rows, pa.float64()))
+_INSTANT = _replace(_GOOD, "duration", pa.array(np.zeros(_GOOD.num_rows)))  # pulses of 0 s
 _FUZZ_PLANS = Path(__file__).resolve().parents[1] / "fuzz" / "corpus" / "plan"
 #: The largest sample period of _TRAJ's 100-sample records: 99 periods are the largest float64.
 _HUGE = float(np.finfo(np.float64).max / 99)
@@ -303,6 +311,12 @@ def _record(table: pa.Table, row: int, samples: int, shift: int = 0) -> pa.Table
     """Row ``row`` with a position record of ``samples`` samples at rest, from initial + shift."""
     start = table.column("initial_position")[row].as_py() + shift
     return _edit(table, "position", {row: [start] * samples})
+
+
+def _scaled(table: pa.Table, rows: Iterable[int], factor: float) -> pa.Table:
+    """The table with the durations of ``rows`` multiplied by ``factor`` (a unit left out)."""
+    duration = table.column("duration").to_pylist()
+    return _edit(table, "duration", {r: duration[r] * factor for r in rows})
 
 
 def _parquet(table: pa.Table, name: str = "log.parquet") -> Callable[[Path], Path]:
@@ -415,6 +429,7 @@ class Rule(NamedTuple):
     inside: Callable[[Path], object] | None = None  # just inside the boundary: accepted
     mapping: dict[str, str] | None = None
     error: type[Exception] = DataError
+    sample_period: float | None = None  # given to the reader (ingest --sample-period)
 
 
 _NON_FINITE = [
@@ -595,7 +610,8 @@ RULES: list[Rule] = [
          inside=_parquet(_record(_GOOD, _LAST, 3))),
     Rule("period-zero", _parquet(_edit(_GOOD, "sample_period", {_LAST: 0.0})), "sample_period",
          _LAST, "sample_period must be positive",
-         inside=_parquet(_edit(_GOOD, "sample_period", {_LAST: 1e-12}))),
+         inside=_parquet(_edit(_edit(_GOOD, "sample_period", {_LAST: 1e-12}), "duration",
+                               {_LAST: 0.0}))),
     Rule("period-negative", _parquet(_edit(_GOOD, "sample_period", {_LAST: -1e-12})),
          "sample_period", _LAST, "sample_period must be positive"),
     Rule("final-position-missing-and-no-record",
@@ -678,12 +694,12 @@ RULES: list[Rule] = [
          "duration 0.0015 s is no whole number of sample periods (0.001 s: 1.5 periods); if "
          "'duration' is not in seconds, give its unit: --map duration=duration:ms"),
     # below one period the tolerance is 1e-6 periods, not 1e-6 of the number of periods
-    Rule("duration-a-millionth-of-a-period",
-         _parquet(_edit(_edit(_GOOD, "sample_period", {_LAST: 1.0}), "duration",
+    Rule("duration-a-millionth-of-a-period",  # the only pulse that lasts: no second scale
+         _parquet(_edit(_edit(_INSTANT, "sample_period", {_LAST: 1.0}), "duration",
                         {_LAST: float(np.nextafter(1e-6, 1.0))})), "duration", _LAST,
          "duration 1e-06 s is no whole number of sample periods (1 s: 1e-06 periods); if "
          "'duration' is not in seconds, give its unit: --map duration=duration:ms",
-         inside=_parquet(_edit(_edit(_GOOD, "sample_period", {_LAST: 1.0}), "duration",
+         inside=_parquet(_edit(_edit(_INSTANT, "sample_period", {_LAST: 1.0}), "duration",
                                {_LAST: 1e-6}))),
     # 2**53 + 1 is no float64: the first sample is compared as the integer it is
     Rule("record-starts-one-count-above-a-large-initial",
@@ -747,8 +763,9 @@ RULES: list[Rule] = [
     # sample periods at the ends of float64: no overflow, no warning (tests below)
     Rule("duration-beyond-float64-periods",
          _parquet(_edit(_GOOD, "sample_period", {_LAST: 5e-324})), "duration", _LAST,
-         "duration 0.002 s is no whole number of sample periods (4.94066e-324 s: inf periods); "
-         "if 'duration' is not in seconds, give its unit: --map duration=duration:ms",
+         "duration 0.002 s is inf sample periods of 4.94066e-324 s, beyond the 10000 samples a "
+         "pulse may last (MAX_PULSE_SAMPLES); if 'duration' is not in seconds, give its unit: "
+         "--map duration=duration:ms",
          inside=_parquet(_edit(_edit(_GOOD, "sample_period", {_LAST: 5e-324}), "duration",
                                {_LAST: 0.0}))),
     Rule("record-span-beyond-float64",
@@ -757,23 +774,24 @@ RULES: list[Rule] = [
          "sample_period too large: the position record's span, (len(position) - 1) * "
          "sample_period, is beyond the float64 range",
          inside=_parquet(_edit(_TRAJ, "sample_period", {_LAST: _HUGE}))),
-    # a pulse of 2e297 periods beside 2 torque samples: compared without 2e297 samples
-    Rule("torque-beside-a-pulse-of-2e297-periods",
+    # a pulse of 2e297 periods (beside 2 torque samples): refused by its number of samples
+    Rule("a-pulse-of-2e297-periods",
          _parquet(_edit(_edit(_GOOD, "sample_period", {_LAST: 1e-300}), "torque",
-                        {_LAST: [9.0, 9.0]})), "torque", _LAST,
-         "torque samples disagree with the rectangular pulse A=9.0 N·m, duration=0.002 s at "
-         "sample_period=1e-300 s",
-         inside=_parquet(_edit(_edit(_edit(_GOOD, "sample_period", {_LAST: 1e-300}), "torque",
-                                     {_LAST: [0.0, 0.0]}), "amplitude", {_LAST: 0.0}))),
-    # ... and at the tolerance on an amplitude of zero: 1e-6 N·m is zero, 1.1e-6 N·m is not
-    Rule("torque-beside-a-pulse-of-2e297-periods-at-1.1e-6-N·m",
-         _parquet(_edit(_edit(_edit(_GOOD, "sample_period", {_LAST: 1e-300}), "torque",
-                              {_LAST: [1.1e-6, 1.1e-6]}), "amplitude", {_LAST: 1.1e-6})),
-         "torque", _LAST,
+                        {_LAST: [9.0, 9.0]})), "duration", _LAST,
+         "duration 0.002 s is 2e+297 sample periods of 1e-300 s, beyond the 10000 samples a pulse "
+         "may last (MAX_PULSE_SAMPLES); if 'duration' is not in seconds, give its unit: --map "
+         "duration=duration:ms",
+         inside=_parquet(_edit(_edit(_edit(_edit(_GOOD, "sample_period", {_LAST: 1e-300}),
+                                             "torque", {_LAST: [0.0, 0.0]}), "amplitude",
+                                       {_LAST: 0.0}), "duration", {_LAST: 0.0}))),
+    # torque samples short of the pulse: zero within 1e-6 N·m is no pulse, 1.1e-6 N·m is one
+    Rule("torque-a-sample-short-of-a-pulse-at-1.1e-6-N·m",
+         _parquet(_edit(_edit(_GOOD, "torque", {_LAST: [1.1e-6]}), "amplitude",
+                        {_LAST: 1.1e-6})), "torque", _LAST,
          "torque samples disagree with the rectangular pulse A=1.1e-06 N·m, duration=0.002 s at "
-         "sample_period=1e-300 s",
-         inside=_parquet(_edit(_edit(_edit(_GOOD, "sample_period", {_LAST: 1e-300}), "torque",
-                                     {_LAST: [1e-6, 1e-6]}), "amplitude", {_LAST: 1e-6}))),
+         "sample_period=0.001 s",
+         inside=_parquet(_edit(_edit(_GOOD, "torque", {_LAST: [1e-6]}), "amplitude",
+                               {_LAST: 1e-6}))),
     # the samples after the pulse are zero within the same 1e-6 N·m
     Rule("torque-a-trailing-sample-off-zero",
          _parquet(_edit(_GOOD, "torque", {_LAST: [9.0, 9.0, 1.1e-6]})), "torque", _LAST,
@@ -785,6 +803,49 @@ RULES: list[Rule] = [
          _text("\r".join(["", *_csv_lines(_GOOD)]).encode()), None, None,
          "file holds no experiments (no header line)",
          inside=_text("\r".join(_csv_lines(_GOOD)).encode())),
+    # --- durations in the wrong unit, and bounds on a pulse's samples (issue 26) ---------------
+    Rule("duration-beyond-ten-seconds", _parquet(_edit(_TEN, "duration", {_LAST: 10.001})),
+         "duration", _LAST, "duration 10.001 s is beyond the longest pulse read, 10 s "
+         "(MAX_DURATION); if 'duration' is not in seconds, give its unit: --map "
+         "duration=duration:ms", inside=_parquet(_TEN)),
+    # rows 16..23 (A = 9 N·m) logged in ms, read as s: 1000 and 2000 whole periods of 1 ms
+    Rule("durations-on-two-scales", _parquet(_scaled(_GOOD, range(16, 24), 1000.0)),
+         "duration", None, "durations on two scales: 8 rows of 1 to 2 s (rows 16, 17, 18, 19, 20 "
+         "and 3 more) beside 16 rows of 0.001 to 0.002 s, their medians 1000 times apart (two "
+         "scales: no duration between them within 10 times, medians 300 times apart or more); a "
+         "column holds one unit: correct the rows logged in the other (a log wholly in ms reads "
+         "with --map duration=duration:ms)",
+         inside=_parquet(_scaled(_GOOD, range(16, 24), 299.0))),
+    Rule("durations-on-two-scales-in-ms",  # the rows in s, mapped as ms: the shorter are named
+         _parquet(_scaled(_scaled(_GOOD, range(24), 1000.0), range(20, 24), 1e-3), "ms.parquet"),
+         "duration", None, "durations on two scales: 4 rows of 2e-06 s (rows 20, 21, 22, 23) "
+         "beside 20 rows of 0.001 to 0.002 s, their medians 500 times apart (two scales: no "
+         "duration between them within 10 times, medians 300 times apart or more); a column holds "
+         "one unit: correct the rows logged in the other (read from 'duration' in ms)",
+         mapping={"duration": "duration:ms"}),
+    Rule("durations-of-half-a-second-without-a-period",
+         _parquet(_scaled(_UNCLOCKED, range(24), 250.0)), "duration", None,
+         "durations of 0.5 s or more and no sample period to check them against (12 rows of "
+         "0.5 s: rows 4, 5, 6, 7, 12 and 7 more); a pulse from rest lasts milliseconds; if "
+         "'duration' is not in seconds, give its unit: --map duration=duration:ms; if they are "
+         "seconds, give the sample period: toolkit ingest --sample-period SECONDS",
+         inside=_parquet(_scaled(_UNCLOCKED, range(24), 249.0))),
+    Rule("duration-beyond-the-samples-of-a-pulse",  # 10001 periods of 0.5 ms, within 10 s
+         _parquet(_edit(_FIVE, "duration", {_LAST: 5.0005})), "duration", _LAST,
+         "duration 5.0005 s is 10001 sample periods of 0.0005 s, beyond the 10000 samples a pulse "
+         "may last (MAX_PULSE_SAMPLES); if 'duration' is not in seconds, give its unit: --map "
+         "duration=duration:ms", inside=_parquet(_FIVE)),
+    Rule("torque-beyond-the-samples-of-a-pulse",
+         _parquet(_general(_GOOD, _LAST, [9.0] * 10_001)), "torque", _LAST,
+         "10001 torque samples, beyond the 10000 samples a pulse may last (MAX_PULSE_SAMPLES)",
+         inside=_parquet(_general(_GOOD, _LAST, [9.0] * 10_000))),
+    Rule("period-contradicts-the-one-given", _parquet(_GOOD), "sample_period", 0,
+         "sample_period 0.001 s contradicts the one given, --sample-period 0.002 s",
+         sample_period=0.002),
+    Rule("period-given-to-a-log-without-one", _parquet(_scaled(_UNCLOCKED, [_LAST], 1.0015)),
+         "duration", _LAST, "duration 0.002003 s is no whole number of sample periods (0.001 s: "
+         "2.003 periods); if 'duration' is not in seconds, give its unit: --map "
+         "duration=duration:ms", inside=_parquet(_UNCLOCKED), sample_period=0.001),
 ]  # fmt: skip
 
 
@@ -808,7 +869,7 @@ def _pattern(rule: Rule, given: object) -> re.Pattern[str]:
 def test_a_rule_broken_at_its_boundary_names_the_file_column_and_row(tmp_path, rule):
     given = rule.bad(tmp_path)
     with pytest.raises(rule.error) as err:
-        read_experiments(given, mapping=rule.mapping)
+        read_experiments(given, mapping=rule.mapping, sample_period=rule.sample_period)
     file, expected = _named(given), _pattern(rule, given)
     if rule.error is DataError:
         assert (err.value.file, err.value.column, err.value.row) == (file, rule.column, rule.row)
@@ -823,6 +884,8 @@ def test_a_rule_broken_at_its_boundary_names_the_file_column_and_row(tmp_path, r
     # The command: the same error as one line on stderr, exit 2, nothing written.
     paths = [str(p) for p in (given if isinstance(given, list) else [given])]
     maps = [arg for k, v in (rule.mapping or {}).items() for arg in ("--map", f"{k}={v}")]
+    if rule.sample_period is not None:
+        maps += ["--sample-period", repr(rule.sample_period)]
     out = tmp_path / "out" / "response.parquet"
     result = runner.invoke(app, ["ingest", *paths, *maps, "--out", str(out)])
     assert result.exit_code == 2, result.output
@@ -835,7 +898,9 @@ INSIDE = [r for r in RULES if r.inside is not None]
 
 @pytest.mark.parametrize("rule", INSIDE, ids=[r.name for r in INSIDE])
 def test_a_log_just_inside_a_rule_is_accepted(tmp_path, rule):
-    exp = read_experiments(rule.inside(tmp_path), mapping=rule.mapping)
+    exp = read_experiments(
+        rule.inside(tmp_path), mapping=rule.mapping, sample_period=rule.sample_period
+    )
     assert exp.table.num_rows > 0 and len(exp.displacement) == exp.table.num_rows
 
 
@@ -1002,7 +1067,8 @@ def test_final_position_agrees_with_its_record_within_the_settle_band(tmp_path: 
     ("column", "values", "row", "message"),
     [
         ("amplitude", [12.0, 1e308], 1, "amplitude 1e+308 N·m is too large to match pulse shapes"),
-        ("duration", [0.003, 1e290], 1, "duration 1e+290 s is too large to match pulse shapes"),
+        # refused as it is read now, before the shapes are matched
+        ("duration", [0.003, 1e290], 1, "duration 1e+290 s is beyond the longest pulse read, 10 s"),
     ],
 )
 def test_shapes_too_large_to_match_are_data_errors(
@@ -1086,7 +1152,7 @@ def test_an_id_hashes_the_same_in_any_block(long: int) -> None:
 _FLOAT64_ENDS = (
     "duration-beyond-float64-periods",
     "record-span-beyond-float64",
-    "torque-beside-a-pulse-of-2e297-periods",
+    "a-pulse-of-2e297-periods",
 )
 
 

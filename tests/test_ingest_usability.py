@@ -397,6 +397,104 @@ def test_a_unit_in_a_column_name_is_suggested_with_the_map(tmp_path):
     )
 
 
+# --- 5b. durations in another unit, without a sample period to tell (issue 26) ----------------
+
+
+def _unclocked(table: pa.Table) -> pa.Table:
+    return _replace(table, "sample_period", pa.nulls(table.num_rows, pa.float64()))
+
+
+def test_durations_in_ms_without_a_sample_period_are_refused_with_both_ways_out(tmp_path):
+    """A log of 1 and 2 ms pulses logged as 1 and 2 was read as seconds: ingest printed "1000,
+    2000 ms". Refused now, naming the rows; the unit, or a sample period, reads it."""
+    table = _unclocked(_small())
+    ms = table.column("duration").to_numpy() * 1000
+    path = _write(_replace(table, "duration", ms), tmp_path / "log.parquet")
+    out = tmp_path / "response.parquet"
+    assert _refused(_ingest(path, "--out", out, "--no-fit"), out) == (
+        f"error: {path}, column 'duration': durations of 0.5 s or more and no sample period to "
+        "check them against (24 rows of 1 to 2 s: rows 0, 1, 2, 3, 4 and 19 more); a pulse "
+        "from rest lasts milliseconds; if 'duration' is not in seconds, give its unit: --map "
+        "duration=duration:ms; if they are seconds, give the sample period: toolkit ingest "
+        "--sample-period SECONDS"
+    )
+    result = _ingest(path, "--map", "duration=duration:ms", "--out", out, "--no-fit")
+    assert result.exit_code == 0, result.output
+    assert "at 2 durations (1, 2 ms)" in result.output
+    seconds = tmp_path / "seconds.parquet"  # they are seconds after all: the clock checks them
+    result = _ingest(path, "--sample-period", "0.001", "--out", seconds, "--no-fit")
+    assert result.exit_code == 0, result.output
+    assert "at 2 durations (1000, 2000 ms)" in result.output
+    note = "note: sample_period 0.001 s given (--sample-period) to the 24 rows that logged none"
+    assert note in result.output.splitlines()
+    assert set(read_response(seconds).to_frame()["sample_period"]) == {0.001}
+
+
+def test_a_log_half_in_ms_is_refused_by_the_rows_on_the_other_scale(tmp_path):
+    """Half a log in ms, half in s, at a sample period of 1 ms: 1 ms and 1000 ms are both whole
+    numbers of periods, and the log was accepted silently."""
+    table = _small()
+    duration = table.column("duration").to_numpy().copy()
+    duration[:8] *= 1000  # A = -9 N·m in ms
+    path = _write(_replace(table, "duration", duration), tmp_path / "log.parquet")
+    out = tmp_path / "response.parquet"
+    line = _refused(_ingest(path, "--out", out), out)
+    assert line.startswith(
+        f"error: {path}, column 'duration': durations on two scales: 8 rows of 1 to 2 s (rows 0, "
+        "1, 2, 3, 4 and 3 more) beside 16 rows of 0.001 to 0.002 s, their medians 1000 times "
+        "apart"
+    )
+    assert line.endswith("(a log wholly in ms reads with --map duration=duration:ms)")
+
+
+def test_a_sweep_of_durations_over_decades_is_one_scale(tmp_path):
+    """The two-scales rule needs a gap of 10 times between neighbouring durations: a sweep
+    doubling from 0.1 ms to 0.8 s (13 doublings, 8192 periods) passes."""
+    table = _small()
+    periods = 2 ** (np.arange(table.num_rows) % 14)
+    table = _replace(table, "duration", periods * 1e-4)
+    table = _replace(table, "sample_period", np.full(table.num_rows, 1e-4))
+    exp = read_experiments(_write(table, tmp_path / "sweep.parquet"))
+    assert exp.table.column("duration").to_numpy().max() == pytest.approx(0.8192)
+
+
+def test_an_absurd_duration_is_refused_with_the_limit_even_at_a_sample_period(tmp_path):
+    table = _small()
+    duration = table.column("duration").to_numpy().copy()
+    duration[3] = 1e6  # a million seconds, a whole number of 1 ms periods
+    path = _write(_replace(table, "duration", duration), tmp_path / "log.parquet")
+    out = tmp_path / "response.parquet"
+    assert _refused(_ingest(path, "--out", out), out) == (
+        f"error: {path}, column 'duration', row 3: duration 1e+06 s is beyond the longest pulse "
+        "read, 10 s (MAX_DURATION); if 'duration' is not in seconds, give its unit: --map "
+        "duration=duration:ms"
+    )
+
+
+def test_the_sample_period_given_to_ingest_is_the_one_design_uses(tmp_path):
+    """The note said "design will need --sample-period" and ingest had no such option: it has one
+    now, and the response carries the period to design; the pulse period given there, with no
+    trajectory to check it against, is said to be unchecked."""
+    path = _write(_unclocked(_small()), tmp_path / "bare.parquet")
+    response = tmp_path / "response.parquet"
+    result = _ingest(path, "--sample-period", "0.001", "--out", response, "--no-fit")
+    assert result.exit_code == 0, result.output
+    assert not any("no sample_period" in line for line in result.output.splitlines())
+    controller = tmp_path / "controller.json"
+    args = ["design", str(response), "--alpha", "0.8", "--range", "20", "--out", str(controller)]
+    result = runner.invoke(app, [*args, "--pulse-period", "0.02"])
+    assert result.exit_code == 0, result.output
+    assert "warning: pulse period 0.02 s given and not checked: the response table has no " in (
+        result.output
+    )
+    document = json.loads(controller.read_text())
+    assert document["sample_period"] == 0.001
+    assert document["pulse_period_rule"]["checked"] is False
+    bad = tmp_path / "bad.parquet"
+    line = _refused(_ingest(path, "--sample-period", "-1", "--out", bad), bad)
+    assert line == "error: sample_period must be a positive number [s], got -1.0"
+
+
 # --- 6. what later stages will need; 7. the printed summary ---------------------------------
 
 
@@ -406,10 +504,14 @@ def test_a_log_without_periods_or_trajectories_says_what_design_will_need(tmp_pa
     result = _ingest(_write(table, tmp_path / "bare.parquet"), "--out", out, "--no-fit")
     assert result.exit_code == 0, result.output
     lines = result.output.splitlines()
-    assert "note: no sample_period: design will need --sample-period" in lines
+    note = (
+        "no sample_period: give it with --sample-period SECONDS (to ingest, which checks the "
+        "durations against it, or to design)"
+    )
+    assert f"note: {note}" in lines
     assert "note: no trajectories (position): design will need --pulse-period" in lines
     assert read_response(out).metadata["notes"] == [
-        "no sample_period: design will need --sample-period",
+        note,
         "no trajectories (position): design will need --pulse-period",
     ]
 

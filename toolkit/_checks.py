@@ -17,6 +17,7 @@ from toolkit.errors import UsageError
 __all__ = [
     "FRACTION_INTERVALS",
     "MAX_COUNT",
+    "MAX_PULSE_SAMPLES",
     "check_alpha",
     "check_choice",
     "check_count",
@@ -28,6 +29,14 @@ __all__ = [
 
 MAX_COUNT = 2**23
 """Largest count an option may give [counts]: node spans then stay exact in float32."""
+
+MAX_PULSE_SAMPLES = 10_000
+"""Most samples one pulse may last [samples]: a thousand times the paper's longest pulse (10
+samples of 1 ms), 10 s at its 1 ms sample period. Beyond it a duration or a sample period is
+in the wrong unit (a duration in ms read as s, a period of 1e-9 s); and since every pulse the
+controller emits is built sample by sample (the certificate builds one per error in range, the
+table lists its nodes' samples), refusing it first keeps ``ingest`` and ``design`` from running
+for hours on such a log or option."""
 
 FRACTION_INTERVALS = ("(0, 1)", "[0, 1]", "[0, 1)")
 """The intervals :func:`check_fraction` knows."""

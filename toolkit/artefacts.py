@@ -529,11 +529,17 @@ def check_inputs(command: str, arguments: Mapping[str, Any]) -> None:
 def _same(a: Path, b: Path) -> bool:
     if a.exists() and b.exists():
         return os.path.samefile(a, b)
-    return a.resolve() == b.resolve()
+    return _real(a) == _real(b)
 
 
 def _inside(inner: Path, outer: Path) -> bool:
-    return inner.resolve().is_relative_to(outer.resolve())
+    return _real(inner).is_relative_to(_real(outer))
+
+
+def _real(path: Path) -> Path:
+    """The path with its links resolved as far as they go: a symbolic link loop is left as it is
+    (``Path.resolve`` raises RuntimeError on Python 3.11), for its reader to name."""
+    return Path(os.path.realpath(path))
 
 
 def refuse_overwrite(

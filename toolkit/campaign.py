@@ -47,7 +47,6 @@ from toolkit.design import Design, design
 from toolkit.design.blends import plan_blends
 from toolkit.errors import (
     InfeasibleDesign,
-    MissingFileError,
     RunnerError,
     ToolkitError,
     UsageError,
@@ -57,6 +56,7 @@ from toolkit.io import (
     content_sha256,
     data_sha256,
     file_sha256,
+    input_error,
     json_text,
     write_json,
     write_parquet,
@@ -565,11 +565,12 @@ def campaign(
 
 
 def _given_logs(logs: Sequence[str | os.PathLike[str]]) -> list[Path]:
-    """The logs given to a campaign as paths; MissingFileError for one that does not exist."""
+    """The logs given to a campaign as paths; MissingFileError for one that does not exist (a
+    FileSystemError for a symbolic link loop)."""
     given = [Path(p) for p in logs]
     for p in given:
         if not p.exists():
-            raise MissingFileError(p, "experiments log")
+            raise input_error(p, "experiments log")
     return given
 
 

@@ -18,7 +18,7 @@ import typer
 
 from toolkit._version import __version__
 from toolkit.artefacts import WrongArtefactError, check_inputs, refuse_overwrite
-from toolkit.errors import ToolkitError, UsageError
+from toolkit.errors import ToolkitError, UsageError, file_system_error
 from toolkit.io import check_output_folder
 
 __all__ = ["app", "main"]
@@ -63,7 +63,9 @@ def _handles_errors(command: F) -> F:
 
     A file given to the wrong stage is named with the command that read it (``plan --validate``
     when the flag changes what the command reads); the files are checked against what the
-    command reads (:func:`toolkit.artefacts.check_inputs`) before it runs.
+    command reads (:func:`toolkit.artefacts.check_inputs`) before it runs. An ``OSError`` the
+    library did not name (a symbolic link loop, a full disk, a read-only file system) is one line
+    too, the path and what happened (:func:`toolkit.errors.file_system_error`), exit 2.
     """
 
     @functools.wraps(command)
@@ -76,8 +78,8 @@ def _handles_errors(command: F) -> F:
             _fail(str(err if err.stage is not None else err.at(stage)), err.exit_code)
         except ToolkitError as err:
             _fail(str(err), err.exit_code)
-        except (FileExistsError, FileNotFoundError, IsADirectoryError, PermissionError) as err:
-            _fail(str(err), 2)
+        except OSError as err:  # what the file system refused, in words: exit 2
+            _fail(str(file_system_error(err)), 2)
 
     return wrapper  # type: ignore[return-value]
 
@@ -285,6 +287,14 @@ def ingest(
         Path | None,
         typer.Option(help="Also write the validated experiments (e.g. cut from bags) as Parquet."),
     ] = None,
+    sample_period: Annotated[
+        float | None,
+        typer.Option(
+            metavar="<s>",
+            help="Control sample period [s] of the rows that log none; durations are checked "
+            "against it.",
+        ),
+    ] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print the summary as JSON.")] = False,
     verbose: Annotated[
         bool, typer.Option("--verbose", "-v", help="Print the statistics of every pulse shape.")
@@ -323,6 +333,7 @@ def ingest(
         settle_band=settle_band,
         bag=bag,
         save_experiments=save_experiments,
+        sample_period=sample_period,
     )
     response.write(out)
     if as_json:

@@ -46,7 +46,7 @@ import numpy as np
 
 from toolkit.artefacts import check
 from toolkit.condition import max_pulses
-from toolkit.errors import DataError, MissingFileError, UsageError
+from toolkit.errors import DataError, MissingFileError, UsageError, file_system_error
 from toolkit.io import json_text, write_json
 
 if TYPE_CHECKING:
@@ -430,6 +430,8 @@ def load_controller(path: str | os.PathLike[str]) -> ControllerTable:
         raise MissingFileError(path) from None
     except IsADirectoryError:
         raise DataError("a folder, not a controller table (JSON)", file=str(path)) from None
+    except OSError as err:  # a symbolic link loop, permission denied: one line naming it
+        raise file_system_error(err, path, "read") from None
     try:
         data = json.loads(raw.decode("utf-8"))
     except UnicodeDecodeError:

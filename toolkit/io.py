@@ -25,6 +25,7 @@ import json
 import math
 import os
 import shutil
+import stat
 import tempfile
 from collections.abc import Iterable, Iterator, Mapping
 from contextlib import contextmanager
@@ -35,7 +36,13 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from toolkit.errors import DataError, MissingFileError
+from toolkit.errors import (
+    DataError,
+    FileSystemError,
+    MissingFileError,
+    ToolkitError,
+    file_system_error,
+)
 
 __all__ = [
     "MANIFEST",
@@ -47,6 +54,7 @@ __all__ = [
     "content_sha256",
     "data_sha256",
     "file_sha256",
+    "input_error",
     "json_text",
     "jsonable",
     "one_line",
@@ -65,18 +73,49 @@ def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
     ----------
     path : path-like
         The destination file; its folder is created if need be.
+
+    Raises
+    ------
+    FileSystemError
+        The file system refused the write (no space left, read-only, permission denied, a
+        folder at ``path``): ``cannot write PATH: ...``; the temporary file is removed and an
+        earlier ``path`` left as it was.
     """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    tmp = Path(name)
+    with _writing(path):
+        _make_parent(path)
+        fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+        os.close(fd)
+        tmp = Path(name)
+        try:
+            yield tmp
+            os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; give the usual file mode
+            os.replace(tmp, path)
+        finally:
+            tmp.unlink(missing_ok=True)
+
+
+@contextmanager
+def _writing(path: Path) -> Iterator[None]:
+    """The file system's errors of writing ``path`` as :class:`toolkit.errors.FileSystemError`:
+    ``cannot write PATH: no space left on device`` (the destination named, not the temporary
+    file; the toolkit's own errors, and OSErrors without an errno, as they are)."""
     try:
-        yield tmp
-        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; give the usual file mode
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
+        yield
+    except OSError as err:
+        converted = file_system_error(err, path, "write")
+        if converted is err:
+            raise
+        raise converted from err
+
+
+def _make_parent(path: Path) -> None:
+    """Create the folder of ``path`` if need be; a file where a folder of the path should be is
+    ``cannot write PATH: a part of the path is not a directory``."""
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except FileExistsError:  # mkdir says EEXIST for a file in the way
+        raise FileSystemError(path, errno.ENOTDIR, "write") from None
 
 
 def _umask() -> int:
@@ -243,36 +282,85 @@ def atomic_directory(path: str | os.PathLike[str], *, force: bool = False) -> It
     ------
     FileExistsError
         ``path`` is not empty (without ``force``) or holds files the toolkit did not write.
+    FileSystemError
+        The file system refused a write (no space left, read-only, permission denied):
+        ``cannot write PATH: ...``; the temporary directory is removed and an earlier ``path``
+        left as it was.
     """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent))
-    aside: Path | None = None
+    with _writing(path):
+        _make_parent(path)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent))
+        aside: Path | None = None
+        try:
+            yield tmp
+            (tmp / MANIFEST).write_text(_manifest_text(tmp), encoding="utf-8")
+            os.chmod(tmp / MANIFEST, 0o644)
+            if path.exists():
+                if any(path.iterdir()) and not force:
+                    raise FileExistsError(f"{path}: exists and is not empty (use --force)")
+                check_replaceable(path)
+                if _exchange(tmp, path):
+                    return  # tmp now holds the old folder; it is deleted below
+                aside = Path(
+                    tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".old", dir=path.parent)
+                )
+                os.replace(path, aside / path.name)
+            os.replace(tmp, path)
+            if aside is not None:
+                shutil.rmtree(aside)
+                aside = None
+        finally:
+            if tmp.is_symlink():  # path was a link to a folder: the exchange left the link here
+                tmp.unlink()
+            elif tmp.exists():
+                shutil.rmtree(tmp)
+            if aside is not None and not path.exists() and (aside / path.name).exists():
+                os.replace(aside / path.name, path)  # the swap failed half-way: put the old back
+            if aside is not None and aside.exists():
+                shutil.rmtree(aside)
+
+
+def input_error(
+    path: str | os.PathLike[str], what: str = "file", *, folder: bool = False
+) -> ToolkitError:
+    """The error for an input that is not there as a readable file (or folder): why not.
+
+    ``Path.exists()`` and ``Path.is_file()`` say False for a symbolic link loop as for a missing
+    file; this asks the file system (``os.stat``) which it is.
+
+    Parameters
+    ----------
+    path : path-like
+        The input asked for.
+    what : str
+        What it should have been, for :class:`toolkit.errors.MissingFileError` (``file``,
+        ``file or directory``, ``export folder``).
+    folder : bool
+        A folder was expected (a file there is ``not a directory``); else a file (a folder there
+        is ``is a directory, not a file``). Where either would do, the error is only raised
+        when neither is there, and this says which error of the file system that was.
+
+    Returns
+    -------
+    ToolkitError
+        :class:`toolkit.errors.MissingFileError` when nothing is there (a dangling link too);
+        :class:`toolkit.errors.FileSystemError` (``cannot read PATH: ...``) for a symbolic link
+        loop, a part of the path that is a file, a name too long, a permission refused, or a
+        folder where a file was expected (and the other way round).
+    """
     try:
-        yield tmp
-        (tmp / MANIFEST).write_text(_manifest_text(tmp), encoding="utf-8")
-        os.chmod(tmp / MANIFEST, 0o644)
-        if path.exists():
-            if any(path.iterdir()) and not force:
-                raise FileExistsError(f"{path}: exists and is not empty (use --force)")
-            check_replaceable(path)
-            if _exchange(tmp, path):
-                return  # tmp now holds the old folder; it is deleted below
-            aside = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".old", dir=path.parent))
-            os.replace(path, aside / path.name)
-        os.replace(tmp, path)
-        if aside is not None:
-            shutil.rmtree(aside)
-            aside = None
-    finally:
-        if tmp.is_symlink():  # path was a link to a folder: the exchange left the link here
-            tmp.unlink()
-        elif tmp.exists():
-            shutil.rmtree(tmp)
-        if aside is not None and not path.exists() and (aside / path.name).exists():
-            os.replace(aside / path.name, path)  # the swap failed half-way: put the old back
-        if aside is not None and aside.exists():
-            shutil.rmtree(aside)
+        mode = os.stat(path).st_mode
+    except FileNotFoundError:
+        return MissingFileError(path, what)
+    except OSError as err:
+        converted = file_system_error(err, path, "read")
+        return converted if isinstance(converted, ToolkitError) else MissingFileError(path, what)
+    if stat.S_ISDIR(mode) and not folder:
+        return FileSystemError(path, errno.EISDIR, "read")
+    if folder and not stat.S_ISDIR(mode):
+        return FileSystemError(path, errno.ENOTDIR, "read", words="is a file, not a directory")
+    return MissingFileError(path, what)
 
 
 def write_parquet(table: pa.Table, path: str | os.PathLike[str]) -> None:
@@ -363,14 +451,20 @@ def read_parquet_hashed(path: str | os.PathLike[str]) -> tuple[pa.Table, str]:
     ------
     MissingFileError
         The file does not exist.
+    FileSystemError
+        It cannot be read (a symbolic link loop, a folder, permission denied).
     DataError
         It is not Parquet.
     """
     path = Path(path)
     if not path.is_file():
-        raise MissingFileError(path)
+        raise input_error(path)
     try:
-        table = pq.read_table(io.BytesIO(path.read_bytes()))
+        data = path.read_bytes()
+    except OSError as err:
+        raise file_system_error(err, path, "read") from err
+    try:
+        table = pq.read_table(io.BytesIO(data))
     except (pa.ArrowException, OSError) as err:  # ArrowNotImplementedError too (int128 ...)
         raise DataError(f"not a Parquet file ({one_line(err)})", file=str(path)) from None
     check_column_names(table.schema, str(path))

@@ -27,8 +27,15 @@ import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
 from toolkit.artefacts import WrongArtefactError, check, table_kind
-from toolkit.errors import DataError, MissingFileError
-from toolkit.io import check_column_names, jsonable, one_line, write_json, write_parquet
+from toolkit.errors import DataError
+from toolkit.io import (
+    check_column_names,
+    input_error,
+    jsonable,
+    one_line,
+    write_json,
+    write_parquet,
+)
 from toolkit.schemas import PLAN, PLAN_COLUMNS, conform
 
 __all__ = ["METADATA_KEY", "Plan", "PulseSet", "plan_frame", "read_plan"]
@@ -166,7 +173,7 @@ def read_plan(path: str | os.PathLike[str]) -> Plan:
     try:
         table = pq.read_table(path)
     except FileNotFoundError:
-        raise MissingFileError(path) from None
+        raise input_error(path) from None  # a symbolic link loop reads as no file here
     except (pa.ArrowException, OSError) as err:  # ArrowNotImplementedError too (int128 ...)
         check(path, "plan")  # a controller table or CSV says so
         raise DataError(f"not a Parquet file ({one_line(err)})", file=file) from None

@@ -224,15 +224,22 @@ def _pulse_period(
             if (i, k) == (int(graphs[s].src[e]), int(graphs[s].dst[e]))
         }
     )
-    pp, rule = pulse_period_rule(model, given, general_rows)
     longest = max(int(g.samples[n]) for g, n in chain) * model.period
-    if longest > pp + 1e-12:
-        raise UsageError(
-            f"the longest node pulse, {longest:g} s, does not fit in the pulse period {pp:g} s "
-            "(the time between pulses): give a longer --pulse-period, or check the unit of the "
-            "durations (--map duration=COLUMN:ms at ingest)"
-        )
+    if given is not None:  # a node pulse longer than the period is said first
+        _check_fits(longest, given)
+    pp, rule = pulse_period_rule(model, given, general_rows)
+    _check_fits(longest, pp)
     return pp, rule
+
+
+def _check_fits(longest: float, pulse_period: float) -> None:
+    """Refuse a node pulse of ``longest`` [s] longer than the pulse period [s]."""
+    if longest > pulse_period + 1e-12:
+        raise UsageError(
+            f"the longest node pulse, {longest:g} s, does not fit in the pulse period "
+            f"{pulse_period:g} s (the time between pulses): give a longer --pulse-period, or "
+            "check the unit of the durations (--map duration=COLUMN:ms at ingest)"
+        )
 
 
 def _certificate_frame(certificate: dict[str, Any]) -> pd.DataFrame:

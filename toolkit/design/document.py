@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -27,6 +27,7 @@ __all__ = [
     "metadata_digest",
     "nodes_text",
     "pulse_period_rule",
+    "pulse_period_warning",
     "recheck",
 ]
 
@@ -37,7 +38,12 @@ PULSE_PERIOD_STEP = 0.01
 def pulse_period_rule(
     model: ResponseModel, given: float | None, rows: Sequence[int]
 ) -> tuple[float, dict[str, Any]]:
-    """The pulse period and its rule: as given, or the longest settling time rounded up.
+    """The pulse period and its rule: the longest settling time rounded up, or as given.
+
+    A pulse period given is held against the longest settling time: shorter, the next pulse
+    would start while the joint still moves, outside the model of condition (10) (each pulse
+    from rest), and it is refused. Without settling times (a log without trajectories) it cannot
+    be checked, and the rule says so (``checked``: false; :func:`pulse_period_warning`).
 
     Parameters
     ----------
@@ -52,20 +58,27 @@ def pulse_period_rule(
     -------
     (float, dict)
         The pulse period [s] and the ``pulse_period_rule`` document: ``source`` (``given`` or
-        ``settling_time``), the longest settling time [s] and the rounding step
-        :data:`PULSE_PERIOD_STEP` [s].
+        ``settling_time``), the longest settling time [s] (None where none was measured), the
+        rounding step :data:`PULSE_PERIOD_STEP` [s] (None for a period given) and ``checked``
+        (whether a period given was held against a settling time).
 
     Raises
     ------
     UsageError
-        No settling times and no pulse period given.
+        No settling times and no pulse period given; a pulse period given shorter than the
+        longest settling time.
     DataError
         A settling time beyond any pulse period.
     """
-    if given is not None:
-        return given, {"source": "given", "longest_settling_time": None, "step": None}
     t = model.settling_time(rows)
     if t is None:
+        if given is not None:
+            return given, {
+                "source": "given",
+                "longest_settling_time": None,
+                "step": None,
+                "checked": False,
+            }
         raise UsageError(
             f"{model.data.file}: no settling_time in the response table; give "
             "--pulse-period (pulse_period=, the time between pulses [s])"
@@ -73,14 +86,48 @@ def pulse_period_rule(
     step = PULSE_PERIOD_STEP
     if not math.isfinite(t / step):  # ~1e306 s: no pulse period (math.ceil(inf) raised)
         raise DataError(
-            f"settling time {t:g} s is beyond any pulse period; give --pulse-period",
+            f"settling time {t:g} s is beyond any pulse period (a joint at rest after a pulse "
+            "within seconds): check the settling times of the log",
             file=model.data.file,
             column="settling_time",
         )
-    period = round(math.ceil(t / step - 1e-9) * step, 12)
-    if period <= 0:
-        period = step
+    period = max(round(math.ceil(t / step - 1e-9) * step, 12), step)
+    if given is not None:
+        if given < t:
+            raise UsageError(
+                f"--pulse-period {given:g} s is shorter than the longest settling time of the "
+                f"pulses the design emits, {t:g} s: the next pulse would start before the joint "
+                "is at rest, outside the model of condition (10) (every pulse from rest); give "
+                f"--pulse-period {t:g} or more, or leave it out ({period:g} s: the longest "
+                f"settling time rounded up to {step:g} s)"
+            )
+        return given, {"source": "given", "longest_settling_time": t, "step": None, "checked": True}
     return period, {"source": "settling_time", "longest_settling_time": t, "step": step}
+
+
+def pulse_period_warning(rule: Mapping[str, Any], pulse_period: float) -> str | None:
+    """The warning of a pulse period given that nothing could check (:func:`pulse_period_rule`).
+
+    Parameters
+    ----------
+    rule : mapping
+        The table's ``pulse_period_rule``.
+    pulse_period : float
+        The table's pulse period [s].
+
+    Returns
+    -------
+    str or None
+        ``warning: pulse period 0.02 s given and not checked: ...``; None when it was checked,
+        or derived from the settling times.
+    """
+    if rule.get("source") != "given" or rule.get("checked", True):
+        return None
+    return (
+        f"warning: pulse period {pulse_period:g} s given and not checked: the response table "
+        "has no settling times (the log has no trajectories), so nothing shows the joint at rest "
+        "before the next pulse; log the position records (trajectories) to check it"
+    )
 
 
 def metadata_digest(meta: dict[str, Any] | None) -> dict[str, Any] | None:

@@ -22,7 +22,13 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from toolkit._checks import check_alpha, check_count, check_deadzone, check_positive
+from toolkit._checks import (
+    MAX_PULSE_SAMPLES,
+    check_alpha,
+    check_count,
+    check_deadzone,
+    check_positive,
+)
 from toolkit.condition import worst
 from toolkit.controller import ControllerTable, TableDocument, float32_list
 from toolkit.design.document import (
@@ -30,11 +36,12 @@ from toolkit.design.document import (
     controller_document,
     nodes_text,
     pulse_period_rule,
+    pulse_period_warning,
     recheck,
 )
 from toolkit.design.model import BLEND_TOLERANCE, response_model
-from toolkit.errors import DataError, MissingFileError
-from toolkit.io import one_line
+from toolkit.errors import DataError
+from toolkit.io import input_error, one_line
 
 __all__ = ["NODE_COLUMNS", "GivenTable", "given_nodes", "read_nodes"]
 
@@ -89,7 +96,8 @@ class GivenTable(MarginPlot, TableDocument):
         return nodes_text(self.nodes)
 
     def summary(self) -> str:
-        """One paragraph: nodes, deadzone, max_pulses, where (10) holds and where not."""
+        """One paragraph: nodes, deadzone, max_pulses, where (10) holds and where not; then a
+        warning line for a pulse period given that no settling time could check."""
         t = self.table
         unmeasured = set(self.unmeasured)
         broken = [d for d in self.failures if d not in unmeasured]
@@ -105,7 +113,18 @@ class GivenTable(MarginPlot, TableDocument):
                 f"; {len(self.unmeasured)} emitted pulses never measured ({_spans(self.unmeasured)}"
                 "): measure them with toolkit plan --validate, then toolkit certify"
             )
-        return text + ("" if broken or self.unmeasured else "; (10) holds at every d")
+        text += "" if broken or self.unmeasured else "; (10) holds at every d"
+        warning = pulse_period_warning(t.to_dict()["pulse_period_rule"], t.pulse_period)
+        return text if warning is None else f"{text}\n{warning}"
+
+
+def _check_fits(longest: float, pulse_period: float) -> None:
+    """Refuse a node pulse of ``longest`` [s] longer than the pulse period [s]."""
+    if longest > pulse_period + 1e-12:
+        raise DataError(
+            f"the longest node pulse, {longest:g} s, does not fit in the pulse period "
+            f"{pulse_period:g} s"
+        )
 
 
 def _spans(values: Sequence[int]) -> str:
@@ -191,6 +210,12 @@ def given_nodes(
     ]
     for amplitude, duration, displacement in nodes:
         samples = round(duration / period)
+        if samples > MAX_PULSE_SAMPLES:  # before a pulse of them is built
+            raise DataError(
+                f"node {displacement}: duration {duration:g} s is {samples:.6g} sample periods "
+                f"of {period:g} s, beyond the {MAX_PULSE_SAMPLES} samples a pulse may last "
+                "(MAX_PULSE_SAMPLES)"
+            )
         if samples < 1 or abs(samples * period - duration) > 1e-9 * period:
             raise DataError(
                 f"node {displacement}: duration {duration:g} s is not a whole number of sample "
@@ -231,12 +256,11 @@ def given_nodes(
         }
         for r in rows
     ]
-    pp, rule = pulse_period_rule(model, given_period, [])
     longest = max(r["samples"] for r in rows) * period
-    if longest > pp + 1e-12:
-        raise DataError(
-            f"the longest node pulse, {longest:g} s, does not fit in the pulse period {pp:g} s"
-        )
+    if given_period is not None:  # a node pulse longer than the period is said first
+        _check_fits(longest, given_period)
+    pp, rule = pulse_period_rule(model, given_period, [])
+    _check_fits(longest, pp)
     span = [*np.arange(-range, range + 1).tolist()]
     empty: list[None] = [None] * len(span)
     doc = controller_document(
@@ -320,7 +344,7 @@ def read_nodes(path: str | os.PathLike[str]) -> list[tuple[float, float, int]]:
     """
     file = str(path)
     if not Path(path).is_file():
-        raise MissingFileError(file, "node file")
+        raise input_error(file, "node file")
     try:
         frame = pd.read_csv(path, dtype=str, keep_default_na=False)
     except (ValueError, UnicodeDecodeError, pd.errors.ParserError) as err:

@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from toolkit._checks import check_choice, check_positive
+from toolkit._checks import MAX_PULSE_SAMPLES, check_choice, check_positive
 from toolkit.condition import round_half_away
 from toolkit.controller import MAX_TORQUE, strip_trailing_zeros
 from toolkit.errors import DataError, InfeasibleDesign, UsageError
@@ -185,6 +185,7 @@ class ResponseModel:
         dur = df["duration"].to_numpy(dtype=np.float64)
         with np.errstate(over="ignore", invalid="ignore"):  # 1e308 s at 1 ms: inf periods
             steps = dur / self.period
+        self._check_samples(rect, dur, steps, given=sample_period is not None)
         whole = np.isfinite(steps) & (np.abs(steps) < 2.0**62)
         samples = np.rint(np.where(whole, steps, 0.0)).astype(np.int64)
         for r in rect:
@@ -322,6 +323,30 @@ class ResponseModel:
         self.median_repeats = int(np.median(n_rep[rect])) if rect else 0
 
     # -- construction helpers -----------------------------------------------------------------
+    def _check_samples(
+        self, rect: list[int], dur: np.ndarray, steps: np.ndarray, *, given: bool
+    ) -> None:
+        """Refuse, before anything is built, a pulse of more than MAX_PULSE_SAMPLES samples: a
+        sample period given in the wrong unit (``--sample-period 1e-9``), or a duration."""
+        many = [r for r in rect if steps[r] > MAX_PULSE_SAMPLES]  # inf too, not NaN
+        if not many:
+            return
+        r = max(many, key=lambda k: steps[k])
+        if given:
+            raise UsageError(
+                f"--sample-period {self.period:g} s makes the {dur[r]:g} s pulses "
+                f"{steps[r]:.6g} samples long, beyond the {MAX_PULSE_SAMPLES} samples a pulse "
+                "may last (MAX_PULSE_SAMPLES): give the control sample period in seconds "
+                "(the paper's: 0.001)"
+            )
+        raise DataError(
+            f"duration {dur[r]:g} s is {steps[r]:.6g} sample periods of {self.period:g} s, "
+            f"beyond the {MAX_PULSE_SAMPLES} samples a pulse may last (MAX_PULSE_SAMPLES)",
+            file=self.data.file,
+            column="duration",
+            row=r,
+        )
+
     def _sample_period(self, df: pd.DataFrame, given: float | None) -> float:
         given = check_positive(given, "sample_period", "s")
         if given is not None:

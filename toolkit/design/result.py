@@ -14,7 +14,7 @@ import numpy as np
 import pandas as pd
 
 from toolkit.controller import ControllerTable, TableDocument
-from toolkit.design.document import MarginPlot, nodes_text
+from toolkit.design.document import MarginPlot, nodes_text, pulse_period_warning
 from toolkit.design.graph import NodeGraph
 from toolkit.design.model import ResponseModel
 from toolkit.design.paths import Chain
@@ -92,7 +92,8 @@ class Design(MarginPlot, TableDocument):
         return dict(self.table.certificate.get("objective") or {"name": "fewest"})
 
     def summary(self) -> str:
-        """One paragraph: nodes, deadzone, max_pulses, margins, the objective."""
+        """One paragraph: nodes, deadzone, max_pulses, margins, the objective; then a warning
+        line for a pulse period given that no settling time could check."""
         o = self.objective
         if o["name"] == "reserve":
             how = (
@@ -106,12 +107,16 @@ class Design(MarginPlot, TableDocument):
             )
         else:
             how = "fewest-nodes objective"
-        return (
+        text = (
             f"{len(self.nodes)} nodes at alpha {self.alpha:g}, range {self.range}: deadzone "
             f"{self.deadzone} counts, max_pulses {self.max_pulses}, worst left-hand side of (10) "
             f"{self.worst:.4f} ({how}; {self.statistics} statistics, {self.candidates} "
             f"candidates, {self.segments} segments); pulse period {self.table.pulse_period:g} s"
         )
+        warning = pulse_period_warning(
+            self.table.to_dict()["pulse_period_rule"], self.table.pulse_period
+        )
+        return text if warning is None else f"{text}\n{warning}"
 
     def __repr__(self) -> str:
         return f"Design({self.summary()})"

@@ -14,9 +14,10 @@ from typing import TYPE_CHECKING, Any
 import pandas as pd
 
 from toolkit.controller import ControllerTable, as_controller
-from toolkit.errors import MissingFileError, UsageError
+from toolkit.errors import UsageError
 from toolkit.export.common import check_output, write_bundle
 from toolkit.export.targets import TARGETS, build_bundle
+from toolkit.io import input_error
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -167,7 +168,7 @@ def export_kind(folder: str | os.PathLike[str]) -> str:
     """
     path = Path(folder)
     if not path.is_dir():
-        raise MissingFileError(path, "export folder")
+        raise input_error(path, "export folder", folder=True)
     if (path / "pulse_controller.h").is_file() and (path / "pulse_table.c").is_file():
         return "c"
     manifest = path / "package.xml"

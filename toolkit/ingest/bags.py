@@ -47,7 +47,8 @@ from typing import Any
 import numpy as np
 import pyarrow as pa
 
-from toolkit.errors import DataError, MissingFileError, UsageError
+from toolkit.errors import DataError, UsageError
+from toolkit.io import input_error
 
 __all__ = [
     "BAG_SUFFIXES",
@@ -317,7 +318,7 @@ def read_bag(path: str | os.PathLike[str], options: BagOptions) -> BagLog:
     """
     p = Path(path)
     if not p.exists():
-        raise MissingFileError(p, "bag")
+        raise input_error(p, "bag")
     reader, p = _open(p)
     bag = str(p)
     try:

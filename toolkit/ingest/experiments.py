@@ -28,14 +28,15 @@ import pandas as pd
 import pyarrow as pa
 
 from toolkit import background
-from toolkit.errors import DataError, MissingFileError, UsageError
+from toolkit._checks import check_positive
+from toolkit.errors import DataError, UsageError
 from toolkit.ingest.bags import BagOptions, is_bag, read_bag
 from toolkit.ingest.columns import _TIME_UNITS, UNITS, _Mapping, _resolve, parse_mapping
 from toolkit.ingest.formats import _CSV_SUFFIXES, _ID_COLUMN, _one_line, _read_one, _Source
 from toolkit.ingest.log import Experiments, SourceFile
 from toolkit.ingest.rules import AMPLITUDE_DECIMALS, DURATION_DECIMALS, _check_rows, _null
 from toolkit.ingest.steady import SETTLE_WINDOW, _steady_state
-from toolkit.io import content_sha256, data_sha256
+from toolkit.io import content_sha256, data_sha256, input_error
 from toolkit.schemas import arrow_schema
 
 __all__ = [
@@ -114,7 +115,7 @@ def _as_sources(
         elif path.exists():
             out.append(_Source(str(path), path=path))
         else:
-            raise MissingFileError(path, "file or directory")
+            raise input_error(path, "file or directory")
     if not out:
         raise UsageError("no experiment files given")
     return out
@@ -129,6 +130,7 @@ def read_experiments(
     defer: bool = False,
     bag: BagOptions | None = None,
     table_name: str | None = None,
+    sample_period: float | None = None,
 ) -> Experiments:
     """Read and validate experiment logs, and compute each experiment's steady-state displacement.
 
@@ -170,12 +172,15 @@ def read_experiments(
         The name of the tables given in memory, in messages and in :attr:`Experiments.files`
         (``"<validation log>"``); by default ``<DataFrame>`` for a pandas DataFrame and
         ``<Arrow table>`` for a pyarrow Table.
+    sample_period : float, optional
+        The control sample period [s] of the rows that log none (``--sample-period``); the
+        rows' durations are then checked against it. A row that logs another is refused.
 
     Returns
     -------
     Experiments
-        With notes on what the log lacks for later stages (no sample period, no trajectories)
-        and on the units converted.
+        With notes on what the log lacks for later stages (no sample period, no trajectories),
+        on the units converted and on a sample period given.
 
     Raises
     ------
@@ -188,14 +193,19 @@ def read_experiments(
         For the first contract violation, naming the file, the column and the row: among them
         every required column missing (all at once, with the ``--map`` options to add), a null
         sample inside a ``torque`` or ``position`` list, a duration that is no whole number of
-        sample periods (within 1e-6 of the number of periods, relative), and a rectangular pulse
-        longer than its own position record (``(len(position) - 1) * sample_period``, which
-        must be within the float64 range).
+        sample periods (within 1e-6 of the number of periods, relative), a pulse of more than
+        :data:`~toolkit._checks.MAX_PULSE_SAMPLES` samples, and a rectangular pulse longer than
+        its own position record (``(len(position) - 1) * sample_period``, which must be within
+        the float64 range). Durations in the wrong unit, with the rows that show it and the
+        ``--map`` that reads them: beyond :data:`~toolkit.ingest.rules.MAX_DURATION` (10 s), on
+        two scales (:data:`~toolkit.ingest.rules.SCALE_RATIO`), or, without a sample period,
+        :data:`~toolkit.ingest.rules.UNCLOCKED_DURATION` (0.5 s) or more.
     """
     if settle_window <= 0:
         raise UsageError(f"settle window must be positive, got {settle_window} s")
     if settle_band < 0:
         raise UsageError(f"settle band must be >= 0 counts, got {settle_band}")
+    period = check_positive(sample_period, "sample_period", "s")
     resolved = _resolve(mapping or {})
     bag_notes: list[str] = []
     sources = _as_sources(paths, bag, bag_notes, table_name)
@@ -228,9 +238,16 @@ def read_experiments(
         displacement=np.zeros(table.num_rows, dtype=np.int64),
         settling_time=None,
         settled=np.ones(table.num_rows, dtype=bool),
-        notes=[*bag_notes, *_reading_notes(table, resolved)],
+        notes=bag_notes,
     )
-    check_duplicates = _check_rows(experiments, resolved)
+    rows_before = int(_null(table, "sample_period").sum()) if period is not None else 0
+    check_duplicates = _check_rows(experiments, resolved, period)
+    experiments.notes.extend(_reading_notes(experiments.table, resolved))
+    if rows_before:
+        experiments.notes.append(
+            f"sample_period {period:g} s given (--sample-period) to the {rows_before} rows that "
+            "logged none"
+        )
     # Hashed on the background worker, after the duplicate check, from the page cache.
     hashes = [background.submit(_source_sha256, s) for s in sources]
     _steady_state(experiments, settle_window, settle_band)
@@ -271,7 +288,10 @@ def _reading_notes(table: pa.Table, mapping: _Mapping) -> list[str]:
         if UNITS[name][unit] != 1.0
     ]
     if _null(table, "sample_period").all():
-        notes.append("no sample_period: design will need --sample-period")
+        notes.append(
+            "no sample_period: give it with --sample-period SECONDS (to ingest, which checks the "
+            "durations against it, or to design)"
+        )
     if _null(table, "position").all():
         notes.append("no trajectories (position): design will need --pulse-period")
     return notes

@@ -61,7 +61,7 @@ class Experiments:
         False for experiments whose trajectory had not come to rest by the end of its record.
     notes : list of str
         Remarks on the reading for the response metadata: units converted, what later stages
-        will need that the log lacks (``no sample_period: design will need --sample-period``),
+        will need that the log lacks (``no sample_period: give it with --sample-period ...``),
         how many experiments were excluded as not at rest.
     finish : callable
         Waits for the work :func:`read_experiments` left on the background worker with

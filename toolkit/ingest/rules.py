@@ -2,11 +2,17 @@
 
 Each rule refuses the first row that breaks it, naming the file, the column and the row: a
 negative duration, half a rectangular pulse, no pulse at all, torque samples or a position record
-without a sample period, a duration that no sample clock could emit or longer than its own record,
-a record that does not start at the initial position, torque samples that disagree with the
-rectangular pulse beside them, and (on the background worker, first of all) a duplicate
-experiment id (:mod:`toolkit.ingest.duplicates`). Part of the experiments reader
-(:mod:`toolkit.ingest.experiments`).
+without a sample period, a sample period that contradicts the one given, a duration that no sample
+clock could emit or longer than its own record, a pulse of more samples than
+:data:`~toolkit._checks.MAX_PULSE_SAMPLES`, a record that does not start at the initial position,
+torque samples that disagree with the rectangular pulse beside them, and (on the background
+worker, first of all) a duplicate experiment id (:mod:`toolkit.ingest.duplicates`). Part of the
+experiments reader (:mod:`toolkit.ingest.experiments`).
+
+Durations in the wrong unit are refused with the rows that show it (the first few), and the
+``--map duration=COLUMN:ms`` that reads them: a duration beyond :data:`MAX_DURATION`; durations
+on two scales (:data:`SCALE_GAP`, :data:`SCALE_RATIO`: the rule is stated there); and, without a
+sample period to check them against, durations of :data:`UNCLOCKED_DURATION` or more.
 """
 
 from __future__ import annotations
@@ -19,6 +25,7 @@ import pyarrow as pa
 import pyarrow.compute as pc
 
 from toolkit import background
+from toolkit._checks import MAX_PULSE_SAMPLES
 from toolkit.errors import DataError
 from toolkit.ingest.columns import _Mapping, _one_array
 from toolkit.ingest.duplicates import _first_duplicate
@@ -26,7 +33,14 @@ from toolkit.ingest.duplicates import _first_duplicate
 if TYPE_CHECKING:
     from toolkit.ingest.log import Experiments
 
-__all__ = ["AMPLITUDE_DECIMALS", "DURATION_DECIMALS"]
+__all__ = [
+    "AMPLITUDE_DECIMALS",
+    "DURATION_DECIMALS",
+    "MAX_DURATION",
+    "SCALE_GAP",
+    "SCALE_RATIO",
+    "UNCLOCKED_DURATION",
+]
 
 
 #: Rectangular pulses match when their amplitudes agree to this many decimals [N·m].
@@ -35,6 +49,32 @@ AMPLITUDE_DECIMALS = 6
 
 #: ... and their durations to this many decimals [s] (0.1 µs).
 DURATION_DECIMALS = 7
+
+
+#: The longest pulse duration read, with a sample period or without [s]: a pulse applied from rest
+#: to move a joint a few counts lasts milliseconds (the paper's: 1 to 10 ms), and 10 s is the
+#: longest that :data:`~toolkit._checks.MAX_PULSE_SAMPLES` allows at its 1 ms sample period.
+MAX_DURATION = 10.0
+
+
+#: Without a sample period, durations of this long or longer are refused [s]: no clock checks
+#: them, and such a duration is nearly always one in ms read as s (1 to 10 ms logged as 1 to 10).
+UNCLOCKED_DURATION = 0.5
+
+
+#: Two scales in one column: the distinct positive durations, sorted, split where one is the most
+#: times the one before it; the log is refused when that gap is at least SCALE_GAP times ...
+SCALE_GAP = 10.0
+
+
+#: ... and the median duration of the longer group is at least SCALE_RATIO times the shorter
+#: group's (the same pulses in ms and in s: 1000 times). A sweep of durations with no gap of 10
+#: times between neighbours passes, however many decades it spans.
+SCALE_RATIO = 300.0
+
+
+#: Rows named in a message that lists the rows of a rule broken by many.
+_ROWS_SHOWN = 5
 
 
 def _fail(exp: Experiments, mask: np.ndarray, column: str, message: str) -> None:
@@ -51,11 +91,15 @@ def _null(table: pa.Table, name: str) -> np.ndarray:
     return np.asarray(col.is_null().to_numpy(zero_copy_only=False))
 
 
-def _check_rows(exp: Experiments, mapping: _Mapping) -> Callable[[], None]:
+def _check_rows(
+    exp: Experiments, mapping: _Mapping, sample_period: float | None = None
+) -> Callable[[], None]:
     """Row rules of the experiments contract beyond column types.
 
     The duplicate-id check runs on a thread meanwhile; the returned callable waits for it and
-    raises its error. It takes precedence over any other row error, as if it ran first.
+    raises its error. It takes precedence over any other row error, as if it ran first. A
+    ``sample_period`` given [s] fills the rows that log none (``exp.table`` is replaced) and
+    must agree with the rows that log one.
     """
     ids = _one_array(exp.table.column("experiment_id"))
     future = background.submit(_first_duplicate, ids)
@@ -77,11 +121,35 @@ def _check_rows(exp: Experiments, mapping: _Mapping) -> Callable[[], None]:
         )
 
     try:
+        if sample_period is not None:
+            _give_sample_period(exp, sample_period)
         _check_other_rows(exp, mapping)
     except DataError:
         check_duplicates()
         raise
     return check_duplicates
+
+
+def _give_sample_period(exp: Experiments, given: float) -> None:
+    """The sample period given [s] in the rows that log none; a row that logs another (beyond
+    1e-9 of it, relative) is refused."""
+    column = exp.table.column("sample_period")
+    logged = column.to_numpy()
+    with np.errstate(invalid="ignore"):
+        other = ~_null(exp.table, "sample_period") & ~(np.abs(logged - given) <= 1e-9 * given)
+    if other.any():
+        r = int(np.flatnonzero(other)[0])
+        file, row = exp.where(r)
+        raise DataError(
+            f"sample_period {logged[r]:g} s contradicts the one given, --sample-period {given:g} s",
+            file=file,
+            column="sample_period",
+            row=row,
+        )
+    if column.null_count:
+        index = exp.table.schema.get_field_index("sample_period")
+        filled = pc.fill_null(column, pa.scalar(given, pa.float64()))
+        exp.table = exp.table.set_column(index, exp.table.schema.field(index), filled)
 
 
 def _check_other_rows(exp: Experiments, mapping: _Mapping) -> None:
@@ -108,6 +176,7 @@ def _check_other_rows(exp: Experiments, mapping: _Mapping) -> None:
     _fail(exp, ~pos_null & period_null, "sample_period", "a position record needs a sample_period")
     period = t.column("sample_period").to_numpy()
     _fail(exp, ~period_null & ~(period > 0), "sample_period", "sample_period must be positive")
+    _check_duration_units(exp, mapping, duration, ~dur_null, period_null)
     if not pos_null.all():  # the time a record spans [s]: within float64, so are its times
         samples = pc.list_value_length(t.column("position")).fill_null(0).to_numpy()
         with np.errstate(over="ignore"):
@@ -135,9 +204,100 @@ def _check_other_rows(exp: Experiments, mapping: _Mapping) -> None:
             "position",
             "position record does not start at initial_position",
         )
+    if not torque_null.all():
+        samples = pc.list_value_length(t.column("torque")).fill_null(0).to_numpy()
+        long = samples > MAX_PULSE_SAMPLES
+        if long.any():
+            r = int(np.flatnonzero(long)[0])
+            file, row = exp.where(r)
+            raise DataError(
+                f"{int(samples[r])} torque samples, beyond the {MAX_PULSE_SAMPLES} samples a pulse "
+                "may last (MAX_PULSE_SAMPLES)",
+                file=file,
+                column="torque",
+                row=row,
+            )
     both = ~torque_null & ~amp_null
     if both.any():
         _check_agree(exp, np.flatnonzero(both))
+
+
+def _rows_text(exp: Experiments, rows: np.ndarray) -> tuple[str, str]:
+    """The file of the first of ``rows`` and ``rows 3, 4, 5, 6, 7 and 35 more`` (its rows)."""
+    places = [exp.where(int(r)) for r in rows[: _ROWS_SHOWN * 4]]
+    file = places[0][0]
+    shown = [row for f, row in places if f == file][:_ROWS_SHOWN]
+    text = ("row " if len(rows) == 1 else "rows ") + ", ".join(map(str, shown))
+    more = len(rows) - len(shown)
+    if more:
+        text += f" and {more} more"
+    return file, text
+
+
+def _span(values: np.ndarray) -> str:
+    """``1 to 10 s`` (or ``5 s``) of some durations."""
+    low, high = float(values.min()), float(values.max())
+    return f"{low:g} s" if low == high else f"{low:g} to {high:g} s"
+
+
+def _check_duration_units(
+    exp: Experiments,
+    mapping: _Mapping,
+    duration: np.ndarray,
+    known: np.ndarray,
+    period_null: np.ndarray,
+) -> None:
+    """Refuse durations in the wrong unit: beyond :data:`MAX_DURATION`, on two scales
+    (:data:`SCALE_GAP`, :data:`SCALE_RATIO`), or without a sample period from
+    :data:`UNCLOCKED_DURATION` up."""
+    hint = _unit_hint(mapping, "duration")
+    beyond = known & (duration > MAX_DURATION)
+    if beyond.any():
+        r = int(np.flatnonzero(beyond)[0])
+        file, row = exp.where(r)
+        raise DataError(
+            f"duration {duration[r]:g} s is beyond the longest pulse read, {MAX_DURATION:g} s "
+            f"(MAX_DURATION){hint}",
+            file=file,
+            column="duration",
+            row=row,
+        )
+    positive = known & (duration > 0)
+    distinct = np.unique(duration[positive])
+    if distinct.size >= 2:
+        gaps = distinct[1:] / distinct[:-1]
+        k = int(np.argmax(gaps))
+        short, long = positive & (duration <= distinct[k]), positive & (duration > distinct[k])
+        ratio = float(np.median(duration[long]) / np.median(duration[short]))
+        if gaps[k] >= SCALE_GAP and ratio >= SCALE_RATIO:
+            named, other = (long, short) if long.sum() <= short.sum() else (short, long)
+            file, rows = _rows_text(exp, np.flatnonzero(named))
+            source = mapping.sources.get("duration", "duration")
+            how = (
+                f"read from '{source}' in {mapping.units['duration']}"
+                if "duration" in mapping.units
+                else f"a log wholly in ms reads with --map duration={source}:ms"
+            )
+            raise DataError(
+                f"durations on two scales: {int(named.sum())} rows of {_span(duration[named])} "
+                f"({rows}) beside {int(other.sum())} rows of {_span(duration[other])}, their "
+                f"medians {ratio:.0f} times apart (two scales: no duration between them within "
+                f"{SCALE_GAP:g} times, medians {SCALE_RATIO:g} times apart or more); a column "
+                f"holds one unit: correct the rows logged in the other ({how})",
+                file=file,
+                column="duration",
+            )
+    unclocked = known & period_null & (duration >= UNCLOCKED_DURATION)
+    if unclocked.any():
+        file, rows = _rows_text(exp, np.flatnonzero(unclocked))
+        raise DataError(
+            f"durations of {UNCLOCKED_DURATION:g} s or more and no sample period to check them "
+            f"against ({int(unclocked.sum())} rows of {_span(duration[unclocked])}: {rows}); a "
+            f"pulse from rest lasts milliseconds{hint}; if they are seconds, give the sample "
+            "period: toolkit ingest --sample-period SECONDS",
+            file=file,
+            column="duration",
+        )
 
 
 #: Rows checked at a time for the pulse shapes: the temporaries stay small on large logs.
@@ -158,9 +318,10 @@ def _check_pulse_shape(
 ) -> None:
     """Refuse durations that no sample clock could emit and pulses longer than their record.
 
-    A rectangular pulse of a known sample period lasts a whole number of periods; one with a
-    logged position record lasts no longer than that record, ``(len(position) - 1)`` periods.
-    Either usually means a duration logged in another unit than seconds.
+    A rectangular pulse of a known sample period lasts a whole number of periods, at most
+    :data:`~toolkit._checks.MAX_PULSE_SAMPLES` of them; one with a logged position record lasts
+    no longer than that record, ``(len(position) - 1)`` periods. Each usually means a duration
+    (or a sample period) logged in another unit than seconds.
     """
     if not known.any():
         return
@@ -175,7 +336,18 @@ def _check_pulse_shape(
         with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
             steps = np.where(rows, duration[block] / period[block], 0.0)
             off = np.abs(steps - np.rint(steps)) > _WHOLE_TOLERANCE * np.maximum(steps, 1.0)
-        off |= np.isinf(steps)  # more periods than float64 holds: no whole number of them
+        many = steps > MAX_PULSE_SAMPLES  # inf too: more periods than float64 holds
+        if many.any():
+            r = start + int(np.flatnonzero(many)[0])
+            file, row = exp.where(r)
+            raise DataError(
+                f"duration {duration[r]:g} s is {steps[r - start]:.6g} sample periods of "
+                f"{period[r]:g} s, beyond the {MAX_PULSE_SAMPLES} samples a pulse may last "
+                f"(MAX_PULSE_SAMPLES){_unit_hint(mapping, 'duration')}",
+                file=file,
+                column="duration",
+                row=row,
+            )
         if off.any():
             r = start + int(np.flatnonzero(off)[0])
             file, row = exp.where(r)
@@ -239,8 +411,8 @@ def _check_agree(exp: Experiments, rows: np.ndarray) -> None:
         samples = np.asarray(torque[int(r)].as_py(), dtype=float)
         steps = duration[r] / period[r]
         k = round(steps)
-        # k is the whole number of periods _check_pulse_shape found, within its tolerance, and
-        # may be far more than the samples (2e297 at a period of 1e-300 s): the pulse is k
+        # k is the whole number of periods _check_pulse_shape found, within its tolerance (at
+        # most MAX_PULSE_SAMPLES), and may be more than the samples logged: the pulse is k
         # samples of the amplitude then zeros, compared without building it (the samples are
         # zero past the last one logged)
         agree = (

@@ -50,6 +50,7 @@ def ingest(
     settle_band: int = 0,
     bag: BagOptions | None = None,
     save_experiments: str | os.PathLike[str] | None = None,
+    sample_period: float | None = None,
 ) -> Response:
     """Experiments in, the displacement statistics per pulse shape out (paper, section 3).
 
@@ -85,6 +86,9 @@ def ingest(
     save_experiments : path, optional
         Write the validated experiments (every input's rows, in the experiments schema) here as
         Parquet: the experiments cut out of bags, kept for later.
+    sample_period : float, optional
+        Control sample period [s] of the rows that log none; their durations are checked
+        against it and the response carries it (``design`` then needs no ``--sample-period``).
 
     Returns
     -------
@@ -110,6 +114,7 @@ def ingest(
         settle_band=settle_band,
         defer=True,
         bag=bag,
+        sample_period=sample_period,
     )
     if save_experiments is not None:
         write_parquet(exp.table, save_experiments)

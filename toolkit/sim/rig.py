@@ -16,7 +16,8 @@ from typing import Any
 
 import numpy as np
 
-from toolkit.errors import DataError, MissingFileError, UsageError
+from toolkit.errors import DataError, UsageError
+from toolkit.io import input_error
 
 __all__ = ["PERTURBED", "RIG_DIR", "Rig", "bundled_rigs", "load_rig", "rig_from_dict"]
 
@@ -271,7 +272,7 @@ def load_rig(name_or_path: str | Path) -> Rig:
             )
         path = candidate
     if not path.exists():
-        raise MissingFileError(path)
+        raise input_error(path)
     try:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as err:
