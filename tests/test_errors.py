@@ -61,7 +61,15 @@ def _writes(inputs: dict[str, Path], out: Path) -> dict[str, list[str]]:
     return {
         "ingest": ["ingest", str(inputs["log"]), "--no-fit", "--out", str(out)],
         "design": ["design", str(inputs["response"]), "--range", "60", "--out", str(out)],
-        "export": ["export", str(inputs["controller"]), "--target", "c", "--out", str(out)],
+        "export": [
+            "export",
+            str(inputs["controller"]),
+            "--uncertified",
+            "--target",
+            "c",
+            "--out",
+            str(out),
+        ],
     }
 
 
@@ -121,7 +129,7 @@ def test_file_system_error_names_the_path_and_says_what_happened() -> None:
     [
         ["ingest", "{input}", "--out", "{tmp}/r.parquet"],
         ["design", "{input}", "--out", "{tmp}/c.json"],
-        ["export", "{input}", "--target", "c", "--out", "{tmp}/e"],
+        ["export", "{input}", "--uncertified", "--target", "c", "--out", "{tmp}/e"],
         ["plan", "{input}", "--out", "{tmp}/p.parquet"],
         ["plan", "{input}", "--validate", "--out", "{tmp}/p.parquet"],
         ["certify", "{input}", "{input}", "--out", "{tmp}/c.json"],
@@ -162,9 +170,9 @@ def test_a_folder_or_a_file_in_the_wrong_place_is_one_line(
          f"cannot read {file / 'log.parquet'}: a part of the path is not a directory"),
         (["design", str(inputs["response"]), "--out", str(file / "c.json")],
          f"cannot write {file / 'c.json'}: a part of the path is not a directory"),
-        (["export", str(inputs["controller"]), "--target", "c", "--out", str(file / "e")],
+        (["export", str(inputs["controller"]), "--uncertified", "--target", "c", "--out", str(file / "e")],
          f"cannot write {file / 'e'}: a part of the path is not a directory"),
-        (["export", str(inputs["controller"]), "--target", "c", "--out", str(file)],
+        (["export", str(inputs["controller"]), "--uncertified", "--target", "c", "--out", str(file)],
          f"{file}: exists and is not a directory"),
         (["verify", str(inputs["controller"]), "--export", str(file), "--runtime", "python"],
          f"cannot read {file}: is a file, not a directory"),

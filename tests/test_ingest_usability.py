@@ -482,7 +482,7 @@ def test_the_sample_period_given_to_ingest_is_the_one_design_uses(tmp_path):
     assert not any("no sample_period" in line for line in result.output.splitlines())
     controller = tmp_path / "controller.json"
     args = ["design", str(response), "--alpha", "0.8", "--range", "20", "--out", str(controller)]
-    result = runner.invoke(app, [*args, "--pulse-period", "0.02"])
+    result = runner.invoke(app, [*args, "--pulse-period", "0.02", "--allow-few-repeats"])
     assert result.exit_code == 0, result.output
     assert "warning: pulse period 0.02 s given and not checked: the response table has no " in (
         result.output
