@@ -14,7 +14,7 @@ import numpy as np
 import pandas as pd
 
 from toolkit.controller import ControllerTable, TableDocument
-from toolkit.design.document import NOT_CERTIFIED, MarginPlot, nodes_text
+from toolkit.design.document import NOT_CERTIFIED, MarginPlot, nodes_text, pulse_period_warning
 from toolkit.design.graph import NodeGraph
 from toolkit.design.model import ResponseModel
 from toolkit.design.paths import Chain
@@ -96,7 +96,8 @@ class Design(MarginPlot, TableDocument):
         return dict(self.table.certificate.get("objective") or {"name": "fewest"})
 
     def summary(self) -> str:
-        """One paragraph: nodes, deadzone, max_pulses, margins, the objective."""
+        """One paragraph: nodes, deadzone, max_pulses, margins, the objective; then a warning
+        line for a pulse period given that no settling time could check."""
         o = self.objective
         if o["name"] == "reserve":
             how = (
@@ -110,7 +111,7 @@ class Design(MarginPlot, TableDocument):
             )
         else:
             how = "fewest-nodes objective"
-        return (
+        text = (
             f"{NOT_CERTIFIED}: {len(self.nodes)} nodes at alpha {self.alpha:g}, range "
             f"{self.range}: deadzone "
             f"{self.deadzone} counts, max_pulses {self.max_pulses}, worst left-hand side of (10) "
@@ -123,6 +124,10 @@ class Design(MarginPlot, TableDocument):
                 else ""
             )
         )
+        warning = pulse_period_warning(
+            self.table.to_dict()["pulse_period_rule"], self.table.pulse_period
+        )
+        return text if warning is None else f"{text}\n{warning}"
 
     def __repr__(self) -> str:
         return f"Design({self.summary()})"
