@@ -209,7 +209,10 @@ def test_help_gives_the_unit_the_library_documents() -> None:
         (["plan", "{missing}.parquet", "--out", "{tmp}/p.parquet"], "file"),
         (["plan", "{missing}.json", "--validate", "--out", "{tmp}/p.parquet"], "file"),
         (["certify", "{missing}.json", "{missing}.parquet", "--out", "{tmp}/c.json"], "file"),
-        (["export", "{missing}.json", "--target", "c", "--out", "{tmp}/e"], "file"),
+        (
+            ["export", "{missing}.json", "--uncertified", "--target", "c", "--out", "{tmp}/e"],
+            "file",
+        ),
         (["verify", "{missing}.json", "--runtime", "reference"], "file"),
         (["simulate", "--plan", "{missing}.parquet", "--out", "{tmp}/x.parquet"], "file"),
         (["simulate", "--rig", "{missing}.toml", "--out", "{tmp}/x.parquet"], "file"),
@@ -317,13 +320,52 @@ def test_a_rectangular_log_without_periods_names_the_option(
     )
     assert result.exit_code == 2 and option in result.output and not out.exists()
     given = ["--sample-period", "0.001"] if not with_period else ["--pulse-period", "0.1"]
+    given.append("--allow-few-repeats")  # three repeats a shape
     result = runner.invoke(
         app, ["design", str(response), "--alpha", "0.8", "--range", "60", "--out", str(out), *given]
     )
-    if with_period:
+    if with_period:  # nothing to check the pulse period against: the summary says so
         assert result.exit_code == 0, result.output
+        assert result.output.splitlines()[-2] == (
+            "warning: pulse period 0.1 s given and not checked: the response table has no "
+            "settling times (the log has no trajectories), so nothing shows the joint at rest "
+            "before the next pulse; log the position records (trajectories) to check it"
+        )
     else:  # the sample period given, the pulse period is the next thing named
         assert result.exit_code == 2 and rest in result.output
+
+
+@pytest.mark.parametrize(
+    "extra",
+    [
+        ["design", "--sample-period", "1e-9"],
+        ["design", "--sample-period", "1e-9", "--deadzone", "4", "--nodes", "{nodes}"],
+        ["plan", "--sample-period", "1e-9"],
+    ],
+    ids=["design", "design-nodes", "plan"],
+)
+def test_an_absurd_sample_period_fails_fast_naming_the_limit(
+    response_file: Path, tmp_path: Path, extra: list[str]
+) -> None:
+    """Issue 26: ``design --sample-period 1e-9`` ran past 120 s. The installed command, with a
+    timeout only as a safety net: exit 2, one line naming the limit, nothing written."""
+    import subprocess
+    import sys
+
+    nodes = tmp_path / "nodes.csv"
+    nodes.write_text("amplitude,duration,displacement\n-12,0.005,34\n", encoding="utf-8")
+    out = tmp_path / "out.json"
+    command, *options = (a.format(nodes=nodes) for a in extra)
+    toolkit = Path(sys.executable).parent / "toolkit"
+    args = [str(toolkit), command, str(response_file), *options, "--out", str(out)]
+    result = subprocess.run(args, capture_output=True, text=True, timeout=60)
+    assert result.returncode == 2, result.stderr
+    assert result.stderr.splitlines() == [
+        "error: --sample-period 1e-09 s makes the 0.01 s pulses 1e+07 samples long, beyond the "
+        "10000 samples a pulse may last (MAX_PULSE_SAMPLES): give the control sample period in "
+        "seconds (the paper's: 0.001)"
+    ]
+    assert not out.exists()
 
 
 # ---------------------------------------------------------------------------------------------
@@ -365,7 +407,7 @@ RESPONSE_NOT_CONTROLLER = (
     ("command", "message"),
     [
         (
-            ["export", "{response}", "--target", "c", "--out", "{tmp}/export"],
+            ["export", "{response}", "--uncertified", "--target", "c", "--out", "{tmp}/export"],
             RESPONSE_NOT_CONTROLLER.replace("{stage}", "export"),
         ),
         (
@@ -416,7 +458,15 @@ RESPONSE_NOT_CONTROLLER = (
             "toolkit plan writes one",
         ),
         (
-            ["export", "{experiments}", "--target", "python", "--out", "{tmp}/export"],
+            [
+                "export",
+                "{experiments}",
+                "--uncertified",
+                "--target",
+                "python",
+                "--out",
+                "{tmp}/export",
+            ],
             "{experiments} is an experiments log (Parquet); export expects a controller table "
             "(JSON): run toolkit ingest, then toolkit design, first",
         ),
@@ -486,11 +536,24 @@ def test_the_wrong_artefact_from_the_installed_command(stage_files: dict[str, Pa
         ),
         (["campaign", "{experiments}", "--out", "{experiments}"], "--out", "{experiments}"),
         (
-            ["export", "{controller}", "--target", "c", "--out", "{controller}"],
+            ["export", "{controller}", "--uncertified", "--target", "c", "--out", "{controller}"],
             "--out",
             "{controller}",
         ),
-        (["export", "{controller}", "--target", "c", "--out", "{folder}", "--force"], None, None),
+        (
+            [
+                "export",
+                "{controller}",
+                "--uncertified",
+                "--target",
+                "c",
+                "--out",
+                "{folder}",
+                "--force",
+            ],
+            None,
+            None,
+        ),
         (["verify", "{controller}", "--report", "{folder}", "--force"], None, None),
     ],
 )

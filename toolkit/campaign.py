@@ -50,7 +50,6 @@ from toolkit.design.blends import plan_blends
 from toolkit.errors import (
     InfeasibleDesign,
     Interrupted,
-    MissingFileError,
     RunnerError,
     ToolkitError,
     UsageError,
@@ -60,6 +59,7 @@ from toolkit.io import (
     content_sha256,
     data_sha256,
     file_sha256,
+    input_error,
     json_text,
     write_json,
     write_parquet,
@@ -516,11 +516,12 @@ def campaign(
 
 
 def _given_logs(logs: Sequence[str | os.PathLike[str]]) -> list[Path]:
-    """The logs given to a campaign as paths; MissingFileError for one that does not exist."""
+    """The logs given to a campaign as paths; MissingFileError for one that does not exist (a
+    FileSystemError for a symbolic link loop)."""
     given = [Path(p) for p in logs]
     for p in given:
         if not p.exists():
-            raise MissingFileError(p, "experiments log")
+            raise input_error(p, "experiments log")
     return given
 
 
@@ -735,7 +736,11 @@ def _validate(
     last_error: InfeasibleDesign | None = None
     while True:
         try:
-            result: Design = design(response, alpha=alpha, range=rng, **options)
+            # the campaign's promise rests on each round's fresh validation, never on the
+            # design's own repeats: a design on few of them only costs a round
+            result: Design = design(
+                response, alpha=alpha, range=rng, allow_few_repeats=True, **options
+            )
         except InfeasibleDesign as err:
             if certified is None:
                 raise InfeasibleDesign(
