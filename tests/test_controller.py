@@ -7,6 +7,7 @@ import json
 import struct
 import warnings
 from pathlib import Path
+from typing import Any
 
 import jsonschema
 import numpy as np
@@ -675,3 +676,68 @@ def test_agreement_errors_of_a_margin_that_leaves_no_window() -> None:
     table = ControllerTable(make_doc([(-4, [-2.0]), (0, []), (far, [3.0])]))
     assert agreement_window(table, -(far + 100)) == (12 - far - 100 + EXHAUSTIVE_BEYOND, -100)
     assert agreement_errors(table, -(far + 100)) == [INT32_MIN, INT32_MAX]
+
+
+def _schema_valid(doc: Any) -> tuple[bool, bool]:
+    """Whether jsonschema (the reference) and the compiled validator accept a document."""
+    import fastjsonschema
+    import jsonschema
+
+    from toolkit.controller import _fast_validator, _schema
+
+    reference = jsonschema.Draft202012Validator(_schema()).is_valid(doc)
+    try:
+        _fast_validator()(doc)
+    except fastjsonschema.JsonSchemaValueException:
+        return reference, False
+    return reference, True
+
+
+def test_the_compiled_schema_accepts_exactly_what_jsonschema_accepts() -> None:
+    """fastjsonschema decides validity on load (20 times faster); jsonschema, the reference,
+    words the errors. Over the fuzz corpus and 300 single-value edits of its tables (values of
+    every JSON type, bools where numbers belong, keys added and removed) both agree."""
+    import random
+
+    rng = random.Random(0)
+    values = (True, False, None, "x", "", -1, 0, 1.5, 2**31, -(2**63), 1e300, [], {}, [1], {"a": 1})
+    docs = []
+    for path in sorted(FUZZ_TABLES.glob("*.json")):
+        try:
+            docs.append(json.loads(path.read_text(encoding="utf-8")))
+        except (ValueError, RecursionError):
+            continue
+    from toolkit.controller import _check_numbers
+
+    def shallow(doc: Any) -> bool:  # what validate_controller gives the schema at all
+        try:
+            _check_numbers(doc, None)
+        except DataError:
+            return False
+        return True
+
+    docs = [d for d in docs if shallow(d)]
+    tables = [d for d in docs if isinstance(d, dict) and "nodes" in d]
+    edits = []
+    for _ in range(300):
+        doc = copy.deepcopy(rng.choice(tables))
+        where: Any = doc
+        while True:  # walk down, stopping at each level with probability 1/3
+            keys = list(where) if isinstance(where, dict) else list(range(len(where)))
+            if not keys:
+                break
+            key = rng.choice(keys)
+            if not isinstance(where[key], dict | list) or rng.random() < 1 / 3:
+                op = rng.random()
+                if op < 0.15 and isinstance(where, dict):
+                    del where[key]
+                elif op < 0.25 and isinstance(where, dict):
+                    where["extra_key"] = 1
+                else:
+                    where[key] = rng.choice(values)
+                break
+            where = where[key]
+        edits.append(doc)
+    verdicts = [_schema_valid(d) for d in docs + edits if shallow(d)]
+    assert all(a == b for a, b in verdicts), [i for i, (a, b) in enumerate(verdicts) if a != b]
+    assert 20 < sum(a for a, _ in verdicts) < len(verdicts) - 100  # both outcomes plentiful

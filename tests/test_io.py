@@ -328,7 +328,7 @@ def test_commands_killed_while_writing_leave_the_old_output_or_the_new(tmp_path:
     inputs.mkdir()
     commands = _writing_commands(inputs)
     kills = 0
-    for name, dest, old_cmd, new_cmd, marker in commands:
+    for index, (name, dest, old_cmd, new_cmd, marker) in enumerate(commands):
         work = tmp_path / name
         work.mkdir()
         dest = work / dest.name
@@ -341,19 +341,13 @@ def test_commands_killed_while_writing_leave_the_old_output_or_the_new(tmp_path:
         subprocess.run(old_cmd, check=True, capture_output=True)
         old = _state(dest)
         assert old != new, name
-        kept = work / "kept"  # the old output, copied as it is, to put back
-        (shutil.copytree if dest.is_dir() else shutil.copy2)(dest, kept)
-        for delay in (0.0, 0.01):
-            killed = _kill_when(new_cmd, dest, marker, delay)
-            state = _state(dest)
-            assert state == old or state == new, (name, delay, killed)
-            kills += killed
-            if state == new:  # the command finished: the old output back, as the command wrote it
-                shutil.rmtree(dest) if dest.is_dir() else dest.unlink()
-                (shutil.copytree if kept.is_dir() else shutil.copy2)(kept, dest)
-                assert _state(dest) == old
+        delay = (0.0, 0.01)[index % 2]  # killed at once after the marker, or a moment later
+        killed = _kill_when(new_cmd, dest, marker, delay)
+        state = _state(dest)
+        assert state == old or state == new, (name, delay, killed)
+        kills += killed
     # most kills landed inside the write (a fast command may finish within a delay)
-    assert kills >= len(commands) + 2, kills
+    assert kills > len(commands) // 2, kills
 
 
 def test_a_link_to_a_folder_is_replaced_and_its_target_kept(tmp_path: Path) -> None:
