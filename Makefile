@@ -100,12 +100,13 @@ demo: $(VENV)/.installed
 	@echo "  paper_design/          the design restricted to the paper's data (its grid, four durations, no blends), certified"
 	@echo "  comparison.md          computed design, paper-data design, the paper's Table 2 and the PID on the same episodes"
 
-# pytest-xdist: a worker per core and one more, since the ROS tests' worker mostly waits on real
-# time (JOBS=1 runs them one after another); --dist loadgroup keeps the ROS tests (marked ros) in
+# pytest-xdist: a worker per core and two more, since the ROS tests' worker and the runner tests
+# mostly wait on real time (on 2 cores: 252 s with 4 workers, 278 s with 3; JOBS=1 runs them one
+# after another); --dist loadgroup keeps the ROS tests (marked ros) in
 # one worker, and the tests of a module-scoped fixture in one. [done/total] ends each line. The
 # tests and every command they start keep their bytecode (__pycache__/, ignored by git) even where
 # PYTHONDONTWRITEBYTECODE is set: each worker and each command would compile them again.
-JOBS ?= $(shell echo $$(( $$(nproc 2>/dev/null || echo 1) + 1 )))
+JOBS ?= $(shell echo $$(( $$(nproc 2>/dev/null || echo 1) + 2 )))
 PYTEST = env -u PYTHONDONTWRITEBYTECODE $(BIN)/python -m pytest -q -n $(JOBS) --dist loadgroup
 
 test: $(VENV)/.installed-test

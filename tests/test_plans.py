@@ -122,3 +122,17 @@ def test_both_forms_of_a_pulse_of_an_overflowing_length_differ_without_warnings(
         with pytest.raises(DataError, match="describe different pulses") as err:
             read_plan(_write(tmp_path, columns))
     assert (err.value.column, err.value.row) == ("torque", 0)
+
+
+def test_a_json_plan_needs_the_sample_period_of_its_rectangular_pulses() -> None:
+    """Found with the runner work: a campaign started without logs gave a {plan_json} runner
+    (the ROS 1 export's) a ValueError traceback from round(NaN); now one line naming the fix,
+    and the identification plan carries a sample period given to the campaign."""
+    from toolkit.campaign import identification_plan
+    from toolkit.errors import UsageError
+
+    with pytest.raises(UsageError, match="--sample-period"):
+        identification_plan(repeats=1).to_json()
+    shapes = identification_plan(repeats=1, sample_period=0.001).to_json()["shapes"]
+    long = next(s for s in shapes if s["duration"] == pytest.approx(0.01) and s["amplitude"])
+    assert len(long["samples"]) == 10 and long["sample_period"] == 0.001

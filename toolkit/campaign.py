@@ -236,13 +236,16 @@ class Campaign:
         return "\n".join([*lines, end])
 
 
-def identification_plan(*, repeats: int = 10) -> Plan:
+def identification_plan(*, repeats: int = 10, sample_period: float | None = None) -> Plan:
     """The paper's identification grid (section 4.2) as a plan for any runner.
 
     Parameters
     ----------
     repeats : int
         Experiments per pulse shape [-].
+    sample_period : float, optional
+        The rig's control sample period [s], written into the plan: a runner given the plan as
+        JSON (``{plan_json}``) gets each pulse's samples from it. Unknown (NaN) by default.
 
     Returns
     -------
@@ -256,7 +259,10 @@ def identification_plan(*, repeats: int = 10) -> Plan:
             "amplitude": [float(s.amplitude) for s in shapes],
             "duration": [float(s.duration) for s in shapes],
             "torque": [None] * n,
-            "sample_period": pd.Series([np.nan] * n, dtype=np.float64),
+            "sample_period": pd.Series(
+                [np.nan if sample_period is None else float(sample_period)] * n,
+                dtype=np.float64,
+            ),
             "repeats": pd.Series([repeats] * n, dtype=np.int64),
         }
     )
@@ -679,10 +685,11 @@ class _Loop:
 def _identify(loop: _Loop, repeats: int) -> None:
     """Measure the paper's identification grid with ``repeats`` per shape [-]; UsageError when
     the budget does not cover it."""
-    if loop.measure("identify", identification_plan(repeats=repeats)) is None:
+    plan = identification_plan(repeats=repeats, sample_period=loop.period)
+    if loop.measure("identify", plan) is None:
         raise UsageError(
             f"the budget of {loop.budget} experiments does not cover the identification grid "
-            f"({int(identification_plan(repeats=repeats).frame['repeats'].sum())})"
+            f"({int(plan.frame['repeats'].sum())})"
         )
     loop.tell()
 

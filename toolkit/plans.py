@@ -15,6 +15,7 @@ one reader and writer of the artefact, shared by them and by the bundled rig.
 from __future__ import annotations
 
 import json
+import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -27,7 +28,7 @@ import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
 from toolkit.artefacts import WrongArtefactError, check, table_kind
-from toolkit.errors import DataError
+from toolkit.errors import DataError, UsageError
 from toolkit.io import (
     check_column_names,
     input_error,
@@ -99,6 +100,12 @@ class Plan:
             amp = None if pd.isna(row.amplitude) else float(row.amplitude)
             dur = None if pd.isna(row.duration) else float(row.duration)
             period = float(row.sample_period)
+            if torque is None and not math.isfinite(period):
+                raise UsageError(
+                    "the plan's rectangular pulses have no sample period, which the JSON form "
+                    "needs to list their samples: give the rig's --sample-period (to campaign: "
+                    "its identification plan then carries it), or read the Parquet plan ({plan})"
+                )
             samples = torque if torque is not None else [amp] * round(dur / period)  # type: ignore[operator]
             shapes.append(
                 {
