@@ -249,6 +249,15 @@ def _check_plan_row(frame: pd.DataFrame, row: int, file: str) -> None:
     if torque is not None:
         if torque.size == 0:
             raise DataError("empty torque list", file=file, column="torque", row=row)
+        bad = np.flatnonzero(~np.isfinite(torque))  # a null element reads as NaN
+        if bad.size:
+            raise DataError(
+                f"torque sample {int(bad[0])} is {float(torque[bad[0]])!r}, not a finite "
+                "number [N·m]",
+                file=file,
+                column="torque",
+                row=row,
+            )
         if pd.isna(period) or period <= 0:
             raise DataError(
                 f"sample_period {period} must be a positive number",
