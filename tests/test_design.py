@@ -382,6 +382,9 @@ def test_fitted_statistics_with_an_amplitude_step() -> None:
     assert fine.table.statistics == "fitted"
     with pytest.raises(UsageError, match="fitted"):
         design(resp, alpha=0.5, range=128, statistics="raw", amplitude_step=0.25)
+    # a step too fine to search (0.01 N·m ran out of memory) is refused before anything is built
+    with pytest.raises(UsageError, match=r"beyond the 1000 a duration may have.*at least 0\.04"):
+        design(resp, alpha=0.5, range=128, statistics="fitted", amplitude_step=1e-9)
 
 
 def test_durations_and_max_amplitude_restrict_the_nodes(toy: pd.DataFrame) -> None:

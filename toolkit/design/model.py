@@ -124,6 +124,15 @@ class PulseBounds:
     evidence: str | None
 
 
+MAX_STEP_CANDIDATES = 1000
+"""Most candidate amplitudes one duration may have with ``amplitude_step`` [-].
+
+The node graph's segments grow with the square of the candidates: on the paper's grid a step of
+0.05 N·m (800 a duration) took 9 s and 1.5 GB, 0.025 N·m (1,600) 33 s and 5.3 GB, and 0.01 N·m
+ran out of memory; past this many the design is refused before anything is built.
+"""
+
+
 class ResponseModel:
     """Displacement bounds of rectangular and measured general pulses, and the candidate nodes.
 
@@ -392,7 +401,17 @@ class ResponseModel:
                     if side.size == 0:
                         continue
                     lo_a, hi_a = float(np.min(np.abs(side))), float(np.max(np.abs(side)))
-                    k = np.arange(math.ceil(lo_a / step - 1e-9), math.floor(hi_a / step + 1e-9) + 1)
+                    first, last = math.ceil(lo_a / step - 1e-9), math.floor(hi_a / step + 1e-9)
+                    if last - first + 1 + len(cand) > MAX_STEP_CANDIDATES:
+                        raise UsageError(
+                            f"amplitude_step {step:g} N·m places {last - first + 1} candidates "
+                            f"between {sign * lo_a:g} and {sign * hi_a:g} N·m at "
+                            f"{n * self.period:g} s, beyond the {MAX_STEP_CANDIDATES} a duration "
+                            "may have (MAX_STEP_CANDIDATES: the node graph grows with their "
+                            f"square); a step of at least {2 * hi_a / MAX_STEP_CANDIDATES:.3g} "
+                            "N·m fits"
+                        )
+                    k = np.arange(first, last + 1)
                     cand.update(float(_f32(sign * x * step)) for x in k)
             values = np.array(sorted(c for c in cand if c != 0.0), dtype=np.float64)
             if self.max_amplitude is not None:
