@@ -89,18 +89,16 @@ def _accepted(doc: dict[str, Any]) -> ControllerTable | None:
     return table
 
 
-def _exports(table: ControllerTable, root: Path, **ros: Any) -> dict[str, dict[str, Any]]:
+def _exports(table: ControllerTable, root: Path) -> dict[str, dict[str, Any]]:
+    """The code views of the table's four exports; no file may hold the marker."""
     views = {}
-    sha = table_sha256(table)
-    data = [sha, *(v for v in ros.values() if isinstance(v, str))]
     for target, options in TARGETS.items():
         out = root / target
-        more = ros if target.startswith("ros") else {}
-        export(table, target=target, out=out, **options, **more)
+        export(table, target=target, out=out, **options)
         for path in out.rglob("*"):
             if path.is_file():
-                assert "PWNED" not in path.read_text(encoding="utf-8") or ros, path
-        views[target] = code_view(out, data=data)
+                assert "PWNED" not in path.read_text(encoding="utf-8"), path
+        views[target] = code_view(out, data=[table_sha256(table)])
     return views
 
 

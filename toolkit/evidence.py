@@ -84,9 +84,8 @@ def _refuse(table: ControllerTable, column: str, message: str) -> EvidenceError:
     return EvidenceError(message, file=table.file, column=column)
 
 
-def _check_nodes(table: ControllerTable, key: str, cert: Mapping[str, Any]) -> None:
+def _check_nodes(table: ControllerTable, key: str, cert: Mapping[str, Any], digest: str) -> None:
     """The certificate measured the table's nodes (their digest), none beyond what was measured."""
-    nodes = table.to_dict()["nodes"]
     stated = cert.get("nodes_sha256")
     if stated is None:
         raise _refuse(
@@ -95,7 +94,7 @@ def _check_nodes(table: ControllerTable, key: str, cert: Mapping[str, Any]) -> N
             "the certificate names no digest of the nodes it measured (a table of an older "
             "toolkit, or edited): design and certify it again",
         )
-    if stated != nodes_sha256(nodes):
+    if stated != digest:
         raise _refuse(
             table,
             "nodes",
@@ -103,7 +102,7 @@ def _check_nodes(table: ControllerTable, key: str, cert: Mapping[str, Any]) -> N
             f"{key}.nodes_sha256): the table was edited after it was made; design or certify it "
             "again",
         )
-    measured = table.certificate.get("measured")
+    measured = cert.get("measured")
     if key != "certificate" or measured is None:
         return
     strongest, longest = float(measured["torque"]), float(measured["duration"])
@@ -206,10 +205,12 @@ def check_evidence(table: ControllerTable) -> None:
     oos = table.out_of_sample
     cert = table.certificate
     given = cert.get("objective", {}).get("name") == "given"
+    nodes = zip(table.displacements, table.torques, strict=True)
+    digest = nodes_sha256([{"displacement": d, "torque": t} for d, t in nodes])
     for key, doc in (("certificate", cert), ("out_of_sample", oos)):
         if doc is None:
             continue
-        _check_nodes(table, key, doc)
+        _check_nodes(table, key, doc, digest)
         promise = key == "out_of_sample" if oos is not None else not given
         _check_bounds(table, key, doc, promise=promise)
     if oos is not None and table.deadzone < int(oos["deadzone"]):
