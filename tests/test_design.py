@@ -15,6 +15,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
+import toolkit.design.graph as graph_module
 from tests.conftest import corollary_2_1
 from tests.toy import (
     PERIOD,
@@ -773,3 +774,117 @@ def test_a_duration_of_no_whole_sample_count_is_refused_without_warnings() -> No
         with pytest.raises(DataError, match=r"duration 1e\+308 s is inf sample periods") as err:
             design(frame, alpha=0.5, range=128, objective="fewest")
     assert (err.value.column, err.value.row) == ("duration", 0)
+
+
+# ---------------------------------------------------------------------------------------------
+# Memory bounded by design (toolkit/design/graph.py: MAX_CHUNK_ELEMENTS, MAX_KEPT_ENTRIES)
+# ---------------------------------------------------------------------------------------------
+def _measured_cross() -> pd.DataFrame:
+    """cross_response with the measured blends of its cross-duration segment (BLEND edges)."""
+    nodes = [(-10, [-3.0, -3.0]), (-4, [-2.0]), (0, []), (4, [2.0]), (10, [3.0, 3.0])]
+    pulses = {d: reference_pulse(nodes, 0, d) for d in [*range(-9, -4), *range(5, 10)]}
+    return pd.concat([cross_response(), general_rows(pulses)], ignore_index=True)
+
+
+def _graphs_and_designs(data: pd.DataFrame, rng: int, statistics: str) -> tuple[dict, list, dict]:
+    """Both graphs, their weights at every deadzone 0..range + 1, and the design's document."""
+    model = ResponseModel(as_response(data), statistics=statistics)
+    graphs = {s: build_graph(model, s, alpha=0.45, range=rng) for s in (1, -1)}
+    weights = [graphs[s].weights(dz) for s in (1, -1) for dz in range(rng + 2)]
+    return (
+        graphs,
+        weights,
+        design(data, alpha=0.5, range=rng, statistics=statistics).table.to_dict(),
+    )
+
+
+@pytest.mark.parametrize(
+    ("data", "rng", "statistics"),
+    [
+        (
+            synthetic_response(np.arange(-20.0, 20.5, 2.0), durations_ms=[2, 9]),
+            128,
+            "inflated",
+        ),
+        (_measured_cross(), 20, "raw"),
+    ],
+    ids=["rectangular", "measured-blends"],
+)
+def test_a_graph_in_chunks_is_the_graph_in_one(
+    monkeypatch: pytest.MonkeyPatch, data: pd.DataFrame, rng: int, statistics: str
+) -> None:
+    """The chunks set the memory, never the result: with 61 entries of (10) evaluated at a time
+    and blocks of several entries kept (a weight inside a block evaluated again), every segment,
+    its kept maxima, its weight at every deadzone and the design are those of one chunk, bit for
+    bit; and each weight is the masked maximum of its segment's entries, straight from them."""
+    one, w_one, doc_one = _graphs_and_designs(data, rng, statistics)
+    monkeypatch.setattr(graph_module, "MAX_CHUNK_ELEMENTS", 61)
+    monkeypatch.setattr(graph_module, "MAX_KEPT_ENTRIES", 50)
+    many, w_many, doc_many = _graphs_and_designs(data, rng, statistics)
+    assert all(many[s].pair_block.max() > 1 for s in (1, -1))  # blocks of several entries
+    assert all(one[s].pair_block.max() == 1 for s in (1, -1))
+    for s in (1, -1):
+        for name in ("src", "dst", "kind", "pair_count", "pair_max", "pair_required"):
+            a, b = getattr(one[s], name), getattr(many[s], name)
+            assert a.dtype == b.dtype and np.array_equal(a, b), name
+        assert np.array_equal(one[s].required_deadzone(), many[s].required_deadzone())
+    assert all(np.array_equal(a, b) for a, b in zip(w_one, w_many, strict=True))
+    assert doc_one == doc_many
+    for g in (one[1], many[-1]):
+        reach = np.abs(np.concatenate([g.displacement, [g.range + 1]]))
+        node = np.concatenate([g.node_lhs, [0.0]])
+        entries = [g.entries(e) for e in range(g.src.size)]
+        for dz in (0, 1, 3, 7, rng // 2):
+            expect = [
+                max(
+                    float(np.max(np.where(v > dz, lhs, 0.0), initial=0.0)),
+                    float(node[t]) if dz < reach[t] <= g.range else 0.0,
+                )
+                for (v, lhs), t in zip(entries, g.dst, strict=True)
+            ]
+            assert g.weights(dz).tolist() == expect, dz
+
+
+def test_a_graph_of_millions_of_entries_holds_megabytes() -> None:
+    """The rough rig's campaign ran out of memory: the graph held (10) for every (segment, d)
+    at once, 16 bytes an entry and the temporaries beside, O(segments x range). Here 664
+    candidates of three durations on a fine encoder (displacements to 3,200 counts, a range of
+    2,000) make 37,000 segments and 20 million entries: the graphs and the search took 1.6 GiB
+    before (tracemalloc; 110 MiB now), bounded by the chunks (about 25 arrays of
+    MAX_CHUNK_ELEMENTS 8-byte elements), what each graph keeps (at most MAX_KEPT_ENTRIES block
+    maxima) and its segments (about 60 bytes each)."""
+    import tracemalloc
+
+    resp = synthetic_response(np.arange(-20.0, 20.001, 0.125), durations_ms=[2, 5, 9])
+    for column in ("centre", "min", "max", "scatter", "lower", "upper"):
+        resp[column] = resp[column] * 10
+    model = ResponseModel(as_response(resp))
+    tracemalloc.start()
+    try:
+        graphs = {s: build_graph(model, s, alpha=0.45, range=2000) for s in (1, -1)}
+        dz = max(smallest_deadzone(g) for g in graphs.values())
+        chains = [shortest_path(g, dz) for g in graphs.values()]
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    entries = sum(int(g.pair_count.sum()) for g in graphs.values())
+    segments = sum(g.src.size for g in graphs.values())
+    assert entries > 20_000_000 and all(c is not None for c in chains)
+    bound = (
+        2 * (25 * 8 * graph_module.MAX_CHUNK_ELEMENTS + 8 * graph_module.MAX_KEPT_ENTRIES)
+        + 100 * segments
+    )
+    assert peak < bound < 200 * 2**20, (peak, bound)
+
+
+def test_a_graph_beyond_its_segment_limit_is_refused_before_it_is_built(
+    monkeypatch: pytest.MonkeyPatch, toy: pd.DataFrame
+) -> None:
+    """Segments are pairs of candidates: past MAX_SEGMENTS the design says which and what would
+    shrink them (exit 2), rather than a MemoryError traceback."""
+    monkeypatch.setattr(graph_module, "MAX_SEGMENTS", 5_000)
+    with pytest.raises(UsageError) as err:
+        design(toy, alpha=0.5, range=128)
+    text = str(err.value)
+    assert "would have more than" in text and "beyond the 5000 it may have (MAX_SEGMENTS" in text
+    assert "fewer durations (--durations)" in text and "--amplitude-step" in text

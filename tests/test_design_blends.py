@@ -114,3 +114,32 @@ def test_blend_plan_bad_options() -> None:
         plan_blends(plannable_response(), alpha=0.5, range=20, deadzone=20)
     with pytest.raises(InfeasibleDesign, match="beyond"):
         plan_blends(plannable_response(), alpha=0.5, range=50)
+
+
+def test_a_plan_in_chunks_is_the_plan_in_one(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The predicted blends (pairs of candidates x d) are evaluated in chunks, as the graph's
+    entries are: with chunks of 11 entries and blocks of several, the same plan, bit for bit."""
+    import toolkit.design.graph as graph_module
+
+    cases = [
+        (plannable_response(), 20),
+        (synthetic_response(np.arange(-20.0, 20.5, 2.0), durations_ms=[1, 2, 5]), 100),
+    ]
+    one = [plan_blends(resp, alpha=0.5, range=rng) for resp, rng in cases]
+    monkeypatch.setattr(graph_module, "MAX_CHUNK_ELEMENTS", 11)
+    monkeypatch.setattr(graph_module, "MAX_KEPT_ENTRIES", 40)
+    many = [plan_blends(resp, alpha=0.5, range=rng) for resp, rng in cases]
+    for a, b in zip(one, many, strict=True):
+        assert a.frame.equals(b.frame) and a.metadata == b.metadata
+    assert len(one[0]) > 0
+
+
+def test_a_plan_beyond_the_segment_limit_is_refused(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The predicted blends pair every two candidates of different durations: past MAX_SEGMENTS
+    the plan says so, with what would shrink the candidates (exit 2), before allocating them."""
+    import toolkit.design.graph as graph_module
+
+    monkeypatch.setattr(graph_module, "MAX_SEGMENTS", 500)  # 327 measured, 805 with them
+    resp = synthetic_response(np.arange(-20.0, 20.5, 1.0), durations_ms=[1, 2, 5])
+    with pytest.raises(UsageError, match=r"with the predicted blends.*MAX_SEGMENTS"):
+        plan_blends(resp, alpha=0.5, range=100)

@@ -1138,6 +1138,29 @@ def test_a_duplicate_id_is_found_across_hash_blocks_of_different_widths() -> Non
     assert err.value.message == "duplicate experiment_id 'r7' (first seen in <Arrow table> row 7)"
 
 
+def test_a_long_id_costs_its_own_length_not_its_blocks() -> None:
+    """A block's byte matrix is its rows times its longest id: one id of 20 kB among 70,000
+    short ones asked for 1.3 GB of bytes and 10 GB of 8-byte indices. The block is halved until
+    it holds at most ``_HASH_BYTES``; the duplicate beyond it is still found (tracemalloc)."""
+    import tracemalloc
+
+    n = 70_000
+    ids = [f"r{i}" for i in range(n)]
+    ids[3] = "x" * 20_000
+    ids[n - 5] = "r11"
+    tracemalloc.start()
+    try:
+        found = duplicates_module._first_duplicate(pa.array(ids))
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert found == n - 5
+    assert peak < 12 * duplicates_module._HASH_BYTES, peak
+    beside = duplicates_module._string_hashes(pa.array(ids[:8]))
+    alone = [duplicates_module._string_hashes(pa.array([i]))[0] for i in ids[:8]]
+    assert beside.tolist() == alone
+
+
 @pytest.mark.parametrize("long", [0, 1, 7, 8, 9, 20, 64])
 def test_an_id_hashes_the_same_in_any_block(long: int) -> None:
     """The hash of an id is a function of its bytes only, not of the longest id beside it."""

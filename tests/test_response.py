@@ -596,6 +596,43 @@ def test_fit_problem_is_dpp_and_cached_by_knots():
     assert F._CACHE.problems[11].problem is problem
 
 
+def test_fit_memory_grows_with_the_knots_not_their_cube():
+    """A campaign's validation logs measured 1,232 amplitudes of one duration and its ingest asked
+    for 83 GiB: the fit's difference operators were dense (k - 1) x k and (k - 2) x k parameter
+    matrices, O(k³) in cvxpy (300 knots took 1.3 GiB). Banded now, and past MAX_CACHED_KNOTS
+    sparse constants: 2,000 knots fit within a few MiB (tracemalloc), monotone and containing
+    every sample, as the cached DPP problem fits the same knots (to the solver's tolerance)."""
+    import tracemalloc
+
+    amplitudes = np.linspace(-20.0, 20.0, 2000)
+    shapes, samples, _ = campaign(knee, amplitudes=amplitudes, durations=(0.005,), reps=2)
+    table = R.build_response(shapes, samples, fit=False).table
+    tracemalloc.start()
+    try:
+        fits, info = F.fit_curves(table)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert info[0]["knots"] == 2000 > F.MAX_CACHED_KNOTS and info[0]["status"] == "optimal"
+    assert peak < 32 * 2**20, peak / 2**20
+    order = np.argsort(table["amplitude"].to_numpy())
+    sign = np.sign(table["amplitude"].to_numpy()[order])
+    for side in (order[sign < 0], order[sign > 0]):
+        for column in ("fit_centre", "fit_lower", "fit_upper"):
+            assert_monotone(fits[column].to_numpy()[side], 1)  # within a direction
+    assert (fits["fit_lower"] <= table["min"]).all() and (fits["fit_upper"] >= table["max"]).all()
+    # the same knots through the cached DPP problem: the same curves
+    part = table.iloc[order[::8]].reset_index(drop=True)  # 250 knots: cached
+    sparse, _ = F.fit_curves(part)
+    old, F.MAX_CACHED_KNOTS = F.MAX_CACHED_KNOTS, 0
+    try:
+        constant, _ = F.fit_curves(part)
+    finally:
+        F.MAX_CACHED_KNOTS = old
+    scale = float(np.abs(part["max"]).max())
+    np.testing.assert_allclose(sparse.to_numpy(), constant.to_numpy(), rtol=0, atol=1e-6 * scale)
+
+
 def test_general_shapes_and_fit_false_give_null_fits():
     shapes, samples, _ = campaign(knee, amplitudes=range(-5, 6), durations=(0.001,))
     general = pd.DataFrame(

@@ -6,6 +6,14 @@ deadzone, if their measured displacements bear out the prediction. Until measure
 predicted from two rectangles it moves at least as far as: its first level alone, and the
 rectangle of the longer duration with the same impulse (:func:`predict_blends`); predictions only
 choose what to measure, the design accepts a blend on measured evidence alone.
+
+Memory: the predicted segments pair every two candidates of different durations, and their
+(segment, d) entries are those of a graph (:mod:`toolkit.design.graph`): the pairs generated and
+the entries evaluated in chunks of ``MAX_CHUNK_ELEMENTS``, at most ``MAX_KEPT_ENTRIES`` block
+maxima kept, about 150 bytes a segment, more than ``MAX_SEGMENTS`` refused before they are made.
+Held at once, 16 bytes each and more beside, they made the plan O(entries): the toy rig's
+15 million took 390 MiB (160 MiB now), on a ten times finer encoder at a range of 1,280
+counts its 42 million 1.0 GiB (190 MiB now).
 """
 
 from __future__ import annotations
@@ -18,18 +26,21 @@ import pandas as pd
 
 from toolkit._checks import check_alpha, check_count, check_deadzone
 from toolkit._version import __version__
-from toolkit.condition import lhs_bounds
 from toolkit.controller import strip_trailing_zeros
-from toolkit.design.graph import PREDICTED, NodeGraph, _interior, build_graph, emitted_levels
+from toolkit.design.graph import (
+    PREDICTED,
+    NodeGraph,
+    _check_segments,
+    _upper_pairs,
+    build_graph,
+    emitted_levels,
+)
 from toolkit.design.model import BLEND_TOLERANCE, ResponseModel, response_model
 from toolkit.design.paths import _layered, _trace, aimed_alpha, smallest_deadzone
 from toolkit.plans import Plan, PulseSet, plan_frame
 from toolkit.schemas import PLAN_VERSION
 
-__all__ = ["PAIR_CHUNK", "plan_blends", "predict_blends"]
-
-PAIR_CHUNK = 1_000_000
-"""Blends evaluated per batch when predicting (bounds memory)."""
+__all__ = ["plan_blends", "predict_blends"]
 
 
 def predict_blends(model: ResponseModel, sign: int, graph: NodeGraph) -> NodeGraph:
@@ -63,72 +74,23 @@ def predict_blends(model: ResponseModel, sign: int, graph: NodeGraph) -> NodeGra
         predicted bounds.
     """
     absd = np.abs(graph.displacement)
-    disp, samples, amp = graph.displacement, graph.samples, graph.amplitude
-    i, k = np.triu_indices(graph.size, 1)
-    keep = (i > 0) & (samples[i] != samples[k]) & (absd[i] < absd[k] - 1) & (absd[i] < graph.range)
-    # a node whose own pulse breaks (10) at its displacement ends no useful segment
-    keep &= (graph.node_lhs[k] < graph.alpha) | (absd[k] > graph.range)
-    i, k = i[keep], k[keep]
-    first = absd[i] + 1
-    last = np.minimum(absd[k] - 1, graph.range)
-    counts = last - first + 1
-    ends = np.cumsum(counts)
-    pair_abs, pair_lhs = [], []
-    start = 0
-    while start < i.size:
-        stop = int(np.searchsorted(ends, ends[start] - counts[start] + PAIR_CHUNK, side="right"))
-        stop = max(stop, start + 1)
-        c = slice(start, stop)
-        edge, vals, _ = _interior(first[c], last[c])
-        e = sign * vals
-        s_, t_ = i[c][edge], k[c][edge]
-        left, right = (s_, t_) if sign > 0 else (t_, s_)
-        right_long = samples[right] > samples[left]
-        short = np.minimum(samples[left], samples[right])
-        long_ = np.maximum(samples[left], samples[right])
-        level1 = emitted_levels(e, disp[left], disp[right], amp[left], amp[right])
-        zl = np.where(right_long, 0.0, amp[left]).astype(np.float32)
-        zr = np.where(right_long, amp[right], 0.0).astype(np.float32)
-        level2 = emitted_levels(e, disp[left], disp[right], zl, zr)
-        equal = (short * level1.astype(np.float64) + (long_ - short) * level2) / long_
-        lo = np.full(vals.size, np.nan)
-        hi = np.full(vals.size, np.nan)
-        lo1 = np.full(vals.size, np.nan)
-        hi1 = np.full(vals.size, np.nan)
-        for n in sorted(model.grids):  # a handful of durations: masks beat np.unique here
-            m = long_ == n
-            if m.any():
-                lo[m], hi[m], _ = model.rect_bounds(int(n), equal[m])
-            m = short == n
-            if m.any():
-                lo1[m], hi1[m], _ = model.rect_bounds(int(n), level1[m])
-        first_farther = np.nan_to_num(np.abs(lo1 + hi1), nan=-1.0) > np.nan_to_num(
-            np.abs(lo + hi), nan=-1.0
-        )
-        lo = np.where(first_farther, lo1, lo)
-        hi = np.where(first_farther, hi1, hi)
-        pair_abs.append(vals)
-        pair_lhs.append(lhs_bounds(lo, hi, e))
-        start = stop
-    return NodeGraph(
-        sign=graph.sign,
-        alpha=graph.alpha,
-        range=graph.range,
-        displacement=graph.displacement,
-        candidate=graph.candidate,
-        samples=graph.samples,
-        amplitude=graph.amplitude,
-        lower=graph.lower,
-        upper=graph.upper,
-        node_lhs=graph.node_lhs,
-        src=np.concatenate([graph.src, i]),
-        dst=np.concatenate([graph.dst, k]),
-        kind=np.concatenate([graph.kind, np.full(i.size, PREDICTED, dtype=np.int8)]),
-        pair_count=np.concatenate([graph.pair_count, counts]),
-        pair_abs=np.concatenate([graph.pair_abs, *pair_abs]),
-        pair_lhs=np.concatenate([graph.pair_lhs, *pair_lhs]),
-        blend_rows=graph.blend_rows,
-    )
+    samples = graph.samples
+    useful = (graph.node_lhs < graph.alpha) | (absd > graph.range)
+    srcs, dsts = [], []
+    total = graph.src.size
+    for i, k in _upper_pairs(graph.size):
+        keep = (i > 0) & (samples[i] != samples[k]) & (absd[i] < absd[k] - 1)
+        keep &= absd[i] < graph.range
+        # a node whose own pulse breaks (10) at its displacement ends no useful segment
+        keep &= useful[k]
+        srcs.append(i[keep])
+        dsts.append(k[keep])
+        total += int(srcs[-1].size)
+        _check_segments(total, graph.sign, "with the predicted blends")
+    i = np.concatenate(srcs) if srcs else np.zeros(0, dtype=np.int64)
+    k = np.concatenate(dsts) if dsts else np.zeros(0, dtype=np.int64)
+    del srcs, dsts
+    return graph.extended(i, k, PREDICTED)
 
 
 def _fewest_predicted(graph: NodeGraph, deadzone: int) -> tuple[int, list[int]] | None:

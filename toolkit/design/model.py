@@ -127,9 +127,10 @@ class PulseBounds:
 MAX_STEP_CANDIDATES = 1000
 """Most candidate amplitudes one duration may have with ``amplitude_step`` [-].
 
-The node graph's segments grow with the square of the candidates: on the paper's grid a step of
-0.05 N·m (800 a duration) took 9 s and 1.5 GB, 0.025 N·m (1,600) 33 s and 5.3 GB, and 0.01 N·m
-ran out of memory; past this many the design is refused before anything is built.
+The node graph's segments grow with the square of the candidates, and the design's time with
+them: on the paper's grid a step of 0.05 N·m (800 a duration, 700,000 segments) takes 4 s and
+190 MiB (1.2 GiB before the graph evaluated condition (10) in chunks), 0.025 N·m (1,600) four
+times the segments; past this many the design is refused before anything is built.
 """
 
 

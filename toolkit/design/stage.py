@@ -14,7 +14,6 @@ of the range; the node chain of each direction is an exact dynamic programme
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -360,16 +359,7 @@ def _ends_covered(graph: NodeGraph) -> NodeGraph | None:
     keep = (graph.kind != TERMINAL) | reach[graph.src]
     if keep.all():
         return graph
-    entry = np.repeat(keep, graph.pair_count)
-    return replace(
-        graph,
-        src=graph.src[keep],
-        dst=graph.dst[keep],
-        kind=graph.kind[keep],
-        pair_count=graph.pair_count[keep],
-        pair_abs=graph.pair_abs[entry],
-        pair_lhs=graph.pair_lhs[entry],
-    )
+    return graph.select(keep)
 
 
 def _infeasible(

@@ -4,6 +4,12 @@ The ids are hashed to 64 bits on their Arrow buffers, in blocks of rows, only to
 the candidates are then compared as strings in row order, so a hash collision can only add
 candidates, never lose a duplicate. Part of the experiments reader
 (:mod:`toolkit.ingest.experiments`).
+
+Memory: a block's byte matrix is rows x its longest id; a block that would hold more than
+``_HASH_BYTES`` is halved until it fits, so peak memory is about 9 x ``_HASH_BYTES`` (the matrix
+and its 8-byte indices, 36 MiB), or one id's own length when that is longer, whatever the log's
+ids. Before, one id of 1 MB among 65,535 short ones asked for 64 GiB of bytes and 512 GiB of
+indices.
 """
 
 from __future__ import annotations
@@ -17,6 +23,12 @@ __all__: list[str] = []
 #: Rows hashed at a time: the block's byte matrix and temporaries stay in cache (and small).
 _HASH_BLOCK = 1 << 16
 
+#: Most bytes of one byte matrix (rows x longest id, rounded up to words) [bytes]: a block whose
+#: longest id would make more is halved until it fits (or is one id), so that a long id costs
+#: its own length, not the block's rows times it (the byte indices beside the matrix are 8 bytes
+#: each: 32 MiB at most). Ids of up to 64 bytes fill a whole block of 65536 rows.
+_HASH_BYTES = 1 << 22
+
 
 def _string_hashes(ids: pa.StringArray) -> np.ndarray:
     """A 64-bit hash of every string, computed on the Arrow buffers in blocks of rows."""
@@ -28,8 +40,21 @@ def _string_hashes(ids: pa.StringArray) -> np.ndarray:
     out = np.empty(len(ids), dtype=np.uint64)
     for start in range(0, len(ids), _HASH_BLOCK):
         block = offsets[start : start + _HASH_BLOCK + 1].astype(np.int64)
-        out[start : start + len(block) - 1] = _hash_block(data, block)
+        out[start : start + len(block) - 1] = _hash_bounded(data, block)
     return out
+
+
+def _hash_bounded(data: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+    """:func:`_hash_block` of the strings ``data[offsets[i]:offsets[i + 1]]``, in halves until
+    each byte matrix holds at most ``_HASH_BYTES`` (a string hashes the same in any block)."""
+    n = len(offsets) - 1
+    width = max(-(-int(np.diff(offsets).max(initial=0)) // 8) * 8, 8)
+    if n <= 1 or n * width <= _HASH_BYTES:
+        return _hash_block(data, offsets)
+    half = n // 2
+    return np.concatenate(
+        [_hash_bounded(data, offsets[: half + 1]), _hash_bounded(data, offsets[half:])]
+    )
 
 
 def _hash_block(data: np.ndarray, offsets: np.ndarray) -> np.ndarray:

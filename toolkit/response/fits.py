@@ -1,8 +1,17 @@
 """Shape-constrained response curves per duration (paper, Fig. 6), fitted with cvxpy + Clarabel.
 
 For the rectangular shapes of each duration: a monotone, smooth centre curve and monotone, smooth
-envelopes that contain every sample (:func:`fit_curves`). Each duration is one DPP problem,
-compiled once per number of knots and cached (:func:`fit_cache_info`, :func:`clear_fit_cache`).
+envelopes that contain every sample (:func:`fit_curves`). A duration of at most
+:data:`MAX_CACHED_KNOTS` knots is one DPP problem, compiled once per number of knots and cached
+(:func:`fit_cache_info`, :func:`clear_fit_cache`); a longer one is compiled for its own data.
+
+Memory, per duration of k knots: the difference operators are banded (monotonicity a first
+difference, curvature a second one), so the problem has O(k) non-zeros. A cached DPP problem
+holds its parameters' quadratic coefficients as cvxpy does, a dense array of (4k) x (11k) values
+(about 170 k² bytes: 11 MiB at 256 knots); past :data:`MAX_CACHED_KNOTS` the operators are
+sparse constants and the peak is O(k) (4 MiB at 1,232 knots). Parameters as dense (k − 1) x k
+and (k − 2) x k matrices made it O(k³): 1.3 GiB at 300 knots, and the 83 GiB that a campaign's
+ingest asked for when its validation logs held 1,232 amplitudes of one duration.
 """
 
 from __future__ import annotations
@@ -19,6 +28,7 @@ from toolkit.errors import DataError, FitError, UsageError
 __all__ = [
     "DEFAULT_ENVELOPE_SMOOTHING",
     "DEFAULT_SMOOTHING",
+    "MAX_CACHED_KNOTS",
     "clear_fit_cache",
     "fit_cache_info",
     "fit_curves",
@@ -31,23 +41,39 @@ DEFAULT_ENVELOPE_SMOOTHING = 1e-7
 """Weight of the integrated squared curvature of the envelope fits (dimensionless)."""
 
 
-class _FitProblem:
-    """The three fits of one duration as one DPP problem with ``k`` knots (compiled once).
+MAX_CACHED_KNOTS = 256
+"""Most knots of a duration whose fit is a cached DPP problem [-]; longer ones are compiled for
+their own data, with sparse constant operators (peak memory O(knots) rather than O(knots²))."""
 
-    Scaled units: amplitude mapped onto [0, 1], counts divided by the largest |value|. Parameters:
+
+class _FitProblem:
+    """The three fits of one duration with ``k`` knots as one problem.
+
+    Scaled units: amplitude mapped onto [0, 1], counts divided by the largest |value|. The data:
     ``sqrt_w`` and ``target`` (sqrt of the normalised weights and its product with the centres),
-    ``lo``/``hi`` (the sample minima and maxima at the knots), ``d1`` (signed first differences:
-    monotonicity, zero rows between unlinked knots) and ``d2c``/``d2e`` (the curvature operators
-    times the square roots of the smoothing weights; zero rows across the sign change).
+    ``lo``/``hi`` (the sample minima and maxima at the knots), ``d1`` (the sign of each first
+    difference: monotonicity, 0 between unlinked knots) and ``d2c``/``d2e`` (the three bands of
+    the curvature operators times the square roots of the smoothing weights, (3, k − 2) each;
+    zero rows across the sign change). Without ``data`` they are cvxpy parameters (a DPP
+    problem, compiled once and solved for any values set); with it, constants.
     """
 
-    def __init__(self, k: int) -> None:
+    def __init__(self, k: int, data: dict[str, np.ndarray] | None = None) -> None:
         self.k = k
-        self.sqrt_w = cp.Parameter(k, nonneg=True)
-        self.target = cp.Parameter(k)
-        self.lo = cp.Parameter(k)
-        self.hi = cp.Parameter(k)
-        self.d1 = cp.Parameter((k - 1, k))
+        bands = 3 if k >= 3 else 0
+
+        def value(name: str, size: int, **kind: bool) -> Any:
+            if data is not None:
+                return data[name]
+            return cp.Parameter(size, **kind)
+
+        self.sqrt_w = value("sqrt_w", k, nonneg=True)
+        self.target = value("target", k)
+        self.lo = value("lo", k)
+        self.hi = value("hi", k)
+        self.d1 = value("d1", k - 1)
+        self.d2c = [value("d2c", k - 2) for _ in range(bands)] if data is None else data["d2c"]
+        self.d2e = [value("d2e", k - 2) for _ in range(bands)] if data is None else data["d2e"]
         self.centre = cp.Variable(k)
         self.lower = cp.Variable(k)
         self.upper = cp.Variable(k)
@@ -56,27 +82,41 @@ class _FitProblem:
             + cp.sum(self.lo - self.lower) / k
             + cp.sum(self.upper - self.hi) / k
         )
-        self.d2c: cp.Parameter | None = None
-        self.d2e: cp.Parameter | None = None
-        if k >= 3:
-            self.d2c = cp.Parameter((k - 2, k))
-            self.d2e = cp.Parameter((k - 2, k))
+        if bands:
             objective = (
                 objective
-                + cp.sum_squares(self.d2c @ self.centre)
-                + cp.sum_squares(self.d2e @ self.lower)
-                + cp.sum_squares(self.d2e @ self.upper)
+                + cp.sum_squares(_banded(self.d2c, self.centre))
+                + cp.sum_squares(_banded(self.d2e, self.lower))
+                + cp.sum_squares(_banded(self.d2e, self.upper))
             )
         constraints = [
-            self.d1 @ self.centre >= 0,
-            self.d1 @ self.lower >= 0,
-            self.d1 @ self.upper >= 0,
+            cp.multiply(self.d1, cp.diff(self.centre)) >= 0,
+            cp.multiply(self.d1, cp.diff(self.lower)) >= 0,
+            cp.multiply(self.d1, cp.diff(self.upper)) >= 0,
             self.lower <= self.lo,
             self.upper >= self.hi,
         ]
         self.problem = cp.Problem(cp.Minimize(objective), constraints)
-        if not self.problem.is_dcp(dpp=True):  # pragma: no cover - a programming error
+        if data is None and not self.problem.is_dcp(dpp=True):  # pragma: no cover - a bug
             raise RuntimeError("the fit problem is not DPP")
+
+    def set(self, data: dict[str, np.ndarray]) -> None:
+        """Give the parameters of a DPP problem their values (``data`` as for the constants)."""
+        for name in ("sqrt_w", "target", "lo", "hi", "d1"):
+            getattr(self, name).value = data[name]
+        for params, bands in ((self.d2c, data["d2c"]), (self.d2e, data["d2e"])):
+            for param, band in zip(params, bands, strict=True):
+                param.value = band
+
+
+def _banded(bands: Any, x: cp.Variable) -> cp.Expression:
+    """The second-difference operator of three bands applied to ``x``: row i is
+    ``bands[0][i] x[i] + bands[1][i] x[i + 1] + bands[2][i] x[i + 2]``."""
+    return (
+        cp.multiply(bands[0], x[:-2])
+        + cp.multiply(bands[1], x[1:-1])
+        + cp.multiply(bands[2], x[2:])
+    )
 
 
 class _FitCache:
@@ -112,22 +152,19 @@ def clear_fit_cache() -> None:
 
 
 def _curvature(u: np.ndarray, linked3: np.ndarray, weight: float) -> np.ndarray:
-    """Rows approximating sqrt(weight ∫ f''² du) at non-uniform knots ``u``.
+    """The three bands of rows approximating sqrt(weight ∫ f''² du) at non-uniform knots ``u``.
 
     Row i is 2 f[u_i, u_i+1, u_i+2] (the second divided difference, ≈ f'') times
     sqrt(weight (u_i+2 − u_i) / 2), so that the squared norm is a Riemann sum of weight ∫ f''².
+    Returns a (3, k − 2) array: the coefficients of f(u_i), f(u_i+1) and f(u_i+2) in row i
+    (zero where ``linked3`` is False).
     """
-    k = len(u)
-    d = np.zeros((k - 2, k))
     h0 = u[1:-1] - u[:-2]
     h1 = u[2:] - u[1:-1]
     h = u[2:] - u[:-2]
-    rows = np.arange(k - 2)
-    d[rows, rows] = 2.0 / (h0 * h)
-    d[rows, rows + 1] = -2.0 / (h0 * h1)
-    d[rows, rows + 2] = 2.0 / (h1 * h)
-    d *= np.sqrt(weight * h / 2.0)[:, None]
-    d[~linked3] = 0.0
+    d = np.stack([2.0 / (h0 * h), -2.0 / (h0 * h1), 2.0 / (h1 * h)])
+    d *= np.sqrt(weight * h / 2.0)
+    d[:, ~linked3] = 0.0
     return d
 
 
@@ -158,20 +195,24 @@ def _fit_one(
     scale_y = float(max(np.abs(vmin).max(), np.abs(vmax).max(), np.abs(centre).max(), 1.0))
     u = (amplitude - amplitude[0]) / (amplitude[-1] - amplitude[0])
     w = n / n.sum()
-    p = _CACHE.get(k)
-    p.sqrt_w.value = np.sqrt(w)
-    p.target.value = np.sqrt(w) * centre / scale_y
-    p.lo.value = vmin / scale_y
-    p.hi.value = vmax / scale_y
-    d1 = np.zeros((k - 1, k))
-    rows = np.arange(k - 1)
-    d1[rows, rows], d1[rows, rows + 1] = -sense, sense
-    d1[~linked] = 0.0
-    p.d1.value = d1
+    data = {
+        "sqrt_w": np.sqrt(w),
+        "target": np.sqrt(w) * centre / scale_y,
+        "lo": vmin / scale_y,
+        "hi": vmax / scale_y,
+        "d1": np.where(linked, float(sense), 0.0),
+        "d2c": np.zeros((0, k - 2)),
+        "d2e": np.zeros((0, k - 2)),
+    }
     if k >= 3:
         linked3 = linked[:-1] & linked[1:] & ~((direction[:-2] < 0) & (direction[2:] > 0))
-        p.d2c.value = _curvature(u, linked3, smoothing)
-        p.d2e.value = _curvature(u, linked3, envelope_smoothing)
+        data["d2c"] = _curvature(u, linked3, smoothing)
+        data["d2e"] = _curvature(u, linked3, envelope_smoothing)
+    if k <= MAX_CACHED_KNOTS:
+        p = _CACHE.get(k)
+        p.set(data)
+    else:
+        p = _FitProblem(k, data)
     try:
         # No warm start: a reused Clarabel solver object gives last-bit differences between a
         # first and a repeated solve, and the artefact must not depend on what ran before.
@@ -219,8 +260,9 @@ def fit_curves(
     the largest |value|, so the smoothing weights are dimensionless (curvature is penalised within
     a direction, never across the sign change). The direction of monotonicity is read from the
     data, per duration: the sign of the n-weighted covariance of amplitude and centre (increasing
-    when it is 0), since sign conventions come from the data. Each duration is one DPP problem,
-    compiled once per number of knots and reused (:func:`fit_cache_info`).
+    when it is 0), since sign conventions come from the data. Each duration of at most
+    :data:`MAX_CACHED_KNOTS` knots is one DPP problem, compiled once per number of knots and
+    reused (:func:`fit_cache_info`); peak memory is O(knots²) there and O(knots) beyond.
 
     Fit values are stored at the measured amplitudes only; the design stage interpolates linearly
     between knots of the same duration and direction.
