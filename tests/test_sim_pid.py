@@ -300,3 +300,13 @@ def test_bad_arguments() -> None:
         run_pid(rig, [0], [5], tune(load_rig("benchtop")))
     with pytest.raises(UsageError, match="traced"):
         run_pid(rig, [0], [5], trace=[3])
+
+
+def test_a_dahl_rig_has_no_stall_band_at_the_coulomb_cap() -> None:
+    """Without static friction the capped integral reaches the level that slides the joint."""
+    rig = dataclasses.replace(load_rig("paper"), friction_law="dahl")
+    cap = capped(rig)
+    assert cap.stall_band(load_rig("paper")) > 15
+    assert cap.stall_band(rig) == 0.0
+    lower = dataclasses.replace(cap, integral_limit=cap.integral_limit - 1.0)
+    assert lower.stall_band(rig) == pytest.approx(1.0 / cap.torque_per_count(rig))

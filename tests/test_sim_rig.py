@@ -1,15 +1,17 @@
-"""Rig presets: loading, unit and domain checks, perturbation, and the two bundled rigs."""
+"""Rig presets: loading, unit and domain checks, perturbation, the two bundled rigs, and the
+friction law."""
 
 from __future__ import annotations
 
 import math
 import tomllib
+from dataclasses import fields, replace
 from pathlib import Path
 
 import pytest
 
 from toolkit.errors import DataError, MissingFileError, UsageError
-from toolkit.sim.rig import RIG_DIR, Rig, bundled_rigs, load_rig, rig_from_dict
+from toolkit.sim.rig import FRICTION_LAWS, RIG_DIR, Rig, bundled_rigs, load_rig, rig_from_dict
 
 PAPER_TOML = RIG_DIR / "paper.toml"
 
@@ -210,3 +212,57 @@ def test_second_preset_differs_in_every_respect_that_matters() -> None:
     assert other.coulomb_friction_positive > other.coulomb_friction_negative
     assert other.static_friction_positive > other.static_friction_negative
     assert other.surface_seed != paper.surface_seed
+
+
+def test_friction_law_is_optional_and_defaults_to_elastoplastic(tmp_path: Path) -> None:
+    rig = load_rig("paper")
+    assert rig.friction_law == "elastoplastic" == FRICTION_LAWS[0]
+    assert load_rig("benchtop").friction_law == "elastoplastic"
+    data = _paper_dict()
+    del data["friction"]["law"]  # a preset written before the key
+    assert load_rig(_write(tmp_path, data)) == rig
+    # Built in code, the law is a keyword with the same default; the other fields keep their
+    # positions.
+    values = {f.name: getattr(rig, f.name) for f in fields(rig) if f.name != "friction_law"}
+    assert Rig(**values) == rig
+    assert rig.to_dict()["friction_law"] == "elastoplastic"
+
+
+def test_dahl_law_parses_from_a_preset(tmp_path: Path) -> None:
+    data = _paper_dict()
+    data["friction"]["law"] = "dahl"
+    rig = load_rig(_write(tmp_path, data))
+    assert rig.friction_law == "dahl"
+    assert rig == replace(load_rig("paper"), friction_law="dahl")
+    assert rig != load_rig("paper") and hash(rig) != hash(load_rig("paper"))
+
+
+@pytest.mark.parametrize(
+    ("value", "message"),
+    [
+        ("lugre", r"'friction\.law' is 'lugre'; allowed values: \"elastoplastic\", \"dahl\""),
+        ("Dahl", r"'friction\.law' is 'Dahl'; allowed values: \"elastoplastic\", \"dahl\""),
+        (1, r"'friction\.law' must be a string, one of \"elastoplastic\", \"dahl\""),
+        ({"value": "dahl", "unit": "1"}, r"'friction\.law' must be a string.*law = \"dahl\""),
+    ],
+)
+def test_a_bad_friction_law_names_the_file_the_key_and_the_allowed_values(
+    tmp_path: Path, value: object, message: str
+) -> None:
+    data = _paper_dict()
+    if isinstance(value, dict):
+        # the table form, as the quantities are written: refused with the plain form to use
+        path = tmp_path / "rig.toml"
+        text = PAPER_TOML.read_text(encoding="utf-8")
+        path.write_text(
+            text.replace('law = "elastoplastic"', 'law = { value = "dahl", unit = "1" }'),
+            encoding="utf-8",
+        )
+    else:
+        data["friction"]["law"] = value
+        path = _write(tmp_path, data)
+    with pytest.raises(DataError, match=message) as err:
+        load_rig(path)
+    assert str(err.value).startswith(str(path))
+    with pytest.raises(UsageError, match=r"friction\.law.*allowed values"):
+        replace(load_rig("paper"), friction_law="coulomb")

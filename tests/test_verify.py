@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import dataclasses
 import functools
 import json
 import re
@@ -22,7 +23,7 @@ from toolkit.design import design
 from toolkit.errors import DataError, UsageError
 from toolkit.export import export, export_kind
 from toolkit.ingest import ingest
-from toolkit.sim import load_rig, read_plan, run_episodes, simulate_campaign
+from toolkit.sim import grid_shapes, load_rig, read_plan, run_episodes, simulate_campaign
 from toolkit.sim.pid import search
 from toolkit.verify import (
     MAX_EPISODE_PULSES,
@@ -607,3 +608,26 @@ def test_an_explicit_episode_cap_below_max_pulses_is_refused() -> None:
         check_agreement(slow, runtimes="reference", episodes=4, max_episode_pulses=3)
     v = verify(slow, runtimes="reference", episodes=4, pid=False, max_episode_pulses=16)
     assert "episode cap 16 pulses, as given (max_pulses 16 + coarse approach 0 = 16)" in v.summary()
+
+
+def test_the_closed_loop_runs_on_a_dahl_rig() -> None:
+    """A design from a simulated campaign on the paper rig with the Dahl law, verified on it."""
+    rig = dataclasses.replace(load_rig("paper"), name="paper-dahl", friction_law="dahl")
+    # No stiction: the least torque that slides the joint is the Coulomb level, lowered.
+    assert lowest_breakaway(rig) == pytest.approx((1 - 0.1) * (1 - 0.03) * 2.84)
+    log = simulate_campaign(rig, grid_shapes("paper"), reps=10, seed=1)
+    table = design(
+        ingest(log).to_arrow(),
+        alpha=0.5,
+        range=128,
+        sample_period=rig.sample_period,
+        pulse_period=rig.record_length,
+    ).table
+    v = verify(table, rig=rig, runtimes="python", episodes=20, seed=3, pid=False)
+    f = v.runs["python"].figures
+    assert f["episodes"] == 20
+    assert f["success_rate"] >= 0.95
+    assert f["final_error"]["max"] <= table.deadzone
+    # A table of 2 N·m pulses cannot slide it: refused, naming the Coulomb level.
+    with pytest.raises(UsageError, match=r"below the rig's Coulomb friction, 2\.84 N·m"):
+        verify(_scaled(0.1), rig=rig, runtimes="reference", episodes=2, pid=False)

@@ -132,7 +132,9 @@ class PidGains:
     def stall_band(self, rig: Rig) -> float:
         """Error below which proportional torque and integral limit cannot break static
         friction, (Fs − integral_limit) / (Kp · count angle), with the lower static level; 0 when
-        the integral may exceed the static friction, as :func:`tune`'s may [counts].
+        the integral may exceed the static friction, as :func:`tune`'s may [counts]. On a rig
+        with the Dahl friction law (no static level) the Coulomb level takes its place: below
+        it the joint only creeps, by a bounded amount (a fraction of a count well below it).
 
         Parameters
         ----------
@@ -140,6 +142,8 @@ class PidGains:
             The rig whose static friction levels and count angle set the band.
         """
         fs = min(rig.static_friction_positive, rig.static_friction_negative)
+        if rig.friction_law == "dahl":
+            fs = min(rig.coulomb_friction_positive, rig.coulomb_friction_negative)
         return max(fs - self.integral_limit, 0.0) / self.torque_per_count(rig)
 
     def to_dict(self) -> dict[str, float | str]:

@@ -16,14 +16,22 @@ steady deflection ``g / sigma0``, a smoothstep in between, elastic while unloadi
 presliding regime is what moves the joint by a single count for the weakest pulses; below
 breakaway there is true stiction (no creep).
 
+The rig's ``friction_law = "dahl"`` replaces the bristle law by Dahl's (Dahl 1968; Canudas de
+Wit et al. 1995 with a constant level): ``alpha = 1`` everywhere and ``g = m(theta) s_e Fc``, no
+Stribeck term, so static friction does not enter and there is no elastic region: any load
+deforms the bristles plastically and the joint creeps. The friction force is the same
+expression (bristle damping and viscous friction kept from the rig).
+
 Integration, per step ``h`` (the preset's ``integration.step``, a sub-multiple of the sample
 period): the amplifier exactly (its input is held within a sample); the stiff linear part in
 (v, z) by backward Euler, a 2x2 solve in closed form, with the plastic rate ``alpha sigma0 |v| /
 g`` held over the step: a predictor at the start-of-step state, then a corrector with the
 Stribeck level at mid-step and ``alpha`` at the predicted deflection (without it an elastic
-step could overshoot the steady deflection). Halving ``h`` changes family mean displacements by
-well under 1%, and the result agrees with an adaptive stiff integrator of ``Plant.derivatives``
-within half a count (``tests/test_sim_plant.py``).
+step could overshoot the steady deflection). The Dahl law needs no corrector: its plastic rate
+``sigma0 |v| / g`` depends on the state only through the speed and the surface, and backward
+Euler keeps the steady deflection ``g / sigma0`` exact. Halving ``h`` changes family mean
+displacements by well under 1%, and the result agrees with an adaptive stiff integrator of
+``Plant.derivatives`` within half a count (``tests/test_sim_plant.py``), for both laws.
 """
 
 from __future__ import annotations
@@ -180,6 +188,11 @@ class PulseRun:
 # Cap of the Stribeck exponent's argument: exp(-40) is below half an ulp of any friction level.
 _STRIBECK_CAP = 40.0
 
+# Rest of a Dahl joint: the remaining motion must stay within this fraction of a count [counts].
+_DAHL_REST_COUNTS = 0.02
+# ... and within this fraction of the lowest steady deflection g / sigma0 [-] (see _dahl_settled).
+_DAHL_REST_PLASTIC = 0.25
+
 
 def _bristle_step(
     z: np.ndarray,
@@ -248,6 +261,18 @@ class Plant:
             * min(rig.coulomb_friction_positive, rig.coulomb_friction_negative)
             * (1.0 - rig.roughness)
         )
+        self._dahl = rig.friction_law == "dahl"
+        # Rest of a Dahl joint: the reach of the remaining motion, a bristle deflection [rad],
+        # below a fraction of a count and a fraction of the lowest steady deflection per unit
+        # drift (lower Coulomb level, surface at its lowest).
+        self._dahl_rest_angle = _DAHL_REST_COUNTS * rig.count_angle
+        self._dahl_rest_plastic = (
+            _DAHL_REST_PLASTIC
+            * min(rig.coulomb_friction_positive, rig.coulomb_friction_negative)
+            * (1.0 - rig.roughness)
+            / rig.bristle_stiffness
+        )
+        self._at_rest_for_good = self._dahl_settled if self._dahl else self._elastic_for_good
 
     def _elastic_for_good(
         self, v: np.ndarray, z: np.ndarray, u: np.ndarray, scale: np.ndarray
@@ -264,6 +289,55 @@ class Plant:
         s0 = rig.bristle_stiffness
         reach = np.sqrt(z * z + (rig.inertia / s0) * (v * v)) * s0 + 2.0 * np.abs(u)
         return reach < self._elastic_limit * scale
+
+    def _dahl_settled(
+        self, v: np.ndarray, z: np.ndarray, u: np.ndarray, scale: np.ndarray
+    ) -> np.ndarray:
+        """Whether each Dahl joint, with its command over, is at rest to within a fiftieth of
+        a count: its rest is then taken as ``theta - z``.
+
+        A Dahl joint has no elastic region, so rest is a bound, not an invariant. The reach
+        ``R = sqrt(z^2 + J v^2 / sigma0) + 2 |u| / sigma0`` [rad] bounds the bristle deflection
+        over the remaining motion, as in :meth:`_elastic_for_good` (the energy
+        ``sigma0 z^2 / 2 + J v^2 / 2`` and the overshoot of the decaying amplifier torque). The
+        joint is declared at rest when ``R`` is below ``_DAHL_REST_COUNTS`` (0.02) of a count
+        and below a quarter of the lowest steady deflection ``g_min / sigma0``, with
+        ``g_min = s_e (1 - roughness) min(Fc)``. Why the error is bounded:
+
+        * With ``eps = sigma0 R / g_min <= 1/4``, ``|z| < g / sigma0`` on the rest of the motion,
+          so the bristle damping dissipates (``sigma1 v dz/dt >= 0``), as do the plastic rate
+          and the viscous friction: once the torque has decayed the energy cannot grow, and the
+          deflections ``z_k`` at the turning points (``v = 0``, energy ``sigma0 z_k^2 / 2``)
+          shrink in magnitude, down to the rest at ``z = 0``.
+        * ``theta - z`` moves only by the plastic rate: ``d(theta - z) = sigma0 |v| z / g dt``.
+          Along a stroke with ``v > 0``, ``dz = (1 - sigma0 z / g) dtheta``, so
+          ``d(theta - z) = f(z) dz`` with ``f(z) = sigma0 z / (g - sigma0 z)``; along one with
+          ``v < 0``, ``d(theta - z) = f(-z) dz``: exact differentials for a level held over the
+          stroke. Summed stroke by stroke, each turning point contributes
+          ``±psi(|z_k|)``, ``psi(a) = integral of f(s) - f(-s) over 0..a
+          <= sigma0 a^2 / (g (1 - eps^2))``, with ``+`` where ``v`` turns negative and ``-``
+          where it turns positive: an alternating series of shrinking terms, at most its first,
+          ``psi(R)``. With the first partial stroke (at most ``sigma0 R^2 / (2 g (1 - eps))``)
+          the change of ``theta - z`` until rest is at most
+          ``3 sigma0 R^2 / (2 g_min (1 - eps)) = 1.5 eps R / (1 - eps) <= R / 2``.
+
+        So the joint rests within ``R / 2``, a hundredth of a count, of ``theta - z``, and the
+        encoder reading at rest is that of ``theta - z`` unless this lies within a hundredth of
+        a count of a count boundary. Two approximations remain, both of relative order well
+        below one: the amplifier's share of ``R`` is the bound of a linear spring's response to
+        the decaying torque (the near-linear regime ``eps <= 1/4``, as for
+        :meth:`_elastic_for_good`), and the surface level varies by up to ``roughness`` over the
+        strokes, which are a fraction of a count long.
+
+        Parameters
+        ----------
+        v, z, u, scale : ndarray
+            Velocity [rad/s], bristle deflection [rad], amplifier output [N·m] and friction
+            drift factor [-] of each joint.
+        """
+        s0 = self.rig.bristle_stiffness
+        reach = np.sqrt(z * z + (self.rig.inertia / s0) * (v * v)) + (2.0 / s0) * np.abs(u)
+        return reach < np.minimum(self._dahl_rest_angle, self._dahl_rest_plastic * scale)
 
     def saturate(self, torque: np.ndarray) -> np.ndarray:
         """Commands clipped to the amplifier's saturation ±``max_torque`` [N·m].
@@ -290,8 +364,9 @@ class Plant:
 
         This is the one code path of the simulator: campaigns and closed-loop episodes both call
         it. The joints advance together; a joint whose pulse is over and which can only move
-        elastically from then on is set to the rest it will reach (bristle relaxed, amplifier
-        off) and no longer integrated.
+        elastically from then on (a Dahl joint: whose remaining motion is bounded within a
+        fiftieth of a count, :meth:`_dahl_settled`) is set to the rest it will reach (bristle
+        relaxed, amplifier off) and no longer integrated.
 
         Parameters
         ----------
@@ -347,10 +422,11 @@ class Plant:
             t_end = (k + 1) * rig.sample_period
             if position is not None and k + 1 <= record_samples:
                 position[active, k + 1] = encoder_reading(rig, theta)
-            resting = (lengths[active] <= k + 1) & self._elastic_for_good(v, z, u, scale)
+            resting = (lengths[active] <= k + 1) & self._at_rest_for_good(v, z, u, scale)
             if resting.any():
                 # Only elastic motion remains: z - theta is invariant while the bristle stays
-                # elastic, so the joint comes to rest where the bristle is relaxed.
+                # elastic, so the joint comes to rest where the bristle is relaxed (a Dahl
+                # joint: to within a fiftieth of a count of it).
                 theta = np.where(resting, theta - z, theta)
                 v = np.where(resting, 0.0, v)
                 z = np.where(resting, 0.0, z)
@@ -384,8 +460,9 @@ class Plant:
     def derivatives(self, y: np.ndarray, command: float, friction_scale: float) -> np.ndarray:
         """Right-hand side of the continuous-time model for one joint (reference integrators).
 
-        The same equations as the batched integrator, without its discretisation: for checking
-        it against ``scipy.integrate.solve_ivp`` and for the benchmark's baseline.
+        The same equations as the batched integrator, without its discretisation, for the rig's
+        friction law: for checking it against ``scipy.integrate.solve_ivp`` and for the
+        benchmark's baseline.
 
         Parameters
         ----------
@@ -411,16 +488,22 @@ class Plant:
         fc = rig.coulomb_friction_positive if positive else rig.coulomb_friction_negative
         b = rig.viscous_friction_positive if positive else rig.viscous_friction_negative
         rho = float(self.surface(np.array([theta]))[0])
-        w = abs(v / rig.stribeck_velocity)
-        g = (
-            friction_scale
-            * (1.0 + rig.roughness * rho)
-            * (fc + (fs - fc) * math.exp(-(w**rig.stribeck_exponent)))
-        )
+        if self._dahl:
+            # Dahl: the Coulomb level only, plastic everywhere (alpha = 1).
+            g = friction_scale * (1.0 + rig.roughness * rho) * fc
+            alpha = 1.0
+        else:
+            w = abs(v / rig.stribeck_velocity)
+            g = (
+                friction_scale
+                * (1.0 + rig.roughness * rho)
+                * (fc + (fs - fc) * math.exp(-(w**rig.stribeck_exponent)))
+            )
         zr = z * rig.bristle_stiffness / g
-        t = (zr * sign - rig.breakaway_fraction) / (1.0 - rig.breakaway_fraction)
-        t = min(max(t, 0.0), 1.0)
-        alpha = t * t * (3.0 - 2.0 * t)
+        if not self._dahl:
+            t = (zr * sign - rig.breakaway_fraction) / (1.0 - rig.breakaway_fraction)
+            t = min(max(t, 0.0), 1.0)
+            alpha = t * t * (3.0 - 2.0 * t)
         dz = v - alpha * abs(v) * zr
         friction = rig.bristle_stiffness * z + rig.bristle_damping * dz + friction_scale * b * v
         return np.array(
@@ -458,8 +541,10 @@ class Plant:
 
         Written for speed: in-place numpy operations, direction-dependent levels selected by
         arithmetic on the sign of v, and the surface looked up in a table padded so that no
-        modulo is needed within a sample.
+        modulo is needed within a sample. The friction law is chosen once per call.
         """
+        if self._dahl:
+            return self._integrate_dahl(theta, v, z, u, scale, r)
         rig = self.rig
         h = self._h
         ea, avg = self._ea, self._avg
@@ -480,20 +565,10 @@ class Plant:
         den_mid = scale * (0.5 * (b_p + b_n)) + j_h
         den_half = scale * (0.5 * (b_p - b_n))
         scale_rough = scale * rig.roughness
-        # Surface: knot index relative to where each joint stands at a re-basing; re-based
-        # often enough that no joint can travel beyond the padding of the table in between
-        # (bound: its speed plus the acceleration the torques could give it alone).
         surf = self.surface
         inv_spacing = 1.0 / surf.spacing
-        knots, dknots = self._knots, self._dknots
         n_sub = self._n_sub
-        if theta.size:
-            accel = (float(np.abs(r).max()) + float(np.abs(u).max())) / rig.inertia
-            travel = float(np.abs(v).max()) * rig.sample_period + accel * rig.sample_period**2
-            chunks = min(n_sub, 1 + int(travel * inv_spacing / (self._pad - 4)))
-        else:
-            chunks = 1
-        rebase = {round(k * n_sub / chunks) for k in range(chunks)}
+        rebase = self._rebase_steps(theta, v, u, r)
         base = offset = theta
         for step in range(n_sub):
             if step in rebase:
@@ -507,24 +582,7 @@ class Plant:
             u += r
             sign = np.copysign(1.0, v)
             speed = np.abs(v)
-            # Random surface at the mid-step position: smoothstep between knots.
-            x = v * (0.5 * h)
-            x += theta
-            x *= inv_spacing
-            x -= base
-            i = np.floor(x)
-            x -= i
-            idx = i.astype(np.int64)
-            idx += offset
-            rho = dknots[idx]
-            smooth = x * -2.0
-            smooth += 3.0
-            smooth *= x
-            smooth *= x
-            rho *= smooth
-            rho += knots[idx]
-            level = rho * scale_rough
-            level += scale
+            level = self._level(theta, v, base, offset, scale, scale_rough)
             fc = sign * fc_half
             fc += fc_mid
             dfs = sign * dfs_half
@@ -573,5 +631,140 @@ class Plant:
                 kappa *= alpha
                 v_new, z_new = _bristle_step(z, num0, den0, s0, s1, s0h_s1, h, kappa)
             v, z = v_new, z_new
+            theta = v * h + theta
+        return theta, v, z, u
+
+    def _rebase_steps(
+        self, theta: np.ndarray, v: np.ndarray, u: np.ndarray, r: np.ndarray
+    ) -> set[int]:
+        """The integration steps of a sample at which the surface lookup is re-based.
+
+        Knot indices are relative to where each joint stands at a re-basing; re-based often
+        enough that no joint can travel beyond the padding of the table in between (bound: its
+        speed plus the acceleration the torques could give it alone).
+
+        Parameters
+        ----------
+        theta, v, u, r : ndarray
+            Angle [rad], velocity [rad/s], amplifier output [N·m] and command [N·m] at the
+            start of the sample.
+        """
+        rig = self.rig
+        n_sub = self._n_sub
+        if theta.size:
+            accel = (float(np.abs(r).max()) + float(np.abs(u).max())) / rig.inertia
+            travel = float(np.abs(v).max()) * rig.sample_period + accel * rig.sample_period**2
+            chunks = min(n_sub, 1 + int(travel * (1.0 / self.surface.spacing) / (self._pad - 4)))
+        else:
+            chunks = 1
+        return {round(k * n_sub / chunks) for k in range(chunks)}
+
+    def _level(
+        self,
+        theta: np.ndarray,
+        v: np.ndarray,
+        base: np.ndarray,
+        offset: np.ndarray,
+        scale: np.ndarray,
+        scale_rough: np.ndarray,
+    ) -> np.ndarray:
+        """The friction level factor ``s_e m(theta)`` at the mid-step position [-].
+
+        The random surface is a smoothstep between knots, looked up relative to the knot
+        ``base`` (table row ``offset``) of the last re-basing.
+
+        Parameters
+        ----------
+        theta, v : ndarray
+            Angle [rad] and velocity [rad/s] at the start of the step.
+        base, offset : ndarray
+            Knot index of each joint at the last re-basing [-], and its row in the padded table.
+        scale, scale_rough : ndarray
+            Drift factor ``s_e`` and ``s_e`` times the roughness [-].
+        """
+        x = v * (0.5 * self._h)
+        x += theta
+        x *= 1.0 / self.surface.spacing
+        x -= base
+        i = np.floor(x)
+        x -= i
+        idx = i.astype(np.int64)
+        idx += offset
+        rho = self._dknots[idx]
+        smooth = x * -2.0
+        smooth += 3.0
+        smooth *= x
+        smooth *= x
+        rho *= smooth
+        rho += self._knots[idx]
+        level = rho * scale_rough
+        level += scale
+        return level
+
+    def _integrate_dahl(
+        self,
+        theta: np.ndarray,
+        v: np.ndarray,
+        z: np.ndarray,
+        u: np.ndarray,
+        scale: np.ndarray,
+        r: np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`integrate_sample` for the Dahl law: plastic rate ``sigma0 |v| / g``,
+        ``g = s_e m(theta) Fc``.
+
+        One backward-Euler step of (v, z) per integration step with the rate at the start-of-step
+        speed and the mid-step surface; no corrector (no Stribeck level, no elastic region).
+
+        Parameters
+        ----------
+        theta, v, z, u : ndarray
+            Joint angle [rad], velocity [rad/s], bristle deflection [rad] and amplifier output
+            [N·m] at the start of the sample.
+        scale : ndarray
+            Per-experiment friction drift factor [-].
+        r : ndarray
+            Commanded torque held over the sample [N·m].
+        """
+        rig = self.rig
+        h = self._h
+        ea, avg = self._ea, self._avg
+        s0, s1 = rig.bristle_stiffness, rig.bristle_damping
+        j_h = rig.inertia / h
+        s0h_s1 = s0 * h + s1
+        fc_p, fc_n = rig.coulomb_friction_positive, rig.coulomb_friction_negative
+        b_p, b_n = rig.viscous_friction_positive, rig.viscous_friction_negative
+        # Direction-dependent levels as mean + half-difference times the sign of v.
+        fc_mid, fc_half = 0.5 * (fc_p + fc_n), 0.5 * (fc_p - fc_n)
+        den_mid = scale * (0.5 * (b_p + b_n)) + j_h
+        den_half = scale * (0.5 * (b_p - b_n))
+        scale_rough = scale * rig.roughness
+        surf = self.surface
+        inv_spacing = 1.0 / surf.spacing
+        rebase = self._rebase_steps(theta, v, u, r)
+        base = offset = theta
+        for step in range(self._n_sub):
+            if step in rebase:
+                base = np.floor(theta * inv_spacing)
+                offset = np.remainder(base.astype(np.int64), surf.count) + self._pad
+            du = u - r
+            ub = du * avg
+            ub += r
+            u = du * ea
+            u += r
+            sign = np.copysign(1.0, v)
+            level = self._level(theta, v, base, offset, scale, scale_rough)
+            fc = sign * fc_half
+            fc += fc_mid
+            level *= fc
+            # kappa = sigma0 |v| / g
+            kappa = np.abs(v)
+            kappa *= s0
+            kappa /= level
+            den0 = sign * den_half
+            den0 += den_mid
+            num0 = v * j_h
+            num0 += ub
+            v, z = _bristle_step(z, num0, den0, s0, s1, s0h_s1, h, kappa)
             theta = v * h + theta
         return theta, v, z, u

@@ -3,14 +3,16 @@
 A preset is a TOML file in which every parameter carries its value and its unit, e.g.
 ``inertia = { value = 0.034, unit = "kg·m²" }``; the unit is checked on load, so a preset written
 in other units is refused instead of silently misread. The bundled presets live in
-``toolkit/sim/rigs/`` and are documented parameter by parameter in ``docs/rig.md``.
+``toolkit/sim/rigs/`` and are documented parameter by parameter in ``docs/rig.md``. One entry is a
+name, not a quantity, and is written as a plain string: the friction law,
+``[friction] law = "dahl"`` (optional; ``"elastoplastic"`` when absent).
 """
 
 from __future__ import annotations
 
 import math
 import tomllib
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -19,9 +21,20 @@ import numpy as np
 from toolkit.errors import DataError, UsageError
 from toolkit.io import input_error
 
-__all__ = ["PERTURBED", "RIG_DIR", "Rig", "bundled_rigs", "load_rig", "rig_from_dict"]
+__all__ = [
+    "FRICTION_LAWS",
+    "PERTURBED",
+    "RIG_DIR",
+    "Rig",
+    "bundled_rigs",
+    "load_rig",
+    "rig_from_dict",
+]
 
 RIG_DIR = Path(__file__).resolve().parent / "rigs"
+
+FRICTION_LAWS = ("elastoplastic", "dahl")
+"""The bristle laws of the plant (``toolkit.sim.plant``); the first is the default."""
 
 
 @dataclass(frozen=True)
@@ -31,7 +44,8 @@ class _Spec:
     field: str
     key: str
     unit: str
-    kind: str  # "positive", "nonnegative", "fraction", "count", "sign", "seed"
+    kind: str  # "positive", "nonnegative", "fraction", "count", "sign", "seed", "choice"
+    choices: tuple[str, ...] = ()  # kind "choice": the allowed names, the first the default
 
 
 # Every parameter of a preset, in the order of the documentation (docs/rig.md).
@@ -43,6 +57,7 @@ _SPECS: tuple[_Spec, ...] = (
     _Spec("amplifier_time_constant", "amplifier.time_constant", "s", "positive"),
     _Spec("max_torque", "amplifier.max_torque", "N·m", "positive"),
     _Spec("inertia", "mechanism.inertia", "kg·m²", "positive"),
+    _Spec("friction_law", "friction.law", "", "choice", FRICTION_LAWS),
     _Spec("bristle_stiffness", "friction.bristle_stiffness", "N·m/rad", "positive"),
     _Spec("bristle_damping", "friction.bristle_damping", "N·m·s/rad", "nonnegative"),
     _Spec("stribeck_velocity", "friction.stribeck_velocity", "rad/s", "positive"),
@@ -120,6 +135,12 @@ class Rig:
         Saturation of the amplifier [N·m].
     inertia : float
         Moment of inertia of the joint [kg·m²].
+    friction_law : str
+        The bristle law of the plant, one of :data:`FRICTION_LAWS` (keyword only, default
+        ``"elastoplastic"``): ``"elastoplastic"`` (elastic presliding below the breakaway
+        deflection, true stiction, the Stribeck curve) or ``"dahl"`` (Dahl 1968: plastic
+        everywhere, the Coulomb level only, so the joint creeps under any load and static
+        friction, the Stribeck curve and the breakaway fraction do not enter) [-].
     bristle_stiffness : float
         Presliding stiffness of the LuGre bristles, sigma0 [N·m/rad].
     bristle_damping : float
@@ -158,6 +179,7 @@ class Rig:
     amplifier_time_constant: float
     max_torque: float
     inertia: float
+    friction_law: str = field(default=FRICTION_LAWS[0], kw_only=True)
     bristle_stiffness: float
     bristle_damping: float
     stribeck_velocity: float
@@ -259,7 +281,8 @@ def load_rig(name_or_path: str | Path) -> Rig:
         For a preset file that does not exist.
     DataError
         For a malformed preset, naming the file and the parameter: a missing parameter, a wrong
-        unit, a value out of its domain (a negative inertia, say), an unknown parameter.
+        unit, a value out of its domain (a negative inertia, say), an unknown parameter, a
+        friction law other than those of :data:`FRICTION_LAWS` (naming the allowed values).
     """
     text = str(name_or_path)
     path = Path(text)
@@ -314,6 +337,8 @@ def rig_from_dict(data: dict[str, Any], *, file: str = "<preset>") -> Rig:
 
 
 def _read_parameter(data: dict[str, Any], spec: _Spec, file: str) -> Any:
+    if spec.kind == "choice":
+        return _read_choice(data, spec, file)
     node: Any = data
     for part in spec.key.split("."):
         if not isinstance(node, dict) or part not in node:
@@ -362,6 +387,25 @@ def _read_parameter(data: dict[str, Any], spec: _Spec, file: str) -> Any:
     return value
 
 
+def _read_choice(data: dict[str, Any], spec: _Spec, file: str) -> str:
+    """A named option written as a plain string (``law = "dahl"``); its default when absent."""
+    allowed = ", ".join(f'"{c}"' for c in spec.choices)
+    node: Any = data
+    for part in spec.key.split("."):
+        if not isinstance(node, dict) or part not in node:
+            return spec.choices[0]
+        node = node[part]
+    if not isinstance(node, str):
+        raise DataError(
+            f"parameter '{spec.key}' must be a string, one of {allowed} (e.g. "
+            f'{spec.key.rsplit(".", 1)[-1]} = "{spec.choices[-1]}"), got {node!r}',
+            file=file,
+        )
+    if node not in spec.choices:
+        raise DataError(f"parameter '{spec.key}' is {node!r}; allowed values: {allowed}", file=file)
+    return node
+
+
 def _check_unknown(data: dict[str, Any], file: str) -> None:
     """Refuse parameters the rig does not know (a typo would otherwise be ignored)."""
     known = {s.key for s in _SPECS} | {"name", "description"}
@@ -394,6 +438,9 @@ def _check_consistency(rig: Rig) -> None:
 
     if rig.inertia <= 0:
         fail(f"parameter 'mechanism.inertia' must be positive, got {rig.inertia}")
+    if rig.friction_law not in FRICTION_LAWS:
+        allowed = ", ".join(f'"{c}"' for c in FRICTION_LAWS)
+        fail(f"parameter 'friction.law' is {rig.friction_law!r}; allowed values: {allowed}")
     for d in ("positive", "negative"):
         s = getattr(rig, f"static_friction_{d}")
         c = getattr(rig, f"coulomb_friction_{d}")

@@ -240,7 +240,10 @@ def lowest_breakaway(rig: Rig) -> float:
     Below the breakaway deflection the bristles are elastic (``toolkit.sim.plant``): the joint
     returns to where it rested. The deflection is ``breakaway_fraction`` of the static level,
     which the random surface and the drift lower by at most ``roughness`` and ``drift``; the
-    lower of the two directions' static friction counts.
+    lower of the two directions' static friction counts. A rig with the Dahl friction law has
+    no elastic region and no static level: any torque moves it, but below the Coulomb level
+    only by a bounded creep (a fraction of a count well below that level); the least torque
+    that makes it slide is the lower Coulomb level, lowered likewise.
 
     Parameters
     ----------
@@ -250,8 +253,12 @@ def lowest_breakaway(rig: Rig) -> float:
     Returns
     -------
     float
-        breakaway_fraction × (1 − roughness) × (1 − drift) × min(static friction) [N·m].
+        breakaway_fraction × (1 − roughness) × (1 − drift) × min(static friction); for a Dahl
+        rig (1 − roughness) × (1 − drift) × min(Coulomb friction) [N·m].
     """
+    if rig.friction_law == "dahl":
+        coulomb = min(rig.coulomb_friction_positive, rig.coulomb_friction_negative)
+        return (1.0 - rig.roughness) * (1.0 - rig.drift) * coulomb
     static = min(rig.static_friction_positive, rig.static_friction_negative)
     return rig.breakaway_fraction * (1.0 - rig.roughness) * (1.0 - rig.drift) * static
 
@@ -282,11 +289,15 @@ def check_can_move(table: ControllerTable, groups: Sequence[RigGroup]) -> None:
     if any(applied >= lowest_breakaway(r) for r in rigs):
         return
     weakest = min(rigs, key=lowest_breakaway)
+    level = "static"
     static = min(weakest.static_friction_positive, weakest.static_friction_negative)
+    if weakest.friction_law == "dahl":
+        level = "Coulomb"
+        static = min(weakest.coulomb_friction_positive, weakest.coulomb_friction_negative)
     clipped = f" (clipped to the amplifier's {applied:.3g} N·m)" if applied < largest else ""
     which = "rigs' lowest" if len(rigs) > 1 else "rig's"
     raise UsageError(
-        f"the table's largest pulse, {largest:.3g} N·m{clipped}, is below the {which} static "
+        f"the table's largest pulse, {largest:.3g} N·m{clipped}, is below the {which} {level} "
         f"friction, {static:.3g} N·m, and cannot move rig {rigs[0].name} at all (nothing below "
         f"{lowest_breakaway(weakest):.3g} N·m breaks it away): this rig is not the table's rig; "
         "use --agreement-only to check the runtimes against each other"
