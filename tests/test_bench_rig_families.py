@@ -81,3 +81,17 @@ def test_three_rigs_of_each_family_load_and_move_thirty_counts_both_ways(
             assert rig.counts_per_rev == paper.counts_per_rev
         plus, minus = families.reach(rig, reps=4)
         assert plus.min() >= 30 and minus.min() >= 30, (rig.name, plus, minus)
+
+
+def test_bench_robust_job_records_a_rig_beyond_reach_without_a_table() -> None:
+    # drawn00 moves 108 counts at most in the positive direction: no table for a range of 128.
+    robust = _module("bench_robust")
+    row = robust.job("around", 0, 0.5)
+    for p in ("", "baseline_"):
+        assert row[p + "certified"] is None and row[p + "exit"] == "InfeasibleDesign", row
+        assert row[p + "exit_code"] == 1 and not row[p + "table_written"]
+        assert "beyond what any measured pulse reaches" in row[p + "diagnosis"]
+    got = robust.figures([row], (0.5,))
+    assert got["campaigns"] == 1 and got["certified"] == got["baseline_certified"] == 0
+    assert got["no_table_without_certificate"] and got["errors"] == 0
+    assert got["median_experiments"] is None and got["speedup_experiments"] is None

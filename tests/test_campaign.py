@@ -69,9 +69,12 @@ def test_the_loop_converges_on_the_paper_rig(done) -> None:
     assert result.certified.deadzone == last.design_deadzone <= 4
     table = load_controller(folder / "certified.json")
     assert table.deadzone == result.certified.deadzone
-    # the final table's certificate holds on its own validation log, recomputed here
-    again = certify(folder / f"round{last.index:02d}_controller.json", folder / last.log)
+    # the final table's certificate holds on the campaign's fresh data, recomputed here: every
+    # validation log, the pulses it lacks bracketed (toolkit.brackets)
+    logs = [folder / r.log for r in result.rounds if r.kind == "validate"]
+    again = certify(folder / last.controller, logs, bracket=True)
     assert again.deadzone == table.deadzone and again.worst < 0.5
+    assert table.out_of_sample["bracketed"] == again.table.out_of_sample["bracketed"]
     assert result.rounds[0].kind == "blends"
     assert len(lines) == len(result.rounds)
     assert lines[-1].startswith(f"round {last.index} validate: ")
@@ -163,8 +166,38 @@ def test_no_certificate_within_the_budget_writes_no_table(tmp_path) -> None:
     with pytest.raises(InfeasibleDesign, match="no certificate held"):
         campaign(LOGS, alpha=0.5, range=128, out=tmp_path / "c", budget=1500)
     assert not (tmp_path / "c" / "certified.json").exists()
-    with pytest.raises(UsageError, match="identification grid"):
+    with pytest.raises(UsageError, match="does not cover the identification plan"):
         campaign([], alpha=0.5, range=128, out=tmp_path / "d", budget=100)
+    with pytest.raises(UsageError, match=r"identification plan \(4510\)"):
+        campaign([], alpha=0.5, range=128, out=tmp_path / "e", budget=1000, strategy="grid")
+
+
+def test_progress_lines_give_the_rig_time_once_a_pulse_period_is_known(done) -> None:
+    result, _, lines = done
+    seconds = result.experiment_seconds
+    assert seconds == result.certified.table.pulse_period
+    assert result.rig_seconds == pytest.approx(seconds * result.experiments)
+    assert "of rig time" not in lines[0]  # the blends: no design yet, no pulse period
+    assert all("of rig time" in line for line in lines[1:])
+    assert "of rig time at" in result.summary()
+
+
+def test_the_grid_strategy_validates_every_emitted_pulse_each_round(tmp_path) -> None:
+    """The loop as it was: a validation round measures every pulse the design emits, 20 times,
+    and certifies on that round's log alone."""
+    result = campaign(LOGS, alpha=0.5, range=128, out=tmp_path / "g", strategy="grid")
+    first = next(r for r in result.rounds if r.kind == "validate")
+    table = load_controller(tmp_path / "g" / first.controller)
+    emitted = {
+        tuple(table.pulse(d).tolist())
+        for d in range(-table.range, table.range + 1)
+        if abs(d) > table.deadzone
+    }
+    assert first.experiments == 20 * len(emitted)
+    assert "bracketed" not in result.certified.table.out_of_sample
+    assert json.loads((tmp_path / "g" / MANIFEST).read_text())["settings"]["strategy"] == "grid"
+    with pytest.raises(UsageError, match="other settings"):  # resumed only as grid
+        campaign(LOGS, alpha=0.5, range=128, out=tmp_path / "g")
 
 
 def test_the_identification_plan_is_the_paper_grid() -> None:
@@ -180,12 +213,29 @@ def test_a_command_runner_measures_like_the_rig(tmp_path) -> None:
     """The toolkit's own simulate command as the rig's logger, through the CLI."""
     out = tmp_path / "c"
     cmd = [*TOOLKIT, "campaign", *map(str, LOGS), "--out", str(out), "--json"]
+    cmd += ["--experiment-seconds", "0.25"]
     done = subprocess.run([*cmd, "--runner", SIMULATE], capture_output=True, text=True)
     assert done.returncode == 0, done.stderr
     summary = json.loads(done.stdout)
     assert summary["converged"] and summary["certified_deadzone"] <= 4
     assert summary["rounds"][0]["kind"] == "blends"
     assert load_controller(out / "certified.json").deadzone == summary["certified_deadzone"]
+    # rig time: 0.25 s an experiment, per round and in total, also in the manifest
+    assert summary["experiment_seconds"] == 0.25
+    assert summary["rig_seconds"] == pytest.approx(0.25 * summary["experiments"])
+    assert [r["rig_seconds"] for r in summary["rounds"]] == pytest.approx(
+        [0.25 * r["experiments"] for r in summary["rounds"]]
+    )
+    manifest = json.loads((out / MANIFEST).read_text())["summary"]
+    assert manifest["rig_seconds"] == summary["rig_seconds"]
+    # the certificate again from the command line: every validation log, bracketed
+    logs = [str(out / r["log"]) for r in summary["rounds"] if r["kind"] == "validate"]
+    controller = next(r["controller"] for r in reversed(summary["rounds"]) if r["controller"])
+    again = tmp_path / "again.json"
+    args = ["certify", str(out / controller), *logs, "--bracket", "--out", str(again)]
+    cert = subprocess.run([*TOOLKIT, *args], capture_output=True, text=True)
+    assert cert.returncode == 0, cert.stderr
+    assert json.loads(again.read_text()) == json.loads((out / "certified.json").read_text())
 
 
 def _bad(script: str, tmp_path: Path) -> tuple[subprocess.CompletedProcess, Path]:
@@ -407,3 +457,19 @@ def test_a_campaigns_files_given_to_another_command_name_the_file_to_give(done, 
     assert again.exit_code == 2
     assert again.stderr.endswith(f": to resume the campaign, give --out {folder}\n")
     assert result.certified is not None  # the hint named a file that exists
+
+
+def test_an_adaptive_campaign_identifies_in_two_passes_and_spends_less_than_the_grid(
+    tmp_path,
+) -> None:
+    """From nothing: a coarse pass (360 experiments), a focused pass planned from it, blends,
+    sequential validation; all of it fewer experiments than the paper's grid alone would take
+    with its validation rounds."""
+    result = campaign([], alpha=0.5, range=128, out=tmp_path / "a", runner=RigRunner("paper", 3))
+    kinds = [r.kind for r in result.rounds]
+    assert kinds[:2] == ["identify", "identify"] and result.rounds[0].experiments == 360
+    plans = [pq.read_schema(tmp_path / "a" / r.plan).metadata for r in result.rounds[:2]]
+    assert [json.loads(m[b"toolkit.plan"])["pass"] for m in plans] == ["coarse", "focused"]
+    assert result.converged and result.certified.deadzone <= 4
+    assert result.experiments < 4510
+    assert result.certified.table.out_of_sample["bracketed"]  # some d were bracketed

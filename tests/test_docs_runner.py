@@ -17,12 +17,13 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from toolkit.campaign import CommandRunner, _check_log
+from toolkit.campaign import CommandRunner
 from toolkit.certify import plan_validation
 from toolkit.controller import load_controller
 from toolkit.errors import RunnerError
 from toolkit.ingest import ingest, read_experiments
 from toolkit.plans import Plan, read_plan
+from toolkit.runners import check_runner_log
 
 pytestmark = pytest.mark.slow  # end-to-end runs: make test, not make test-fast
 
@@ -123,7 +124,7 @@ def test_the_example_runner_measures_a_plan_the_campaign_accepts(runner, tmp_pat
     plan = _plan(tmp_path)
     log = tmp_path / "round03_validate_runner.parquet"  # the name a campaign gives it
     runner(plan, log, 3)
-    assert _check_log(runner.name, 3, read_plan(plan), log, None) == 14
+    assert check_runner_log(runner.name, 3, read_plan(plan), log, None) == 14
     exp = read_experiments(log)
     ids = exp.table.column("experiment_id").to_pylist()
     assert ids[:2] == ["round3-00000-000", "round3-00000-001"] and len(set(ids)) == 14

@@ -271,7 +271,7 @@ def test_a_short_csv_is_named_as_the_runner_wrote_it_and_kept(tmp_path) -> None:
     from toolkit.campaign import campaign
 
     script = "import sys; open(sys.argv[2], 'w').write('{}\\n{}\\n')".format(
-        "experiment_id,amplitude,duration,initial_position,final_position", "r0-1,5.0,0.003,0,7"
+        "experiment_id,amplitude,duration,initial_position,final_position", "r0-1,4.0,0.003,0,7"
     )
     runner = CommandRunner(f"{PYTHON} -c {shlex.quote(script)} {{plan}} {{out_csv}}")
     out = tmp_path / "c"
@@ -279,7 +279,7 @@ def test_a_short_csv_is_named_as_the_runner_wrote_it_and_kept(tmp_path) -> None:
         campaign([], alpha=0.5, range=128, out=out, runner=runner)
     csv = out / "round00_identify_runner.csv"
     assert str(err.value) == (
-        f"{runner.name}, round 0: {csv} has 0 of the 10 experiments the plan asks for of "
-        "amplitude -20 N·m for 0 ms (451 shapes short)"
+        f"{runner.name}, round 0: {csv} has 0 of the 3 experiments the plan asks for of "
+        "amplitude -20 N·m for 1 ms (120 shapes short)"
     )
     assert ".part" not in str(err.value) and csv.exists()

@@ -223,3 +223,19 @@ def sealed(doc: dict) -> dict:
     if doc.get("out_of_sample") is not None:
         doc["out_of_sample"]["nodes_sha256"] = cert["nodes_sha256"]
     return doc
+
+
+def sweep_table(samples: int = 5, alpha: float = 0.5, range_: int = 40):
+    """A design on an exact rectangular sweep at one duration (both directions): displacement
+    1.5·(|A| − 4)^1.5 counts, ±0.2·sqrt of it, for |A| = 5..20 N·m; positive torque moves in
+    negative counts."""
+    from toolkit.design import design
+
+    points = {}
+    for a in np.arange(5.0, 20.5, 1.0):
+        mu = 1.5 * (a - 4.0) ** 1.5
+        half = 0.2 * math.sqrt(mu)
+        points[float(a)] = (-mu - half, -mu + half)
+        points[float(-a)] = (mu - half, mu + half)
+    response = exact_response({samples: points})
+    return design(response, alpha=alpha, range=range_, objective="fewest", allow_few_repeats=True)

@@ -29,7 +29,6 @@ once checked against the plan.
 from __future__ import annotations
 
 import hashlib
-import json
 import os
 import signal
 from collections.abc import Callable, Mapping, Sequence
@@ -38,13 +37,19 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import pandas as pd
-import pyarrow as pa
 
-from toolkit._checks import check_alpha, check_count
+from toolkit._checks import check_alpha, check_choice, check_count, check_positive
 from toolkit._version import __version__
-from toolkit.certify import Certified, certify, plan_validation
-from toolkit.controller import strip_trailing_zeros
+from toolkit.brackets import anchors
+from toolkit.certify import (
+    Certified,
+    FreshBounds,
+    certify,
+    fresh_bounds,
+    load_validation,
+    plan_validation,
+)
+from toolkit.controller import ControllerTable
 from toolkit.design import Design, design
 from toolkit.design.blends import plan_blends
 from toolkit.errors import (
@@ -54,16 +59,22 @@ from toolkit.errors import (
     ToolkitError,
     UsageError,
 )
+from toolkit.identification import (
+    coarse_plan,
+    focused_plan,
+    identification_plan,
+    knee_pulses,
+    without_knees,
+)
 from toolkit.ingest import ingest, read_experiments
 from toolkit.io import (
     content_sha256,
     data_sha256,
-    file_sha256,
     input_error,
     json_text,
-    write_json,
     write_parquet,
 )
+from toolkit.manifest import MANIFEST, CampaignFolder
 from toolkit.plans import Plan, read_plan
 from toolkit.runners import (
     RUNNER_PULSE_PERIODS_PER_EXPERIMENT,
@@ -71,9 +82,10 @@ from toolkit.runners import (
     RUNNER_TIMEOUT_FLOOR,
     CommandRunner,
     RigRunner,
+    check_runner_log,
     runner_timeout,
 )
-from toolkit.sim.shapes import grid_shapes
+from toolkit.validation import first_stage, next_pulses, validation_plan
 
 if TYPE_CHECKING:
     from toolkit.response import Response
@@ -84,12 +96,14 @@ __all__ = [
     "RUNNER_PULSE_PERIODS_PER_EXPERIMENT",
     "RUNNER_SECONDS_PER_EXPERIMENT",
     "RUNNER_TIMEOUT_FLOOR",
+    "STRATEGIES",
     "Campaign",
     "CommandRunner",
     "RigRunner",
     "Round",
     "campaign",
     "identification_plan",
+    "rig_time",
     "runner_timeout",
 ]
 
@@ -101,8 +115,22 @@ about 2,800 (the pulses emitted for every d in range of 128, twenty repeats each
 leaves room for about ten validation rounds.
 """
 
-MANIFEST = "campaign.json"
-"""The record of a campaign's rounds in its folder."""
+STRATEGIES = ("adaptive", "grid")
+"""How a campaign spends its experiments.
+
+``adaptive``: a coarse and a focused identification pass (:mod:`toolkit.identification`, when
+no logs are given), designs that choose no node on the breakaway knee
+(:func:`toolkit.identification.without_knees`), and sequential validation passes of anchors and
+brackets with every earlier fresh experiment carried forward (:mod:`toolkit.validation`).
+``grid``: the paper's identification grid, every shape a node candidate, and every emitted
+pulse ``validation_repeats`` times, afresh each round (the loop before adaptive campaigns).
+"""
+
+MAX_REPAIRS = 6
+"""Most repair passes of one campaign (identification aimed where a design failed) [-]."""
+
+MAX_VALIDATION_PASSES = 12
+"""Most passes of one sequential validation [-]: two stages and the bisections of a gap."""
 
 
 Runner = Callable[[Path, Path, int], None]
@@ -133,6 +161,10 @@ class Round:
         Of a validation round: the design's node count [-].
     broken : list of int
         Of a validation round: the d where the fresh data broke (10) [counts].
+    controller : str or None
+        Of the last validation round of a design: the design's file in the campaign folder
+        (``roundNN_controller.json``, NN the round its validation began; its certificate is
+        ``roundNN_certified.json`` beside it).
     """
 
     index: int
@@ -145,8 +177,9 @@ class Round:
     certified_deadzone: int | None = None
     nodes: int | None = None
     broken: list[int] = field(default_factory=list)
+    controller: str | None = None
 
-    def line(self, spent: int, budget: int) -> str:
+    def line(self, spent: int, budget: int, seconds: float | None = None) -> str:
         """The progress line of the round.
 
         Parameters
@@ -155,17 +188,40 @@ class Round:
             Experiments the campaign has measured so far [-].
         budget : int
             Its experiment budget [-].
+        seconds : float, optional
+            Rig time per experiment [s], for the estimates; left out when unknown.
         """
+        time = ""
+        if seconds is not None:
+            time = f", {rig_time(self.experiments * seconds)} of rig time"
+            time_spent = f", {rig_time(spent * seconds)}"
+        else:
+            time_spent = ""
         head = (
-            f"round {self.index} {self.kind}: {self.experiments} experiments "
-            f"({spent} of budget {budget})"
+            f"round {self.index} {self.kind}: {self.experiments} experiments{time} "
+            f"({spent}{time_spent} of budget {budget})"
         )
-        if self.kind != "validate":
+        if self.kind != "validate" or self.design_deadzone is None:
             return head
         cert = "none" if self.certified_deadzone is None else str(self.certified_deadzone)
         return (
             f"{head}: design deadzone {self.design_deadzone} ({self.nodes} nodes), certified {cert}"
         )
+
+
+def rig_time(seconds: float) -> str:
+    """A rig time in words: seconds, minutes or hours, three figures.
+
+    Parameters
+    ----------
+    seconds : float
+        The time [s].
+    """
+    if seconds < 120:
+        return f"{seconds:.0f} s"
+    if seconds < 7200:
+        return f"{seconds / 60:.1f} min"
+    return f"{seconds / 3600:.2f} h"
 
 
 @dataclass
@@ -186,6 +242,13 @@ class Campaign:
         The experiment budget [-].
     given : int
         Experiments in the logs given at the start (not counted against the budget) [-].
+    experiment_seconds : float or None
+        Rig time per experiment the estimates use [s]: as given, else the certified table's
+        pulse period (a pulse and its settling; repositioning the joint between experiments is
+        extra unless the figure given includes it).
+    stopped : str or None
+        Why the loop ended before converging, when further rounds could not help (the best
+        table that held is kept).
     """
 
     folder: Path
@@ -194,11 +257,21 @@ class Campaign:
     converged: bool
     budget: int
     given: int
+    experiment_seconds: float | None = None
+    stopped: str | None = None
 
     @property
     def experiments(self) -> int:
         """Experiments the campaign measured [-]."""
         return sum(r.experiments for r in self.rounds)
+
+    @property
+    def rig_seconds(self) -> float | None:
+        """Estimated rig time of the experiments measured [s]: experiments times
+        ``experiment_seconds`` (None when unknown)."""
+        if self.experiment_seconds is None:
+            return None
+        return self.experiments * self.experiment_seconds
 
     def to_dict(self) -> dict[str, Any]:
         """The summary as plain data (``--json``)."""
@@ -211,7 +284,18 @@ class Campaign:
             "budget": self.budget,
             "certified_deadzone": None if c is None else c.deadzone,
             "max_pulses": None if c is None else c.max_pulses,
-            "rounds": [r.__dict__ for r in self.rounds],
+            "experiment_seconds": self.experiment_seconds,
+            "rig_seconds": self.rig_seconds,
+            "stopped": self.stopped,
+            "rounds": [
+                {
+                    **r.__dict__,
+                    "rig_seconds": None
+                    if self.experiment_seconds is None
+                    else r.experiments * self.experiment_seconds,
+                }
+                for r in self.rounds
+            ],
         }
 
     def summary(self) -> str:
@@ -219,210 +303,30 @@ class Campaign:
         lines = ["round  kind      experiments  design dz  certified dz"]
         for r in self.rounds:
             design_dz = "" if r.design_deadzone is None else str(r.design_deadzone)
-            cert = "" if r.kind != "validate" else str(r.certified_deadzone)
+            cert = "" if r.design_deadzone is None else str(r.certified_deadzone)
             lines.append(
                 f"{r.index:>5}  {r.kind:<8}  {r.experiments:>11}  {design_dz:>9}  {cert:>12}"
             )
         if self.certified is None:
             end = "no certificate held: no table written"
         else:
-            state = "converged" if self.converged else "budget spent before convergence"
+            state = (
+                "converged"
+                if self.converged
+                else ("budget spent before convergence" if self.stopped is None else self.stopped)
+            )
             end = (
                 f"{state}: certified deadzone {self.certified.deadzone} counts, max_pulses "
                 f"{self.certified.max_pulses}, after {self.experiments} experiments"
             )
+            if self.rig_seconds is not None:
+                end += (
+                    f" (about {rig_time(self.rig_seconds)} of rig time at "
+                    f"{self.experiment_seconds:g} s an experiment)"
+                )
             if self.given:
                 end += f" (and {self.given} given)"
         return "\n".join([*lines, end])
-
-
-def identification_plan(*, repeats: int = 10, sample_period: float | None = None) -> Plan:
-    """The paper's identification grid (section 4.2) as a plan for any runner.
-
-    Parameters
-    ----------
-    repeats : int
-        Experiments per pulse shape [-].
-    sample_period : float, optional
-        The rig's control sample period [s], written into the plan: a runner given the plan as
-        JSON (``{plan_json}``) gets each pulse's samples from it. Unknown (NaN) by default.
-
-    Returns
-    -------
-    Plan
-        Rectangular pulses, -20..20 N·m in steps of 1 N·m times 0..10 ms in steps of 1 ms.
-    """
-    shapes = grid_shapes("paper")
-    n = len(shapes)
-    frame = pd.DataFrame(
-        {
-            "amplitude": [float(s.amplitude) for s in shapes],
-            "duration": [float(s.duration) for s in shapes],
-            "torque": [None] * n,
-            "sample_period": pd.Series(
-                [np.nan if sample_period is None else float(sample_period)] * n,
-                dtype=np.float64,
-            ),
-            "repeats": pd.Series([repeats] * n, dtype=np.int64),
-        }
-    )
-    meta = {"kind": "identification", "grid": "paper", "toolkit_version": __version__}
-    return Plan(frame, meta)
-
-
-def _shape_keys(table: pa.Table, period: float | None) -> list[tuple]:
-    """A comparable key per row: the torque samples (trailing zeros cut), rounded to 1e-6 N·m.
-
-    Rectangular rows (amplitude, duration) are turned into samples at ``period`` when it is
-    known, so that a runner may log either form; without it they compare as (amplitude,
-    duration)."""
-    cols = table.column_names
-    torque = table.column("torque").to_pylist() if "torque" in cols else [None] * table.num_rows
-    amp = table.column("amplitude").to_pylist() if "amplitude" in cols else [None] * len(torque)
-    dur = table.column("duration").to_pylist() if "duration" in cols else [None] * len(torque)
-    keys = []
-    for t, a, d in zip(torque, amp, dur, strict=True):
-        if t is None and period is not None and a is not None and d is not None:
-            t = [a] * round(d / period)
-        if t is not None:
-            v = strip_trailing_zeros(np.round(np.asarray(t, dtype=np.float64), 6))
-            keys.append(("torque", tuple(v.tolist())))
-        else:
-            keys.append(("rect", round(float(a), 6), round(float(d), 9)))
-    return keys
-
-
-def _check_log(
-    runner_name: str,
-    index: int,
-    plan: Plan,
-    log: Path,
-    period: float | None,
-    shown: Path | None = None,
-) -> int:
-    """The runner's experiments are the plan's: every shape, its repeats, nothing else. The
-    messages name ``shown``, the file the runner was told to write (its CSV, read into ``log``),
-    or ``log``."""
-    where = f"{runner_name}, round {index}"
-    if not log.exists():
-        raise RunnerError(f"{where}: wrote no experiments file {shown or log}")
-    try:
-        exp = read_experiments([log])
-    except ToolkitError as err:
-        raise RunnerError(f"{where}: {err}") from None
-    named = shown or log
-    table = exp.table
-    if period is None:
-        periods = [p for p in plan.frame["sample_period"] if pd.notna(p)]
-        if not periods and "sample_period" in table.column_names:
-            periods = [p for p in table.column("sample_period").to_pylist() if p is not None]
-        period = float(periods[0]) if periods else None
-    want: dict[tuple, int] = {}
-    for key, reps in zip(
-        _shape_keys(plan.to_arrow(), period), plan.frame["repeats"].tolist(), strict=True
-    ):
-        want[key] = want.get(key, 0) + int(reps)
-    got: dict[tuple, int] = {}
-    for key in _shape_keys(table, period):
-        got[key] = got.get(key, 0) + 1
-    foreign = [k for k in got if k not in want]
-    if foreign:
-        raise RunnerError(
-            f"{where}: {named} holds {sum(got[k] for k in foreign)} experiments of pulse shapes "
-            f"the plan does not ask for (first: {_describe(foreign[0])})"
-        )
-    short = [k for k, n in want.items() if got.get(k, 0) < n]
-    if short:
-        k = short[0]
-        raise RunnerError(
-            f"{where}: {named} has {got.get(k, 0)} of the {want[k]} experiments the plan asks for "
-            f"of {_describe(k)} ({len(short)} shapes short)"
-        )
-    return int(table.num_rows)
-
-
-def _describe(key: tuple) -> str:
-    if key[0] == "rect":
-        return f"amplitude {key[1]:g} N·m for {key[2] * 1e3:g} ms"
-    samples = key[1]
-    head = ", ".join(f"{x:g}" for x in samples[:4]) + (", ..." if len(samples) > 4 else "")
-    return f"torque [{head}] N·m ({len(samples)} samples)"
-
-
-def _hashed_by_bytes(old: Any, new: dict[str, Any], logs: Sequence[Path]) -> bool:
-    """Whether ``old`` are the settings ``new`` as recorded before logs were hashed by their
-    content (:func:`toolkit.io.data_sha256`): by the SHA-256 of their bytes. A campaign begun then
-    resumes, its measured rounds kept, rather than being refused as another campaign's."""
-    if not isinstance(old, dict) or {**old, "logs": new["logs"]} != new:
-        return False
-    return old.get("logs") == [{"name": p.name, "sha256": file_sha256(p)} for p in logs]
-
-
-class _Folder:
-    """The campaign folder: its manifest, and the files of each round."""
-
-    def __init__(self, path: Path, settings: dict[str, Any], logs: Sequence[Path] = ()) -> None:
-        self.path = path
-        self.settings = settings
-        self.done: list[dict[str, Any]] = []
-        manifest = path / MANIFEST
-        if manifest.exists():
-            try:
-                old = json.loads(manifest.read_text(encoding="utf-8"))
-            except ValueError:
-                raise UsageError(f"{manifest}: not a campaign manifest (JSON)") from None
-            if old.get("settings") != settings and not _hashed_by_bytes(
-                old.get("settings"), settings, logs
-            ):
-                raise UsageError(
-                    f"{path} holds a campaign with other settings ({manifest}); resume it with "
-                    "the same options or choose another --out"
-                )
-            self.done = list(old.get("rounds", []))
-        elif path.exists() and any(path.iterdir()):
-            raise UsageError(
-                f"{path} exists and holds no campaign ({MANIFEST}); choose another --out"
-            )
-        path.mkdir(parents=True, exist_ok=True)
-
-    def file(self, index: int, what: str) -> Path:
-        return self.path / f"round{index:02d}_{what}"
-
-    def begin(self) -> None:
-        """Write the manifest, without rounds, before a runner first measures in the folder:
-        from then on it is this campaign's, and resumes with the same options wherever it was
-        stopped, in its first round too."""
-        if not (self.path / MANIFEST).exists():
-            self.write_manifest([])
-
-    def reusable(self, index: int, plan_sha: str) -> dict[str, Any] | None:
-        """The recorded round ``index`` when its plan is the same and its log intact."""
-        if index >= len(self.done):
-            return None
-        rec = self.done[index]
-        log = self.path / rec["log"]
-        if rec.get("plan_sha256") != plan_sha or not log.exists():
-            return None
-        recorded = rec["log_sha256"]  # its content, or its bytes (see _hashed_by_bytes)
-        return rec if recorded == data_sha256(log) or recorded == file_sha256(log) else None
-
-    def record(self, index: int, rec: dict[str, Any], rounds: list[Round]) -> None:
-        """Write round ``index`` into the manifest; the later rounds stay only if it is the
-        round recorded before (a resumed campaign), else they are of another history."""
-        if index < len(self.done) and self.done[index] != rec:
-            del self.done[index:]
-        if index < len(self.done):
-            self.done[index] = rec
-        else:
-            self.done.append(rec)
-        self.write_manifest([r.__dict__ for r in rounds])
-
-    def write_manifest(self, summary: Any) -> None:
-        """Write the manifest: the settings, the rounds recorded and the campaign's ``summary``."""
-        write_json(
-            {"settings": self.settings, "rounds": self.done, "summary": summary},
-            self.path / MANIFEST,
-        )
 
 
 def campaign(
@@ -438,6 +342,8 @@ def campaign(
     validation_repeats: int = 20,
     design_options: dict[str, Any] | None = None,
     progress: Callable[[str], None] | None = None,
+    strategy: str = "adaptive",
+    experiment_seconds: float | None = None,
 ) -> Campaign:
     """Run the loop identify → ingest → plan → measure → design → validate → certify.
 
@@ -472,6 +378,14 @@ def campaign(
         ``"auto"`` unless given.
     progress : callable(str), optional
         Called with a line per round.
+    strategy : {"adaptive", "grid"}
+        How the campaign spends experiments (:data:`STRATEGIES`): adaptive identification,
+        knee-free designs and sequential validation, or the paper's grid and every emitted pulse
+        ``validation_repeats`` times.
+    experiment_seconds : float, optional
+        Rig time one experiment takes (pulse, settling, repositioning) [s], for the estimates
+        of the progress lines, the summary, ``--json`` and ``campaign.json``; the pulse period
+        of the design by default.
 
     Returns
     -------
@@ -492,6 +406,7 @@ def campaign(
         the last table that held is kept and the campaign ends unconverged.
     """
     a = check_alpha(alpha)
+    how = check_choice(strategy, "strategy", STRATEGIES)
     rng = check_count(range, "range", minimum=1)
     budget = check_count(budget, "budget", minimum=1)
     repeats = check_count(repeats, "repeats", minimum=1)
@@ -502,7 +417,8 @@ def campaign(
     name = getattr(run, "name", repr(run))
     given = _given_logs(logs)
     settings = _settings(a, rng, given, mapping, name, budget, repeats, validation_repeats, options)
-    folder = _Folder(Path(out), settings, given)
+    settings["strategy"] = how
+    folder = CampaignFolder(Path(out), settings, given)
     evidence, given_count = _read_given(folder, given, mapping)
     loop = _Loop(
         folder,
@@ -514,10 +430,16 @@ def campaign(
         progress,
         options.get("pulse_period"),
     )
+    sequential = how == "adaptive"
+    loop.adaptive = sequential
+    if experiment_seconds is not None:
+        loop.experiment_seconds = check_positive(experiment_seconds, "experiment_seconds", "s")
     if not given:
-        _identify(loop, repeats)
+        _identify(loop, repeats, how, a, rng)
     response = _measure_blends(loop, ingest(evidence), a, rng, repeats, options)
-    certified, converged, why = _validate(loop, response, a, rng, validation_repeats, options)
+    certified, converged, why = _validate(
+        loop, response, a, rng, validation_repeats, options, sequential
+    )
     return _conclude(loop, certified, converged, why, given_count)
 
 
@@ -560,7 +482,7 @@ def _settings(
 
 
 def _read_given(
-    folder: _Folder, given: Sequence[Path], mapping: Mapping[str, str] | None
+    folder: CampaignFolder, given: Sequence[Path], mapping: Mapping[str, str] | None
 ) -> tuple[list[Path], int]:
     """The evidence of the given logs and how many experiments they hold [-]: each log read
     once, and under a mapping copied into the folder in the schema's names, so that every
@@ -585,7 +507,7 @@ class _Loop:
 
     def __init__(
         self,
-        folder: _Folder,
+        folder: CampaignFolder,
         run: Runner,
         name: str,
         budget: int,
@@ -604,6 +526,11 @@ class _Loop:
         self.say = progress or (lambda _line: None)
         self.rounds: list[Round] = []
         self.spent = 0
+        self.validation_logs: list[Path] = []  # the fresh data of every validation pass
+        self.adaptive = False  # designs leave out the knee shapes (STRATEGIES)
+        self.experiment_seconds: float | None = None  # given rig time per experiment [s]
+        self.stopped: str | None = None  # why the loop ended before converging, if it knows
+        self.repairs = 0  # repair passes measured
 
     def measure(self, kind: str, plan: Plan) -> Round | None:
         """Measure a plan (or reuse the recorded round); None when the budget is spent.
@@ -651,7 +578,9 @@ class _Loop:
             else:
                 self.run(plan_path, measured, index)
             shown = told if told != measured else None
-            got = _check_log(self.name, index, read_plan(plan_path), measured, self.period, shown)
+            got = check_runner_log(
+                self.name, index, read_plan(plan_path), measured, self.period, shown
+            )
         except RunnerError:
             raise
         except ToolkitError as err:
@@ -677,21 +606,41 @@ class _Loop:
             "experiments": got,
         }
 
+    def seconds(self) -> float | None:
+        """Rig time per experiment [s]: as given, else the pulse period once known."""
+        return self.experiment_seconds if self.experiment_seconds is not None else self.pulse_period
+
     def tell(self) -> None:
         """Pass the progress line of the last round on."""
-        self.say(self.rounds[-1].line(self.spent, self.budget))
+        self.say(self.rounds[-1].line(self.spent, self.budget, self.seconds()))
 
 
-def _identify(loop: _Loop, repeats: int) -> None:
-    """Measure the paper's identification grid with ``repeats`` per shape [-]; UsageError when
-    the budget does not cover it."""
-    plan = identification_plan(repeats=repeats, sample_period=loop.period)
-    if loop.measure("identify", plan) is None:
-        raise UsageError(
-            f"the budget of {loop.budget} experiments does not cover the identification grid "
-            f"({int(plan.frame['repeats'].sum())})"
-        )
-    loop.tell()
+def _identify(loop: _Loop, repeats: int, how: str, alpha: float, rng: int) -> None:
+    """Identify the joint: the paper's grid (``how="grid"``) with ``repeats`` per shape [-], or
+    a coarse pass and the focused pass it plans (``"adaptive"``, :mod:`toolkit.identification`);
+    UsageError when the budget does not cover a pass."""
+    if how == "grid":
+        passes = [identification_plan(repeats=repeats, sample_period=loop.period)]
+    else:
+        passes = [coarse_plan(sample_period=loop.period)]
+    while passes:
+        plan = passes.pop(0)
+        if loop.measure("identify", plan) is None:
+            raise UsageError(
+                f"the budget of {loop.budget} experiments does not cover the identification "
+                f"plan ({int(plan.frame['repeats'].sum())})"
+            )
+        loop.tell()
+        if how == "adaptive" and plan.metadata.get("pass") == "coarse":
+            focused = focused_plan(
+                ingest(loop.evidence),
+                alpha=alpha,
+                range=rng,
+                repeats=repeats,
+                sample_period=loop.period,
+            )
+            if len(focused):
+                passes.append(focused)
 
 
 def _measure_blends(
@@ -708,7 +657,8 @@ def _measure_blends(
     keys = ("deadzone", "statistics", "durations", "max_amplitude", "sample_period")
     keys += ("between", "amplitude_step", "reserve", "objective")
     blend_options = {k: options[k] for k in keys if k in options}
-    blends = plan_blends(response, alpha=alpha, range=rng, repeats=repeats, **blend_options)
+    evidence = without_knees(response) if loop.adaptive else response
+    blends = plan_blends(evidence, alpha=alpha, range=rng, repeats=repeats, **blend_options)
     if len(blends) and loop.measure("blends", blends) is not None:
         loop.tell()
         response = ingest(loop.evidence)
@@ -722,6 +672,7 @@ def _validate(
     rng: int,
     repeats: int,
     options: Mapping[str, Any],
+    sequential: bool,
 ) -> tuple[Certified | None, bool, InfeasibleDesign | None]:
     """Design, validate on fresh experiments (``repeats`` per emitted pulse [-]) and certify,
     round after round, the evidence growing by each validation log, until the certified
@@ -741,12 +692,18 @@ def _validate(
     certified: Certified | None = None
     converged = False
     last_error: InfeasibleDesign | None = None
+    stopped: str | None = None
+    worse = repaired = False  # the last design was no better than what holds; repaired since
     while True:
         try:
             # the campaign's promise rests on each round's fresh validation, never on the
             # design's own repeats: a design on few of them only costs a round
             result: Design = design(
-                response, alpha=alpha, range=rng, allow_few_repeats=True, **options
+                without_knees(response) if loop.adaptive else response,
+                alpha=alpha,
+                range=rng,
+                allow_few_repeats=True,
+                **options,
             )
         except InfeasibleDesign as err:
             if certified is None:
@@ -755,35 +712,138 @@ def _validate(
                 ) from None
             last_error = err  # the evidence of the last round left no design: keep what held
             break
+        no_better = certified is not None and result.deadzone >= certified.deadzone
+        if sequential and no_better and certified is not None:
+            # no better than what holds: more evidence where the design fails; then one
+            # validation of it (its fresh data is evidence too); then stop
+            span = [d for d in range(1, result.deadzone + 1) for d in (d, -d)]
+            if not repaired and _repair(loop, ingest(loop.evidence), span, alpha, rng, per=4):
+                repaired = True
+                response = ingest(loop.evidence)
+                continue
+            if worse:
+                stopped = (
+                    f"further rounds cannot help: the designs on all the evidence have deadzone "
+                    f"{result.deadzone}, no better than the {certified.deadzone} certified, after "
+                    "a repair and a validation of their own"
+                )
+                break
+            worse = True
+        else:
+            worse = repaired = False
         index = len(loop.rounds)
         response.write(loop.folder.file(index, "response.parquet"))
         result.write(loop.folder.file(index, "controller.json"))
         loop.pulse_period = result.table.pulse_period  # the default time limit's [s]
-        r = loop.measure("validate", plan_validation(result.table, repeats=repeats))
+        r = _measure_validation(loop, result.table, response, repeats, sequential)
         if r is None:
             break
         r.design_deadzone, r.nodes = result.deadzone, len(result.nodes)
+        r.controller = loop.folder.file(index, "controller.json").name
         try:
-            cert = _certify_round(loop.folder, result, r)
+            cert = _certify_round(loop, result, r, index, sequential)
         except InfeasibleDesign as err:
             r.certified_deadzone, last_error = None, err
         else:
-            certified, last_error = cert, None
-            converged = cert.deadzone == result.deadzone
-        loop.folder.record(index, loop.folder.done[index], loop.rounds)
+            last_error = None
+            if certified is None or cert.deadzone <= certified.deadzone or not sequential:
+                certified = cert  # sequential: the best that held is kept
+                converged = cert.deadzone == result.deadzone
+        loop.folder.record(r.index, loop.folder.done[r.index], loop.rounds)
         loop.tell()
         if converged:
             break
+        if sequential and r.broken:
+            _repair(loop, ingest(loop.evidence), r.broken, alpha, rng)
         response = ingest(loop.evidence)
+    loop.stopped = stopped
     return certified, converged, last_error
 
 
-def _certify_round(folder: _Folder, result: Design, r: Round) -> Certified:
-    """Certify the design on its validation round's log, write the certificate beside it and
-    note the certified deadzone [counts] and the broken d in the round; InfeasibleDesign when
-    the fresh data break (10) beyond any deadzone."""
-    cert = certify(result.table, folder.path / r.log)
-    cert.write(folder.file(r.index, "certified.json"))
+def _repair(
+    loop: _Loop,
+    response: Response,
+    where: list[int],
+    alpha: float,
+    rng: int,
+    per: int = 3,
+) -> bool:
+    """Where a design fails (the d a validation broke, or the deadzone of a design no better
+    than what holds), measure other shapes that land there: a focused pass
+    (:func:`toolkit.identification.focused_plan`) aimed at those |d| [counts], thinned to steps
+    of ``1 + alpha / 4``, at ``per`` durations each, so that the next design has other nodes to
+    choose from. Whether anything was measured."""
+    aims: dict[int, list[float]] = {}
+    for d in sorted(set(where), key=abs):
+        mine = aims.setdefault(1 if d > 0 else -1, [])
+        if not mine or abs(d) >= mine[-1] * (1.0 + 0.25 * alpha):
+            mine.append(float(abs(d)))
+    if loop.repairs >= MAX_REPAIRS:
+        return False
+    plan = focused_plan(
+        response,
+        alpha=alpha,
+        range=rng,
+        durations_per_target=per,
+        sample_period=loop.period,
+        targets=aims,
+    )
+    if not len(plan) or loop.measure("identify", plan) is None:
+        return False
+    loop.repairs += 1
+    loop.tell()
+    return True
+
+
+def _measure_validation(
+    loop: _Loop, table: ControllerTable, response: Response, repeats: int, sequential: bool
+) -> Round | None:
+    """Measure the validation of ``table``: every emitted pulse ``repeats`` [-] times, or in
+    sequential passes (:mod:`toolkit.validation`) on top of the fresh data of earlier rounds;
+    the last round measured (None when the budget is spent first)."""
+    if not sequential:
+        return loop.measure("validate", plan_validation(table, repeats=repeats))
+    anchor_set = set(anchors(table))
+    knees = frozenset(knee_pulses(table, response))
+    last: Round | None = None
+    for _ in range(MAX_VALIDATION_PASSES):
+        fresh = _fresh(loop, table)
+        wanted = next_pulses(table, fresh, anchor_set, repeats, knees)
+        if not wanted and last is None:  # every design gets a pass of its own anchors
+            wanted = {d: first_stage(repeats) for d in sorted(anchor_set)}
+        if not wanted:
+            break
+        if last is not None:
+            loop.tell()  # the pass before: the last one's line comes with its certificate
+        r = loop.measure("validate", validation_plan(table, wanted))
+        if r is None:
+            return None
+        loop.validation_logs.append(loop.folder.path / r.log)
+        last = r
+    return last
+
+
+def _fresh(loop: _Loop, table: ControllerTable) -> FreshBounds:
+    """The fresh bounds of ``table``'s pulses on every validation log of the campaign so far."""
+    if not loop.validation_logs:
+        return FreshBounds.unmeasured(np.arange(-table.range, table.range + 1))
+    shapes, _ = load_validation(list(loop.validation_logs), table.sample_period, "raw")
+    return fresh_bounds(table, shapes, bracket=True)
+
+
+def _certify_round(
+    loop: _Loop, result: Design, r: Round, index: int, sequential: bool
+) -> Certified:
+    """Certify the design on its validation round's log (sequential: on every validation log
+    of the campaign, bracketed), write the certificate beside it and note the certified
+    deadzone [counts] and the broken d in the round; InfeasibleDesign when the fresh data break
+    (10) beyond any deadzone."""
+    folder = loop.folder
+    if sequential:
+        cert = certify(result.table, list(loop.validation_logs), bracket=True)
+    else:
+        cert = certify(result.table, folder.path / r.log)
+    cert.write(folder.file(index, "certified.json"))
     r.certified_deadzone, r.broken = cert.deadzone, list(cert.broken)
     return cert
 
@@ -804,14 +864,31 @@ def _conclude(
         why = f": {last_error}" if last_error is not None else ""
         raise InfeasibleDesign(
             f"no certificate held on fresh data within the budget of {loop.budget} experiments "
-            f"({loop.spent} spent){why}"
+            f"({loop.spent} spent{_spent_time(loop)}){why}"
         )
     certified.write(final)
-    done = Campaign(loop.folder.path, loop.rounds, certified, converged, loop.budget, given)
+    seconds = loop.experiment_seconds
+    if seconds is None:
+        seconds = certified.table.pulse_period
+    done = Campaign(
+        loop.folder.path,
+        loop.rounds,
+        certified,
+        converged,
+        loop.budget,
+        given,
+        seconds,
+        loop.stopped,
+    )
     summary = done.to_dict()
     del summary["folder"]  # the manifest is the same wherever the folder is
     loop.folder.write_manifest(summary)
     return done
+
+
+def _spent_time(loop: _Loop) -> str:
+    seconds = loop.seconds()
+    return "" if seconds is None else f", about {rig_time(loop.spent * seconds)} of rig time"
 
 
 def _plan_sha(plan: Plan) -> str:

@@ -20,6 +20,7 @@ choice when that one is feasible.
 
 from __future__ import annotations
 
+import hashlib
 import math
 import os
 from dataclasses import dataclass
@@ -31,6 +32,7 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from toolkit import brackets
 from toolkit._checks import check_choice, check_count
 from toolkit._stage import callable_as
 from toolkit._version import __version__
@@ -59,8 +61,11 @@ __all__ = [
     "CERTIFY_STATISTICS",
     "Certified",
     "FieldCheck",
+    "FreshBounds",
     "certify",
     "field_check",
+    "fresh_bounds",
+    "load_validation",
     "plan_validation",
 ]
 
@@ -223,18 +228,78 @@ def _experiment_shapes(exp: Experiments, period: float) -> _Shapes:
     )
 
 
-def _fresh_bounds(
-    table: ControllerTable, shapes: _Shapes, tolerance: float
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, list[str | None]]:
-    """Per d of the range: the fresh bounds of the pulse emitted for d, and (10)'s left side.
+@dataclass
+class FreshBounds:
+    """Per d of the range, the fresh bounds of the pulse emitted for d and (10)'s left side.
 
-    Returns d [counts], lhs, lower and upper [counts], n (experiments, 0 where the log has none
-    of d's pulse, and inside the deadzone; lhs, lower, upper NaN there) and the shape labels.
+    Attributes
+    ----------
+    d : ndarray of int
+        -range..range [counts].
+    lhs : ndarray
+        Left-hand side of (10); NaN inside the deadzone and where d has no bounds [-].
+    lower, upper, median : ndarray
+        Fresh bounds and median of the emitted pulse, NaN where unmeasured [counts].
+    n : ndarray of int
+        Experiments of d's pulse (0 where the log has none, and inside the deadzone); of a
+        bracketed d, the fewer of its two anchors' [-].
+    label : list
+        The response shape measured as d's pulse (None for experiments logs).
+    bracketed : ndarray of bool
+        The d whose bounds come from a bracket (:mod:`toolkit.brackets`).
+    weak, strong : ndarray of int
+        Of a bracketed d, the measured d its lower and upper bounds come from, in the direction
+        of motion (0 elsewhere) [counts].
+    """
+
+    d: np.ndarray
+    lhs: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+    median: np.ndarray
+    n: np.ndarray
+    label: list[str | None]
+    bracketed: np.ndarray
+    weak: np.ndarray
+    strong: np.ndarray
+
+    @classmethod
+    def unmeasured(cls, d: np.ndarray) -> FreshBounds:
+        """No fresh data yet for the d given [counts]."""
+        nan = np.full(d.size, np.nan)
+        zero = np.zeros(d.size, dtype=np.int64)
+        return cls(d, nan, nan, nan, nan, zero, [None] * d.size, zero.astype(bool), zero, zero)
+
+
+def fresh_bounds(
+    table: ControllerTable,
+    shapes: _Shapes,
+    tolerance: float = BLEND_TOLERANCE,
+    *,
+    bracket: bool = False,
+) -> FreshBounds:
+    """The fresh bounds of every d's emitted pulse, bracketed where ``bracket`` allows.
+
+    Parameters
+    ----------
+    table : ControllerTable
+        The table validated.
+    shapes : _Shapes
+        The measured pulses (of :func:`validation_shapes`).
+    tolerance : float
+        Per-sample tolerance matching emitted and logged pulses [N·m].
+    bracket : bool
+        Bracket the unmeasured d between measured ones (experiments logs only).
+
+    Returns
+    -------
+    FreshBounds
     """
     d_all = np.arange(-table.range, table.range + 1)
     lhs = np.full(d_all.size, np.nan)
     lo = np.full(d_all.size, np.nan)
     hi = np.full(d_all.size, np.nan)
+    med = np.full(d_all.size, np.nan)
     n = np.zeros(d_all.size, dtype=np.int64)
     label: list[str | None] = [None] * d_all.size
     for j, d in enumerate(d_all):
@@ -246,10 +311,22 @@ def _fresh_bounds(
             continue
         lo[j] = float(np.min(shapes.lower[rows]))
         hi[j] = float(np.max(shapes.upper[rows]))
+        med[j] = float(np.median(shapes.lower[rows])) if shapes.pooled else np.nan
         n[j] = int(shapes.n[rows].sum())
         label[j] = shapes.label[int(rows[0])] if not shapes.pooled else None
-        lhs[j] = float(lhs_bounds(lo[j], hi[j], d))
-    return d_all, lhs, lo, hi, n, label
+    marked = np.zeros(d_all.size, dtype=bool)
+    weak = strong = np.zeros(d_all.size, dtype=np.int64)
+    if bracket:
+        if not shapes.pooled:
+            raise UsageError("brackets need the validation experiments, not a response table")
+        b = brackets.bracket(table, d_all, lo, hi, med)
+        index = {int(x): i for i, x in enumerate(d_all)}
+        for j in np.flatnonzero(b.bracketed):
+            n[j] = min(n[index[int(b.weak[j])]], n[index[int(b.strong[j])]])
+        lo, hi, marked, weak, strong = b.lower, b.upper, b.bracketed, b.weak, b.strong
+    known = ~np.isnan(lo)
+    lhs[known] = lhs_bounds(lo[known], hi[known], d_all[known])
+    return FreshBounds(d_all, lhs, lo, hi, med, n, label, marked, weak, strong)
 
 
 #: The name of a validation log given in memory (a table, a DataFrame, a bag's), in messages.
@@ -265,7 +342,7 @@ def _parquet_names(path: Path) -> set[str]:
         return set(read_parquet_hashed(path)[0].column_names)
 
 
-def _load_validation(
+def load_validation(
     log: Any, period: float, statistics: str, bag: BagOptions | None = None
 ) -> tuple[_Shapes, str]:
     """A validation log (experiments, or a ROS bag of them) or its ingested response table,
@@ -274,7 +351,31 @@ def _load_validation(
     An experiments log is read by the one reader of experiment logs,
     :func:`toolkit.ingest.read_experiments`, with its validation, its messages and its hash of
     the file's content (:func:`toolkit.io.data_sha256`; of a table's content in memory).
+
+    Parameters
+    ----------
+    log : path, table or list of paths
+        The validation log (Parquet path, table, DataFrame or bag), or several experiments
+        logs pooled (raw statistics only; their SHA-256 is that of their hashes in order).
+    period : float
+        The controller's sample period [s].
+    statistics : {"raw", "inflated"}
+        Bounds of the fresh data.
+    bag : BagOptions, optional
+        Topics, joint and counts per revolution [counts/rev] when the log is a ROS bag.
+
+    Returns
+    -------
+    tuple
+        The measured shapes and the log's SHA-256.
     """
+    if isinstance(log, list | tuple):  # several experiments logs, pooled
+        if statistics != "raw" or not log:
+            raise UsageError("several validation logs are pooled as experiments, with raw bounds")
+        exp = read_experiments([Path(p) for p in log])
+        digest = hashlib.sha256("".join(f.sha256 for f in exp.files).encode("ascii"))
+        sha = exp.files[0].sha256 if len(exp.files) == 1 else digest.hexdigest()
+        return _experiment_shapes(exp, period), sha
     if isinstance(log, str | os.PathLike) and bag is not None and is_bag(log):
         log = read_bag(log, bag).table
     path: Path | None = None
@@ -470,6 +571,7 @@ def certify(
     tolerance: float = BLEND_TOLERANCE,
     keep: str = "deadzone",
     bag: BagOptions | None = None,
+    bracket: bool = False,
 ) -> Certified:
     """Recompute condition (10) for every d on a fresh validation log of the emitted pulses.
 
@@ -502,6 +604,11 @@ def certify(
         (10) and Corollary 2.1. Both choices are reported (``choices``, ``kept``) either way.
     bag : BagOptions, optional
         Topics, joint and counts per revolution [counts/rev] when the log is a ROS bag.
+    bracket : bool
+        Bound the pulses the log lacks by measured ones on either side where the log shows the
+        response monotone (:mod:`toolkit.brackets`; raw statistics of an experiments log);
+        the certificate lists them (``bracketed``), and only the d the kept table covers need
+        bounds.
 
     Returns
     -------
@@ -530,17 +637,34 @@ def certify(
             raise UsageError(f"max_deadzone must be an integer number of counts: {max_deadzone!r}")
         if max_deadzone < 0:
             raise UsageError(f"max_deadzone must not be negative: {max_deadzone}")
-    shapes, sha = _load_validation(experiments_response, table.sample_period, statistics, bag)
+    shapes, sha = load_validation(experiments_response, table.sample_period, statistics, bag)
     rng, dz0, alpha = table.range, table.deadzone, table.alpha
-    d_all, lhs, lo, hi, n, label = _fresh_bounds(table, shapes, tolerance)
-    missing = [int(d) for d, k in zip(d_all, n, strict=True) if abs(d) > dz0 and k == 0]
+    fresh = fresh_bounds(table, shapes, tolerance, bracket=bracket)
+    d_all, lhs, lo, hi, n, label = (
+        fresh.d,
+        fresh.lhs,
+        fresh.lower,
+        fresh.upper,
+        fresh.n,
+        fresh.label,
+    )
+    broken = [int(d) for d, v in zip(d_all, lhs, strict=True) if not math.isnan(v) and v >= alpha]
+    # without brackets every d must be measured; with them, every d the table kept
+    missing = [int(d) for d, v in zip(d_all, lhs, strict=True) if abs(d) > dz0 and math.isnan(v)]
+    if missing and bracket and keep == "deadzone":
+        top = max([dz0] + [abs(d) for d in broken])
+        missing = [d for d in missing if abs(d) > top]
+    elif missing and bracket:
+        low = min([rng + 1] + [abs(d) for d in broken])
+        missing = [d for d in missing if abs(d) < low]
     if missing:
         shown = ", ".join(map(str, missing[:12])) + (" ..." if len(missing) > 12 else "")
         raise DataError(
             f"the validation log has no experiments of the pulse emitted for {len(missing)} "
-            f"displacement(s): d = {shown}; measure `toolkit plan --validate` first"
+            f"displacement(s): d = {shown}"
+            + (", nor a bracket of them" if bracket else "")
+            + "; measure `toolkit plan --validate` first"
         )
-    broken = [int(d) for d, v in zip(d_all, lhs, strict=True) if not math.isnan(v) and v >= alpha]
     cap = None if max_deadzone is None else int(max_deadzone)
 
     def choice(kind: str, dz: int, r: int) -> dict[str, Any]:
@@ -598,6 +722,11 @@ def certify(
         "worst": worst,
         "worst_displacement": worst_d,
         "broken": broken,
+        **(
+            {"bracketed": [int(d) for d, m in zip(d_kept, fresh.bracketed[cut], strict=True) if m]}
+            if bracket
+            else {}
+        ),
         "choices": choices,
         "kept": keep,
         "input_sha256": sha,
@@ -749,8 +878,9 @@ def field_check(
         from the table's own certificate.
     """
     table = as_controller(controller)
-    shapes, sha = _load_validation(log, table.sample_period, "raw", bag)
-    d_all, lhs, lo, hi, n, _ = _fresh_bounds(table, shapes, tolerance)
+    shapes, sha = load_validation(log, table.sample_period, "raw", bag)
+    fresh = fresh_bounds(table, shapes, tolerance)
+    d_all, lhs, lo, hi, n = fresh.d, fresh.lhs, fresh.lower, fresh.upper, fresh.n
     own = table.out_of_sample or table.certificate
     own_lhs = dict(zip(own["displacement"], own["lhs"], strict=True))
     out = np.abs(d_all) > table.deadzone

@@ -538,10 +538,11 @@ def plan(
 def certify(
     controller: Annotated[Path, typer.Argument(help="The designed controller table.")],
     validation: Annotated[
-        Path,
+        list[Path],
         typer.Argument(
-            help="The validation log (experiments of plan --validate) or its response; with "
-            "--field, an operation log (Parquet, or a ROS bag with --counts-per-rev)."
+            help="The validation log (experiments of plan --validate) or its response; several "
+            "experiments logs are pooled (a campaign's passes); with --field, an operation log "
+            "(Parquet, or a ROS bag with --counts-per-rev)."
         ),
     ],
     out: Annotated[
@@ -579,6 +580,12 @@ def certify(
             "(keep the deadzone, shrink the range below the smallest |d| that breaks)."
         ),
     ] = "deadzone",
+    bracket: Annotated[
+        bool,
+        typer.Option(
+            help="Bound pulses the logs lack by measured ones on either side where monotone."
+        ),
+    ] = False,
 ) -> None:
     """Recompute condition (10) on a fresh log of the emitted pulses (out-of-sample)."""
     from toolkit.certify import certify as run
@@ -590,12 +597,15 @@ def certify(
         bag = BagOptions(
             counts_per_rev=counts_per_rev, joint_states=joint_states, joint=joint, effort=effort
         )
+    log: Path | list[Path] = validation[0] if len(validation) == 1 else validation
     if field:
+        if len(validation) > 1:
+            raise UsageError("--field checks one operation log at a time")
         if out is not None:
             raise UsageError("--field writes no table: drop --out (or drop --field to certify)")
         if plan_gaps is not None:
-            refuse_overwrite("--plan-gaps", plan_gaps, [controller, validation])
-        check = field_check(controller, validation, bag=bag)
+            refuse_overwrite("--plan-gaps", plan_gaps, [controller, *validation])
+        check = field_check(controller, validation[0], bag=bag)
         typer.echo(check.summary())
         if plan_gaps is not None:
             check.gap_plan(repeats=repeats).write(plan_gaps)
@@ -607,14 +617,15 @@ def certify(
         raise UsageError("--out is required: the certified table to write")
     if plan_gaps is not None:
         raise UsageError("--plan-gaps goes with --field")
-    refuse_overwrite("--out", out, [controller, validation])
+    refuse_overwrite("--out", out, [controller, *validation])
     result = run(
         controller,
-        validation,
+        log,
         statistics=statistics,
         max_deadzone=max_deadzone,
         keep=keep,
         bag=bag,
+        bracket=bracket,
     )
     result.write(out)
     typer.echo(result.summary())
@@ -663,6 +674,20 @@ def campaign(
             "--map", help="Column mapping of the logs given, CANONICAL=SOURCE (as for ingest)."
         ),
     ] = None,
+    strategy: Annotated[
+        str,
+        typer.Option(
+            help="adaptive: coarse and focused identification, sequential validation of anchors "
+            "and brackets; grid: the paper's grid and every emitted pulse validated each round."
+        ),
+    ] = "adaptive",
+    experiment_seconds: Annotated[
+        float | None,
+        typer.Option(
+            help="Rig time of one experiment (pulse, settling, repositioning) for the rig-time "
+            "estimates [s]; default: the design's pulse period."
+        ),
+    ] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print the summary as JSON.")] = False,
 ) -> None:
     """Run identify, plan, measure, design, validate and certify until the certificate holds."""
@@ -700,6 +725,8 @@ def campaign(
             budget=budget,
             design_options=options,
             progress=None if as_json else typer.echo,
+            strategy=strategy,
+            experiment_seconds=experiment_seconds,
         )
     except Interrupted as err:
         _fail(str(err), err.exit_code)

@@ -14,12 +14,17 @@ import signal
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+
 from toolkit._checks import check_positive
 from toolkit._process import run_command
-from toolkit.errors import RunnerError, UsageError
+from toolkit.controller import strip_trailing_zeros
+from toolkit.errors import RunnerError, ToolkitError, UsageError
 from toolkit.ingest import read_experiments
 from toolkit.io import write_parquet
-from toolkit.plans import read_plan
+from toolkit.plans import Plan, read_plan
 from toolkit.sim import Rig, simulate
 
 __all__ = [
@@ -28,6 +33,7 @@ __all__ = [
     "RUNNER_TIMEOUT_FLOOR",
     "CommandRunner",
     "RigRunner",
+    "check_runner_log",
     "runner_timeout",
 ]
 
@@ -227,3 +233,108 @@ class CommandRunner:
             if not out_csv.is_file():
                 raise RunnerError(f"{self.name}, round {round}: it wrote no {out_csv}")
             write_parquet(read_experiments(out_csv).table, out)
+
+
+def _shape_keys(table: pa.Table, period: float | None) -> list[tuple]:
+    """A comparable key per row: the torque samples (trailing zeros cut), rounded to 1e-6 N·m.
+
+    Rectangular rows (amplitude, duration) are turned into samples at ``period`` when it is
+    known, so that a runner may log either form; without it they compare as (amplitude,
+    duration)."""
+    cols = table.column_names
+    torque = table.column("torque").to_pylist() if "torque" in cols else [None] * table.num_rows
+    amp = table.column("amplitude").to_pylist() if "amplitude" in cols else [None] * len(torque)
+    dur = table.column("duration").to_pylist() if "duration" in cols else [None] * len(torque)
+    keys = []
+    for t, a, d in zip(torque, amp, dur, strict=True):
+        if t is None and period is not None and a is not None and d is not None:
+            t = [a] * round(d / period)
+        if t is not None:
+            v = strip_trailing_zeros(np.round(np.asarray(t, dtype=np.float64), 6))
+            keys.append(("torque", tuple(v.tolist())))
+        else:
+            keys.append(("rect", round(float(a), 6), round(float(d), 9)))
+    return keys
+
+
+def check_runner_log(
+    runner_name: str,
+    index: int,
+    plan: Plan,
+    log: Path,
+    period: float | None,
+    shown: Path | None = None,
+) -> int:
+    """The runner's experiments are the plan's: every shape, its repeats, nothing else.
+
+    Parameters
+    ----------
+    runner_name : str
+        The runner, as messages name it.
+    index : int
+        The campaign round [-].
+    plan : Plan
+        The plan the runner measured.
+    log : path
+        The experiments file it wrote (Parquet).
+    period : float or None
+        The control sample period [s] at which rectangular rows compare with sampled ones; from
+        the plan or the log when None.
+    shown : path, optional
+        The file the runner was told to write (its CSV, read into ``log``), for the messages.
+
+    Returns
+    -------
+    int
+        The experiments in the log [-].
+
+    Raises
+    ------
+    RunnerError
+        No file, a file that breaks the experiments contract, shapes the plan does not ask
+        for, or fewer repeats of a shape than it asks for.
+    """
+    where = f"{runner_name}, round {index}"
+    if not log.exists():
+        raise RunnerError(f"{where}: wrote no experiments file {shown or log}")
+    try:
+        exp = read_experiments([log])
+    except ToolkitError as err:
+        raise RunnerError(f"{where}: {err}") from None
+    named = shown or log
+    table = exp.table
+    if period is None:
+        periods = [p for p in plan.frame["sample_period"] if pd.notna(p)]
+        if not periods and "sample_period" in table.column_names:
+            periods = [p for p in table.column("sample_period").to_pylist() if p is not None]
+        period = float(periods[0]) if periods else None
+    want: dict[tuple, int] = {}
+    for key, reps in zip(
+        _shape_keys(plan.to_arrow(), period), plan.frame["repeats"].tolist(), strict=True
+    ):
+        want[key] = want.get(key, 0) + int(reps)
+    got: dict[tuple, int] = {}
+    for key in _shape_keys(table, period):
+        got[key] = got.get(key, 0) + 1
+    foreign = [k for k in got if k not in want]
+    if foreign:
+        raise RunnerError(
+            f"{where}: {named} holds {sum(got[k] for k in foreign)} experiments of pulse shapes "
+            f"the plan does not ask for (first: {_describe(foreign[0])})"
+        )
+    short = [k for k, n in want.items() if got.get(k, 0) < n]
+    if short:
+        k = short[0]
+        raise RunnerError(
+            f"{where}: {named} has {got.get(k, 0)} of the {want[k]} experiments the plan asks for "
+            f"of {_describe(k)} ({len(short)} shapes short)"
+        )
+    return int(table.num_rows)
+
+
+def _describe(key: tuple) -> str:
+    if key[0] == "rect":
+        return f"amplitude {key[1]:g} N·m for {key[2] * 1e3:g} ms"
+    samples = key[1]
+    head = ", ".join(f"{x:g}" for x in samples[:4]) + (", ..." if len(samples) > 4 else "")
+    return f"torque [{head}] N·m ({len(samples)} samples)"
