@@ -1,16 +1,23 @@
 """The campaign loop: identify, ingest, plan, measure, design, validate, certify, until it holds.
 
 A design is only as good as its out-of-sample certificate (:mod:`toolkit.certify`). When the
-fresh repeats of the emitted pulses raise the deadzone, the validation log is evidence like any
-other: it measured exactly the pulses the table emits, twenty times each. :func:`campaign` adds it
-to the logs, designs again and validates the new table on fresh experiments, round after round,
-until the certified deadzone equals the design's (the design holds on data it never saw) or the
-experiment budget is spent. The rounds::
+fresh repeats of the emitted pulses raise the deadzone, the validation logs are evidence like any
+other: they measured exactly pulses the table emits. :func:`campaign` adds them to the logs,
+designs again and validates the new table on fresh experiments, round after round, until the
+certified deadzone equals the design's (the design holds on data it never saw), the experiment
+budget is spent, or further rounds cannot help. The rounds of the default strategy,
+``adaptive`` (:data:`STRATEGIES`)::
 
-    identify   the paper's grid (section 4.2), unless logs are given   (experiments)
+    identify   a coarse pass, then a focused one (toolkit.identification),
+               unless logs are given                                    (experiments)
     blends     the blends worth measuring (toolkit plan)                (experiments)
-    validate   design, its validation plan, fresh experiments, certify  (experiments)
-    validate   ... again with the last validation log as evidence, until certified == design
+    validate   design, then sequential passes of anchors and brackets
+               (toolkit.validation), certify on every pass so far       (experiments)
+    identify   a repair pass where the table broke (10)                 (experiments)
+    validate   ... again, until certified == design
+
+With ``grid`` the identification is the paper's grid (section 4.2) and each validation round
+measures every emitted pulse ``validation_repeats`` times, certified on that round's log alone.
 
 Every round's plan, experiments, response, controller and certificate stay in the campaign
 folder; ``campaign.json`` records the settings (written before the first runner starts) and the
@@ -350,8 +357,9 @@ def campaign(
     Parameters
     ----------
     logs : sequence of path
-        Experiment logs already measured; without them the first round measures the paper's
-        identification grid (:func:`identification_plan`).
+        Experiment logs already measured; without them the campaign identifies the joint first
+        (a coarse and a focused pass; with ``strategy="grid"``, the paper's identification
+        grid, :func:`identification_plan`).
     mapping : mapping, optional
         Canonical column name -> the name the given logs use (as ``toolkit ingest --map``); the
         logs are kept in the schema's names in the campaign folder (``given00_NAME.parquet``).

@@ -15,9 +15,10 @@ round's) fresh data carried forward:
   extremes already break (10); more repeats can only widen them, so the verdict is final (error
   rate 0). *Clearly met*: (10) still holds with both bounds moved outwards by half their spread
   and at least one count (:func:`clearly_met`), a margin the remaining repeats would have to
-  exceed. That rule is not distribution-free: its error rate, the fraction of pulses it stops
-  that a full ``repeats`` would have broken, and of those whose 100-repeat holdout breaks, is
-  measured in ``benchmarks/bench_robust.py`` and stated in docs/validation.md.
+  exceed. That rule is not distribution-free: its error rate, the fraction of the verdicts it
+  stops that a full ``repeats`` would have broken, is measured in
+  ``benchmarks/bench_sequential.py`` (and the certificates' 100-repeat holdout in
+  ``benchmarks/bench_robust.py``), and stated in docs/validation.md.
 
 A d inside the deadzone the fresh data already forces (the largest |d| that breaks) needs no
 bounds and is not measured.
