@@ -725,7 +725,7 @@ def _validate(
             # no better than what holds: more evidence where the design fails; then one
             # validation of it (its fresh data is evidence too); then stop
             span = [d for d in range(1, result.deadzone + 1) for d in (d, -d)]
-            if not repaired and _repair(loop, ingest(loop.evidence), span, alpha, rng, per=4):
+            if not repaired and _repair(loop, response, span, alpha, rng, per=4):
                 repaired = True
                 response = ingest(loop.evidence)
                 continue
@@ -761,9 +761,9 @@ def _validate(
         loop.tell()
         if converged:
             break
-        if sequential and r.broken:
-            _repair(loop, ingest(loop.evidence), r.broken, alpha, rng)
-        response = ingest(loop.evidence)
+        response = ingest(loop.evidence)  # the evidence now holds the validation passes
+        if sequential and r.broken and _repair(loop, response, r.broken, alpha, rng):
+            response = ingest(loop.evidence)
     loop.stopped = stopped
     return certified, converged, last_error
 
