@@ -108,18 +108,32 @@ def test_a_failing_bracket_is_bisected() -> None:
     assert found - chosen == middles and want == dict.fromkeys(middles, 10)
 
 
-def test_knee_pulses_get_their_thorough_repeats_and_no_bracket() -> None:
+def test_knee_pulses_get_a_first_stage_then_their_thorough_repeats_and_no_bracket() -> None:
     table = sweep_table().table
     chosen = set(anchors(table))
     measured = _on_target(chosen)
     inner = next(x for x in range(1, table.range) if x not in chosen)
-    want = next_pulses(table, _fresh(table, measured), set(chosen), 20, frozenset({inner, 2}))
-    assert want[inner] == KNEE_REPEATS  # bracketed before: measured in full now
-    assert want[2] == KNEE_REPEATS - 20
+    knees = frozenset({inner, 2})
+    want = next_pulses(table, _fresh(table, measured), set(chosen), 20, knees)
+    assert want[inner] == 10  # bracketed before: measured now, a first stage
+    assert want[2] == KNEE_REPEATS - 20  # past its first stage and on target: in full
+    measured[inner] = (float(inner), float(inner), 10)
+    want = next_pulses(table, _fresh(table, measured), set(chosen), 20, knees)
+    assert want[inner] == KNEE_REPEATS - 10  # not clearly met early: a knee gets them all
     measured[2] = (*measured[2][:2], KNEE_REPEATS)
     measured[inner] = (float(inner), float(inner), KNEE_REPEATS)
-    want = next_pulses(table, _fresh(table, measured), set(chosen), 20, frozenset({inner, 2}))
+    want = next_pulses(table, _fresh(table, measured), set(chosen), 20, knees)
     assert inner not in want and 2 not in want
+
+
+def test_a_knee_pulse_broken_in_its_first_stage_is_measured_no_more() -> None:
+    table = sweep_table().table
+    chosen = set(anchors(table))
+    measured = _on_target(chosen)
+    inner = next(x for x in range(1, table.range) if x not in chosen and x > 2 * table.deadzone)
+    measured[inner] = (0.0, float(inner), 10)  # stood still once in ten: (10) breaks, final
+    want = next_pulses(table, _fresh(table, measured), set(chosen), 20, frozenset({inner}))
+    assert inner not in want and all(abs(d) > inner for d in want)
 
 
 def test_the_plan_of_a_pass_gives_each_pulse_its_repeats() -> None:

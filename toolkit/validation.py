@@ -98,8 +98,9 @@ def next_pulses(
     repeats : int
         Repeats of a pulse whose margin is not clear [-].
     knees : set of int
-        The d whose pulse is near the breakaway knee: measured ``KNEE_REPEATS`` times, no early
-        stop but a break, never bracketed [counts].
+        The d whose pulse is near the breakaway knee: a first stage like any pulse, then
+        ``KNEE_REPEATS`` in all unless it broke; no early stop as clearly met, never bracketed
+        [counts].
 
     Returns
     -------
@@ -140,8 +141,9 @@ def next_pulses(
         d = int(x)
         if abs(d) <= floor or done(i):
             continue
-        if d in knees:
-            want[d] = KNEE_REPEATS - (0 if fresh.bracketed[i] else int(fresh.n[i]))
+        if d in knees:  # a first stage too: a break in it is final
+            k = 0 if fresh.bracketed[i] else int(fresh.n[i])
+            want[d] = (first if k < first else KNEE_REPEATS) - k
         elif fresh.n[i] > 0 and not fresh.bracketed[i]:  # measured, margin not clear yet
             want[d] = (first if fresh.n[i] < first else repeats) - int(fresh.n[i])
         elif d in anchor_set:
