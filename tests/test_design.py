@@ -105,6 +105,26 @@ def test_hand_checked_minimal_chain_and_margin() -> None:
     assert tight.max_pulses == corollary_2_1(0.2, 0, 16) == 2  # (ln 1 − ln 16) / ln 0.2 = 1.72
 
 
+def test_an_excluded_shape_is_no_node_but_still_evidence_between_its_neighbours() -> None:
+    # A = 3 (moves 8) may not be a node: the chain 0 -> 4 -> 16 still bounds d = 10 by it (its
+    # blend of 2 and 4 N·m is A = 3 exactly); at alpha 0.2 the chain that needed it as a node is
+    # gone, and the design moves its deadzone out rather than trust a line across A = 3.
+    out = ["rect:A=3:tau=0.001", "rect:A=-3:tau=0.001"]
+    d = fewest(_hand_response(), alpha=0.5, range=16, deadzone=0, statistics="raw",
+               exclude_nodes=out)  # fmt: skip
+    assert list(d.nodes["displacement"]) == [-16, -4, 0, 4, 16]
+    cert = d.certificate.set_index("displacement")
+    assert cert.loc[10, "evidence"] == "rect:A=3:tau=0.001" and cert.loc[10, "lhs"] == 0.2
+    assert d.table.provenance["options"]["exclude_nodes"] == sorted(out)
+    with pytest.raises(InfeasibleDesign):
+        fewest(_hand_response(), alpha=0.2, range=16, deadzone=0, statistics="raw",
+               exclude_nodes=out)  # fmt: skip
+    tight = fewest(_hand_response(), alpha=0.2, range=16, statistics="raw", exclude_nodes=out)
+    assert tight.deadzone == 10 and 8 not in set(tight.nodes["displacement"].abs())
+    plain = design(_hand_response(), alpha=0.5, range=16).table
+    assert "exclude_nodes" not in plain.provenance["options"]
+
+
 def test_hand_checked_hull_and_deadzone() -> None:
     # The hull of the two measured neighbours. 0 -> 4: d = 1 has A = 0.5 in [0, 2]: 1.0 (fails),
     # d = 3 has A = 1.5 in [2, 4]: 1/3. 4 -> 16: d = 9 has A = 2.83 in [4, 8]: 5/9 (fails),

@@ -17,7 +17,6 @@ from toolkit.identification import (
     knee_pulses,
     knee_shapes,
     ladder,
-    without_knees,
 )
 from toolkit.ingest import ingest
 from toolkit.sim import simulate
@@ -123,12 +122,8 @@ def test_a_knee_shape_jumps_where_a_weaker_pulse_did_not_move() -> None:
     jump = _sweep({-5.0: (0, 0), -6.0: (8, 11), -7.0: (13, 16), 5.0: (0, 0), 6.0: (-3, -1)})
     knees = knee_shapes(jump)
     assert knees == ["rect:A=-6:tau=0.005"]  # +6 moves only 2 counts: no jump to fear
-    kept = without_knees(jump).table
-    assert "rect:A=-6:tau=0.005" not in set(kept["shape_id"]) and len(kept) == len(jump) - 1
     smooth = _sweep({-5.0: (1, 2), -6.0: (8, 11)})
     assert knee_shapes(smooth) == []
-    response = without_knees(smooth)
-    assert without_knees(response) is response  # nothing to leave out: the same object
 
 
 def test_knee_pulses_are_the_rectangular_pulses_just_above_a_pulse_that_stood_still() -> None:

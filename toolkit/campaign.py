@@ -71,7 +71,7 @@ from toolkit.identification import (
     focused_plan,
     identification_plan,
     knee_pulses,
-    without_knees,
+    knee_shapes,
 )
 from toolkit.ingest import ingest, read_experiments
 from toolkit.io import (
@@ -127,8 +127,9 @@ STRATEGIES = ("adaptive", "grid")
 
 ``adaptive``: a coarse and a focused identification pass (:mod:`toolkit.identification`, when
 no logs are given), designs that choose no node on the breakaway knee
-(:func:`toolkit.identification.without_knees`), and sequential validation passes of anchors and
-brackets with every earlier fresh experiment carried forward (:mod:`toolkit.validation`).
+(:func:`toolkit.identification.knee_shapes`; those shapes stay evidence for the pulses near
+them), and sequential validation passes of anchors and brackets with every earlier fresh
+experiment carried forward (:mod:`toolkit.validation`).
 ``grid``: the paper's identification grid, every shape a node candidate, and every emitted
 pulse ``validation_repeats`` times, afresh each round (the loop before adaptive campaigns).
 """
@@ -665,8 +666,9 @@ def _measure_blends(
     keys = ("deadzone", "statistics", "durations", "max_amplitude", "sample_period")
     keys += ("between", "amplitude_step", "reserve", "objective")
     blend_options = {k: options[k] for k in keys if k in options}
-    evidence = without_knees(response) if loop.adaptive else response
-    blends = plan_blends(evidence, alpha=alpha, range=rng, repeats=repeats, **blend_options)
+    if loop.adaptive:
+        blend_options["exclude_nodes"] = knee_shapes(response)
+    blends = plan_blends(response, alpha=alpha, range=rng, repeats=repeats, **blend_options)
     if len(blends) and loop.measure("blends", blends) is not None:
         loop.tell()
         response = ingest(loop.evidence)
@@ -707,10 +709,11 @@ def _validate(
             # the campaign's promise rests on each round's fresh validation, never on the
             # design's own repeats: a design on few of them only costs a round
             result: Design = design(
-                without_knees(response) if loop.adaptive else response,
+                response,
                 alpha=alpha,
                 range=rng,
                 allow_few_repeats=True,
+                exclude_nodes=knee_shapes(response) if loop.adaptive else (),
                 **options,
             )
         except InfeasibleDesign as err:

@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import replace
 
 import numpy as np
 import pandas as pd
@@ -54,7 +53,6 @@ __all__ = [
     "knee_pulses",
     "knee_shapes",
     "ladder",
-    "without_knees",
 ]
 
 COARSE_DURATIONS = (0.001, 0.002, 0.003, 0.005, 0.007, 0.010)
@@ -384,7 +382,8 @@ def knee_shapes(response: object) -> list[str]:
 
     On the knee a pulse breaks away or not from one experiment to the next (the static friction
     drifts and varies along the surface), and a few repeats need not show it: ten that all
-    moved leave a one-in-ten chance of standing still unseen. Such a shape is no node to trust.
+    moved leave a one-in-ten chance of standing still unseen. Such a shape is no node to trust
+    (``design(exclude_nodes=...)``), but it is what a blend near it does: it stays evidence.
 
     Parameters
     ----------
@@ -408,32 +407,6 @@ def knee_shapes(response: object) -> list[str]:
             ids[k] for k in range(1, len(ids)) if still[k - 1] and not still[k] and jump[k]
         )
     return sorted(found)
-
-
-def without_knees(response: object) -> Response:
-    """The response without its knee shapes (:func:`knee_shapes`), for a design to choose nodes.
-
-    Between the amplitudes left on either side of a knee the design's bounds then interpolate
-    from the pulse that did not move (:mod:`toolkit.design.model`), so no emitted pulse there
-    looks better than the knee.
-
-    Parameters
-    ----------
-    response : Response, path or table
-        The response table.
-
-    Returns
-    -------
-    Response
-        The same response when it has no knee shape; else a copy without those rows (in
-        memory, hashed by its content when a design reads it).
-    """
-    data = as_response(response)
-    knees = set(knee_shapes(data))
-    if not knees:
-        return data
-    keep = ~data.table["shape_id"].isin(knees)
-    return replace(data, table=data.table[keep].reset_index(drop=True), sha256=None, source=None)
 
 
 def knee_pulses(table: ControllerTable, response: object) -> list[int]:

@@ -139,6 +139,7 @@ def plan_blends(
     sample_period: float | None = None,
     repeats: int = 10,
     blend_tolerance: float = BLEND_TOLERANCE,
+    exclude_nodes: Sequence[str] = (),
 ) -> Plan:
     """The blended two-level pulses whose measurement would allow fewer nodes or a smaller deadzone.
 
@@ -160,6 +161,8 @@ def plan_blends(
     statistics, durations, max_amplitude, amplitude_step, between, sample_period, blend_tolerance
         As in :func:`toolkit.design.design` (durations [s], amplitudes [N·m], sample period [s],
         tolerance [N·m]).
+    exclude_nodes : sequence of str
+        As in :func:`toolkit.design.design`.
     repeats : int
         Experiments per planned pulse.
 
@@ -187,6 +190,7 @@ def plan_blends(
         max_amplitude=max_amplitude,
         amplitude_step=amplitude_step,
         blend_tolerance=blend_tolerance,
+        exclude_nodes=exclude_nodes,
     )
     measured = {s: build_graph(model, s, alpha=a, range=rng) for s in (1, -1)}
     optimistic = {s: predict_blends(model, s, g) for s, g in measured.items()}
@@ -278,6 +282,7 @@ def plan_blends(
             "max_amplitude": model.max_amplitude,
             "amplitude_step": model.amplitude_step,
             "blend_tolerance": model.blend_tolerance,
+            **({"exclude_nodes": model.exclude_nodes} if model.exclude_nodes else {}),
             "prediction": "the farther of the first level alone and the equal-impulse rectangle",
         },
     }

@@ -178,6 +178,7 @@ def diagnose(
             durations=[n * model.period for n in model.allowed_samples],
             max_amplitude=model.max_amplitude,
             blend_tolerance=model.blend_tolerance,
+            exclude_nodes=model.exclude_nodes,
         )
         ok = all(
             shortest_path(build_graph(raw, s, alpha=alpha, range=graphs[s].range), deadzone)

@@ -157,6 +157,10 @@ class ResponseModel:
         With fitted statistics: candidate amplitudes on this step between measured ones [N·m].
     blend_tolerance : float
         Per-sample tolerance matching emitted and measured general pulses [N·m].
+    exclude_nodes : sequence of str
+        Shapes (``shape_id``) that may not be nodes; they stay evidence for the bounds of the
+        pulses between measured amplitudes (a pulse on the breakaway knee, which moves one time
+        and stands still the next, is no node, but it is what a blend near it does).
     """
 
     def __init__(
@@ -170,8 +174,10 @@ class ResponseModel:
         max_amplitude: float | None = None,
         amplitude_step: float | None = None,
         blend_tolerance: float = BLEND_TOLERANCE,
+        exclude_nodes: Sequence[str] = (),
     ) -> None:
         self.data = data
+        self.exclude_nodes = sorted({str(s) for s in exclude_nodes})
         self.statistics = check_choice(statistics, "statistics", STATISTICS)
         self.between = check_choice(between, "between", BETWEEN)
         self.blend_tolerance = float(blend_tolerance)
@@ -435,6 +441,9 @@ class ResponseModel:
         disp = np.zeros(amp32.size, dtype=np.int64)
         disp[known] = round_half_away(mid[known])
         keep = (disp != 0) & known
+        if self.exclude_nodes:
+            ids = np.asarray([*self.shape_ids, ""], dtype=object)  # shape -1: the zero pulse
+            keep &= ~np.isin(ids[shape], self.exclude_nodes)
         self.cand_amplitude = amp32[keep]
         self.cand_samples = nsamp[keep]
         self.cand_lower = lo[keep]
@@ -591,6 +600,7 @@ def response_model(
     max_amplitude: float | None,
     amplitude_step: float | None,
     blend_tolerance: float,
+    exclude_nodes: Sequence[str] = (),
 ) -> ResponseModel:
     """The candidate pulses of a response table, checked to reach the range both ways.
 
@@ -603,6 +613,8 @@ def response_model(
     statistics, between, sample_period, durations, max_amplitude, amplitude_step, blend_tolerance
         As in :class:`ResponseModel` (sample period [s], durations [s], amplitudes [N·m],
         tolerance [N·m]).
+    exclude_nodes : sequence of str
+        As in :class:`ResponseModel`.
 
     Returns
     -------
@@ -623,6 +635,7 @@ def response_model(
         max_amplitude=max_amplitude,
         amplitude_step=amplitude_step,
         blend_tolerance=blend_tolerance,
+        exclude_nodes=exclude_nodes,
     )
     for sign, word in ((1, "positive"), (-1, "negative")):
         if model.reach[sign] < range:  # the rig, not the request: no design (exit 1)

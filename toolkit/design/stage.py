@@ -71,6 +71,7 @@ def design(
     sample_period: float | None = None,
     between: str = "linear",
     blend_tolerance: float = BLEND_TOLERANCE,
+    exclude_nodes: Sequence[str] = (),
     max_nodes: int | None = None,
     allow_few_repeats: bool = False,
 ) -> Design:
@@ -113,6 +114,10 @@ def design(
         Bounds of rectangular pulses between measured amplitudes.
     blend_tolerance : float
         Per-sample tolerance matching blends to measured general pulses [N·m].
+    exclude_nodes : sequence of str
+        Shapes (``shape_id``) that may not be nodes; they stay evidence for the bounds of the
+        pulses between measured amplitudes (the campaign leaves out the breakaway knee,
+        :func:`toolkit.identification.knee_shapes`).
     max_nodes : int, optional
         A node budget (the zero node included) [-]: the largest worst-case margin of (10) with
         at most this many nodes, then the fewest nodes; with ``deadzone="auto"``, the smallest
@@ -158,6 +163,7 @@ def design(
         max_amplitude=max_amplitude,
         amplitude_step=amplitude_step,
         blend_tolerance=blend_tolerance,
+        exclude_nodes=exclude_nodes,
     )
     graphs = {s: build_graph(model, s, alpha=a_design, range=rng) for s in (1, -1)}
     if dz_req is None:
@@ -197,6 +203,7 @@ def design(
             "sample_period": None if sample_period is None else float(sample_period),
             "blend_tolerance": model.blend_tolerance,
             "max_nodes": budget,
+            **({"exclude_nodes": model.exclude_nodes} if model.exclude_nodes else {}),
         },
     )
     result.few_repeats = few_repeats(model, result.table)
