@@ -265,7 +265,7 @@ def _bad(script: str, tmp_path: Path) -> tuple[subprocess.CompletedProcess, Path
             "import sys, toolkit.sim as s, pyarrow.parquet as q\n"
             "t = s.simulate('paper', sys.argv[1], reps=1)\n"
             "q.write_table(t.slice(0, t.num_rows - 1), sys.argv[2])",
-            "has 9 of the 10 experiments the plan asks for",
+            "has 4 of the 5 experiments the plan asks for",  # blends: a first stage, 5 repeats
         ),
     ],
     ids=["fails", "writes-nothing", "malformed", "wrong-shapes", "short"],

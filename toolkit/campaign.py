@@ -128,7 +128,8 @@ STRATEGIES = ("adaptive", "grid")
 ``adaptive``: a coarse and a focused identification pass (:mod:`toolkit.identification`, when
 no logs are given), designs that choose no node on the breakaway knee
 (:func:`toolkit.identification.knee_shapes`; those shapes stay evidence for the pulses near
-them), and sequential validation passes of anchors and brackets with every earlier fresh
+them), blends measured as a first stage (half the repeats: design evidence, validated afresh
+anyway), and sequential validation passes of anchors and brackets with every earlier fresh
 experiment carried forward (:mod:`toolkit.validation`).
 ``grid``: the paper's identification grid, every shape a node candidate, and every emitted
 pulse ``validation_repeats`` times, afresh each round (the loop before adaptive campaigns).
@@ -661,13 +662,15 @@ def _measure_blends(
     options: Mapping[str, Any],
 ) -> Response:
     """Measure the blends worth measuring on ``response`` (with ``repeats`` [-] each, towards
-    the guarantee up to ``rng`` [counts]); the response with them, or as it was when there are
-    none or the budget is spent."""
+    the guarantee up to ``rng`` [counts]; adaptive: a first stage of them, since a blend is
+    evidence for the design, and the design's validation measures it afresh); the response
+    with them, or as it was when there are none or the budget is spent."""
     keys = ("deadzone", "statistics", "durations", "max_amplitude", "sample_period")
     keys += ("between", "amplitude_step", "reserve", "objective")
     blend_options = {k: options[k] for k in keys if k in options}
     if loop.adaptive:
         blend_options["exclude_nodes"] = knee_shapes(response)
+        repeats = first_stage(repeats)
     blends = plan_blends(response, alpha=alpha, range=rng, repeats=repeats, **blend_options)
     if len(blends) and loop.measure("blends", blends) is not None:
         loop.tell()

@@ -327,7 +327,7 @@ def check_runner_log(
         k = short[0]
         raise RunnerError(
             f"{where}: {named} has {got.get(k, 0)} of the {want[k]} experiments the plan asks for "
-            f"of {_describe(k)} ({len(short)} shapes short)"
+            f"of {_describe(k)} ({len(short)} shape{'' if len(short) == 1 else 's'} short)"
         )
     return int(table.num_rows)
 
