@@ -394,7 +394,9 @@ def test_layout_fits_a_1280_px_window() -> None:
     scroll = rules[".scroll"]
     assert scroll["overflow-x"] == "auto" and scroll["max-width"] == "100%"
     assert rules["img"]["max-width"] == "100%" and rules["img"]["height"] == "auto"
-    assert rules["td"]["overflow-wrap"] == "anywhere"  # a sha256 wraps instead of widening
+    # Cells wrap between words only (a wide table scrolls in its box, tests/test_report_browser.py
+    # checks it in Chromium); a sha256 or a path, in <code>, wraps instead of widening its table.
+    assert rules["td"]["overflow-wrap"] == rules["th"]["overflow-wrap"] == "normal"
     assert rules["code"]["overflow-wrap"] == "anywhere"
     assert page.tables and all(t["in_scroll"] for t in page.tables)
     assert {i["src"] for i in page.images} == {name for name, _ in FIGURES}

@@ -17,8 +17,9 @@ all):
 - ``index.html``: the verdict, and per runtime its success rate beside the threshold; the
   figures per runtime, the agreement between runtimes, the PID baseline, the rigs, the figures
   below, and the controller table: its provenance and its nodes (like the paper's Table 2). One
-  column at most 70em wide, tables that scroll inside their own box and images no wider than the
-  column: it fits a 1280 px window (:data:`STYLE`);
+  column at most 70em wide, which fits a 1280 px window and a 390 px phone: tables scroll
+  sideways in their own box when they are wider, images scale down to the column, and words
+  never break (only a digest or a path, in ``<code>``, wraps) (:data:`STYLE`);
 - ``episodes.png`` (control action and displacement against time, like Fig. 8 and 9),
   ``pulses.png`` (pulses to reach the deadzone, with ``max_pulses``), ``final_error.png``
   (pulse controller and PID), ``contraction.png`` (Theorem 2.1, measured), ``margin.png`` (the
@@ -468,15 +469,18 @@ STYLE = (
     "body{font-family:sans-serif;max-width:70em;margin:2em auto;padding:0 1em;line-height:1.4}"
     ".scroll{max-width:100%;overflow-x:auto;margin:1em 0}"
     "table{border-collapse:collapse}"
-    "td,th{border:1px solid #bbb;padding:0.25em 0.6em;text-align:right;overflow-wrap:anywhere}"
+    "td,th{border:1px solid #bbb;padding:0.25em 0.6em;text-align:right;overflow-wrap:normal}"
     "th{background:#eee}td:first-child{text-align:left}"
     "table.fields th{text-align:left}table.fields td{text-align:left}"
     "code{overflow-wrap:anywhere}"
     ".passed{color:#060}.failed{color:#a00}"
     "figure{margin:1em 0;max-width:100%}img{max-width:100%;height:auto}"
 )
-"""The page's CSS: one column at most 70em wide, tables that scroll inside their own box, images
-no wider than the column (the page fits a 1280 px window without sideways scrolling)."""
+"""The page's CSS: one column at most 70em wide, which fits a 1280 px window and a 390 px phone
+without sideways scrolling of the page. Words never break: a table cell wraps between words only,
+so a table too wide for the column scrolls sideways in its own box (``.scroll``) instead of
+squeezing its cells; only ``<code>`` (a sha256, a path) may wrap anywhere, when it is longer than
+the column. Images scale down to the column."""
 
 
 def html_page(verification: Verification) -> str:
@@ -653,7 +657,12 @@ def _agreement(data: Mapping[str, Any], primary: str) -> list[str]:
         if name == "reference":
             source = "toolkit.controller.pulse"
         else:
-            source = f["export"] or "a temporary export of the table"
+            export = f["export"]
+            source = (
+                _Html(f"<code>{html.escape(str(export))}</code>")
+                if export
+                else "a temporary export of the table"
+            )
         rows.append(
             [
                 name,
