@@ -23,7 +23,9 @@ __all__ = ["ClosedLoopResult", "Controller", "Episode", "run_episodes"]
 
 Controller = Callable[[np.ndarray], Sequence[np.ndarray]]
 """A pulse controller: errors [counts] of the active episodes -> torque samples per episode [N·m],
-one 1-D array per error (sampled at the rig's sample period); an empty array means no pulse."""
+one 1-D array per error (sampled at the rig's sample period); an empty array means no pulse.
+A controller with state per episode (one that adapts, :mod:`toolkit.sim.peers`) instead has a
+method ``pulses(errors, episodes)``, given the episodes' indices as well."""
 
 
 @dataclass(frozen=True)
@@ -106,6 +108,7 @@ def run_episodes(
     pulse_period: float | None = None,
     seed: int = 0,
     traces: bool = False,
+    state: PlantState | None = None,
 ) -> ClosedLoopResult:
     """Run closed-loop episodes on the simulated rig, all episodes in lockstep.
 
@@ -121,7 +124,9 @@ def run_episodes(
         ``controller(errors) -> list of arrays``: ``errors`` an int64 array (desired - measured,
         one per active episode); returns one torque array per error, sampled at
         ``rig.sample_period`` [N·m]; an empty array for no pulse. Commands beyond the amplifier's
-        saturation are clipped by the amplifier.
+        saturation are clipped by the amplifier. An object with a method
+        ``pulses(errors, episodes)`` is called that way instead, ``episodes`` the indices of the
+        active episodes into ``starts``.
     max_pulses : int
         Pulses after which an episode stops even outside the deadzone [-].
     pulse_period : float, optional
@@ -130,6 +135,9 @@ def run_episodes(
         Seed of where within its count each start lies, and of each episode's friction drift.
     traces : bool
         Keep the torque and position traces of every episode (for plots).
+    state : PlantState, optional
+        The joints at rest at ``starts``, instead of those ``seed`` draws (a search gives every
+        candidate the same).
 
     Returns
     -------
@@ -160,12 +168,12 @@ def run_episodes(
         )
     n_period = round(samples_per_period)
     n = starts_a.size
-    rng = np.random.default_rng([int(seed), 0xC1])
-    fraction = rng.uniform(0.0, 1.0, size=n)
-    scale = 1.0 + rig.drift * rng.uniform(-1.0, 1.0, size=n)
-
+    if state is None:
+        rng = np.random.default_rng([int(seed), 0xC1])
+        fraction = rng.uniform(0.0, 1.0, size=n)
+        scale = 1.0 + rig.drift * rng.uniform(-1.0, 1.0, size=n)
+        state = PlantState.at_rest(rig, starts_a, fraction, scale)
     plant = Plant(rig)
-    state = PlantState.at_rest(rig, starts_a, fraction, scale)
     reading = starts_a.copy()
     errors: list[list[int]] = [[int(t - s)] for s, t in zip(starts_a, targets_a, strict=True)]
     pulses = np.zeros(n, dtype=np.int64)
@@ -175,7 +183,8 @@ def run_episodes(
     active = np.arange(n)
     while active.size:
         err = targets_a[active] - reading[active]
-        commands = controller(err.copy())
+        pulses_of = getattr(controller, "pulses", None)
+        commands = controller(err.copy()) if pulses_of is None else pulses_of(err, active.copy())
         if len(commands) != active.size:
             raise UsageError(
                 f"the controller returned {len(commands)} pulses for {active.size} errors"
