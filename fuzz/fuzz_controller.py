@@ -12,7 +12,7 @@ table (:func:`toolkit.controller.load_controller`):
 * ``toolkit plan controller.json --validate --repeats 1 --out validation_plan.parquet``
 * ``toolkit certify controller.json fuzz/data/validation.parquet --out certified.json`` (a
   validation log of the seed table ``seed-design.json``, :mod:`fuzz.make_seeds`)
-* ``toolkit verify controller.json --runtime reference --episodes 1 --targets 3 --no-pid``,
+* ``toolkit verify controller.json --runtime reference --episodes 1 --targets 3 --baseline none``,
   unless the table's ``pulse_period`` exceeds :data:`LONGEST_PULSE_PERIOD` (a valid table, but
   each of its pulses would be simulated for that long: not a finding, just slow)
 
@@ -106,7 +106,7 @@ def check(data: bytes) -> None:
         run_checked(
             [
                 *("verify", table, "--runtime", "reference"),
-                *("--episodes", "1", "--targets", "3", "--no-pid"),
+                *("--episodes", "1", "--targets", "3", "--baseline", "none"),
             ],
             work=work,
             verdict="FAILED",

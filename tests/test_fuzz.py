@@ -92,7 +92,7 @@ def test_verify_verdict_is_not_an_error_but_must_say_failed() -> None:
     # a design-only table whose one episode here misses its deadzone: a verdict, not an error
     table = CORPUS / "controller" / "seed-design.json"
     args = ["verify", str(table), "--runtime", "reference", "--episodes", "1", "--targets", "3"]
-    args.append("--no-pid")
+    args += ["--baseline", "none"]
     with workdir() as work:
         assert run_checked(args, work=work, verdict="FAILED").code == 1
         with pytest.raises(ContractViolation, match="line and its diagnosis"):

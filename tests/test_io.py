@@ -301,7 +301,8 @@ def _writing_commands(tmp: Path) -> list[tuple[str, Path, list[str], list[str], 
         "python",
         "--episodes",
         "10",
-        "--no-pid",
+        "--baseline",
+        "none",
     ]
     return [
         ("simulate", sim, [*simulate, "--seed", "1", "--out", str(sim)],

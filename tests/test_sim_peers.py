@@ -153,11 +153,11 @@ def test_impulse_control_has_its_known_limit_cycle(body) -> None:
     starts = np.full(4, 40_000)
     res = run_peer(body, "impulse", {"base_scale": 1.5, "height_gain": 0.0}, starts,
                    starts + np.array([10, -9, 7, 12]), deadzone=2, pulse_period=0.02,
-                   max_pulses=20, gains=_idle_pid(body))  # fmt: skip
+                   max_pulses=8, gains=_idle_pid(body))  # fmt: skip
     assert limit_cycles(res.errors, 2) == 4
-    assert overshoots(res, 2) == 4
+    assert overshoots(res.errors, 2) == 4
     assert (np.abs(res.final_errors) > 2).all()
-    assert (res.pulses >= 400 // (3 * STUCK_SAMPLES)).all()  # it fired all along its 0.4 s
+    assert (res.pulses >= 160 // (3 * STUCK_SAMPLES)).all()  # it fired all along its 0.16 s
 
 
 def test_the_figures_of_episodes_that_settle_without_cycles() -> None:
@@ -165,7 +165,7 @@ def test_the_figures_of_episodes_that_settle_without_cycles() -> None:
 
     settled = PeerResult("pwc", {}, np.array([0, 1]), np.array([2, 3]),
                          ((30, 4, 0), (-25, 6, -3, 1)), np.array([0.04, 0.06]), 0.1)  # fmt: skip
-    assert overshoots(settled, 2) == 1  # the second crossed to -3
+    assert overshoots(settled.errors, 2) == 1  # the second crossed to -3
     assert limit_cycles(settled.errors, 2) == 0
 
 

@@ -36,7 +36,9 @@ def _faster(table: ControllerTable) -> ControllerTable:
 def test_rows_are_each_tables_own_verification_on_the_same_episodes() -> None:
     paper = load_controller(TABLE2)
     other = _faster(paper)
-    c = compare({"faster": other, "table 2": paper}, episodes=12, seed=3, targets=60)
+    c = compare(
+        {"faster": other, "table 2": paper}, episodes=12, seed=3, targets=60, baselines="pid"
+    )
     assert [r["controller"] for r in c.rows] == ["faster", "table 2", "PID"]
     for row, table in zip(c.rows, (other, paper), strict=False):
         v = verify(table, runtimes="reference", episodes=12, seed=3, targets=60, pid=False)
@@ -73,7 +75,7 @@ def test_certified_tables_show_both_deadzones(tmp_path: Path) -> None:
     log = simulate_campaign(load_rig("paper"), read_plan(tmp_path / "plan.parquet"), reps=2, seed=5)
     certified = certify(table, log, max_deadzone=60).table
     oos = certified.to_dict()["out_of_sample"]
-    c = compare([TABLE2, certified], episodes=5, pid=False)
+    c = compare([TABLE2, certified], episodes=5, baselines="none")
     assert [r["controller"] for r in c.rows] == ["paper_table2", "table 2"]
     assert c.rows[1]["deadzone_design"] == oos["design_deadzone"] == 4
     assert c.rows[1]["deadzone_certified"] == oos["deadzone"] == certified.deadzone
@@ -83,7 +85,7 @@ def test_certified_tables_show_both_deadzones(tmp_path: Path) -> None:
 
 
 def test_cli(tmp_path: Path) -> None:
-    args = [*TOOLKIT, "compare", str(TABLE2), str(TABLE2), "--episodes", "5", "--no-pid"]
+    args = [*TOOLKIT, "compare", str(TABLE2), str(TABLE2), "--episodes", "5", "--baseline", "none"]
     run = subprocess.run([*args, "--names", "a,b", "--json"], capture_output=True, text=True)
     assert run.returncode == 0, run.stderr
     assert [r["controller"] for r in json.loads(run.stdout)["rows"]] == ["a", "b"]

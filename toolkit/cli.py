@@ -124,6 +124,7 @@ Targets = Annotated[
     typer.Option("--targets", help="Targets within ± this many counts of the start [counts]."),
 ]
 Range = Annotated[int, typer.Option("--range", help="Largest error the guarantee covers [counts].")]
+Baseline = Annotated[str, typer.Option(help="Baselines: pid, pwc, papwc, impulse; all or none.")]
 Deadzone = Annotated[
     str, typer.Option(help="Deadzone [counts], or 'auto' for the smallest that has a design.")
 ]
@@ -827,13 +828,13 @@ def verify(
             help="An export folder to verify, repeatable (default: export afresh).",
         ),
     ] = None,
-    pid: Annotated[bool, typer.Option(help="Run the conventional PID baseline beside it.")] = True,
+    baseline: Baseline = "pid",
     pid_duration: Annotated[
         float | None,
         typer.Option(
             metavar="<s>",
-            help="Time the PID is given per episode [s] (default: the table's max_pulses × "
-            "pulse period, the pulse controller's budget); its gains are searched for it.",
+            help="Time the PID and the peers are given per episode [s] (default: the table's "
+            "max_pulses × pulse period, the pulse controller's budget), searched for it.",
         ),
     ] = None,
     report: Annotated[
@@ -851,13 +852,13 @@ def verify(
             "--agreement-only",
             help="Only check that the runtimes give the reference's pulses, on every error and "
             "pulse for pulse in closed loop, on any rig that samples as the table does: no "
-            "success verdict, no PID (--min-success, --pid and --pid-duration unused); exit 1 "
+            "verdict, no baseline (--min-success, --baseline, --pid-duration unused); exit 1 "
             "when they differ.",
         ),
     ] = False,
 ) -> None:
     """Closed-loop Monte Carlo of every runtime on the bundled rig, against the guarantee."""
-    from toolkit.verify import check_agreement
+    from toolkit.verify import check_agreement, parse_baselines
     from toolkit.verify import verify as run
 
     if agreement_only and report is not None:
@@ -884,7 +885,8 @@ def verify(
             controller,
             min_success=min_success,
             progress=progress,
-            pid=pid,
+            pid="pid" in parse_baselines(baseline),
+            peers=baseline,
             pid_duration=pid_duration,
             **common,
         )
@@ -912,9 +914,7 @@ def compare(
     accuracy: Annotated[
         int, typer.Option(help="Every row is also measured within ± this many counts [counts].")
     ] = 4,
-    pid: Annotated[
-        bool, typer.Option(help="Add the PID baseline (the first table's budget).")
-    ] = True,
+    baseline: Baseline = "all",
     as_json: Annotated[bool, typer.Option("--json", help="Print the comparison as JSON.")] = False,
 ) -> None:
     """Controllers side by side on the same episodes: nodes, deadzones, pulses, errors, times."""
@@ -936,7 +936,7 @@ def compare(
         seed=seed,
         targets=targets,
         accuracy=accuracy,
-        pid=pid,
+        baselines=baseline,
     )
     typer.echo(result.to_json() if as_json else result.to_markdown())
 

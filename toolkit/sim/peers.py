@@ -460,18 +460,18 @@ def _episodes(
     return res.final_errors, res.pulses, tuple(e.errors for e in res.episodes), reach
 
 
-def overshoots(result: PeerResult, deadzone: int) -> int:
+def overshoots(errors: Sequence[Sequence[int]], deadzone: int) -> int:
     """Episodes whose error crossed the target by more than ``deadzone`` at some point [-].
 
     Parameters
     ----------
-    result : PeerResult
-        The episodes.
+    errors : sequence of sequences of int
+        Per episode the error at the start and after every pulse [counts].
     deadzone : int
         The error counted as in position [counts].
     """
     count = 0
-    for seq in result.errors:
+    for seq in errors:
         if seq and any(e * seq[0] < 0 and abs(e) > deadzone for e in seq[1:]):
             count += 1
     return count

@@ -24,6 +24,8 @@ from toolkit._checks import check_count
 from toolkit.controller import ControllerTable, as_controller
 from toolkit.errors import UsageError
 from toolkit.io import json_text
+from toolkit.verify.peers import controller_figures, parse_baselines
+from toolkit.verify.verification import RuntimeRun, Verification
 
 __all__ = ["ACCURACY", "Comparison", "compare"]
 
@@ -49,6 +51,25 @@ COLUMNS: tuple[tuple[str, str], ...] = (
 )
 """The figures of a row (key, header of the Markdown table)."""
 
+LIKE_FOR_LIKE: tuple[tuple[str, str], ...] = (
+    ("controller", "controller"),
+    ("success", "success"),
+    ("final_median", "final \\|e\\|: median"),
+    ("final_p95", "p95"),
+    ("final_max", "max [counts]"),
+    ("pulses_median", "pulses: median"),
+    ("pulses_p95", "p95"),
+    ("pulses_max", "max"),
+    ("settle_median", "time to settle: median"),
+    ("settle_p95", "p95"),
+    ("settle_max", "max [s]"),
+    ("limit_cycles", "limit cycles"),
+    ("overshoots", "overshoots"),
+)
+"""The second table: every controller, the peers too, by the same figures (key, header):
+success inside the deadzone (a table's own, the first table's for the PID and the peers) within
+``max_pulses`` pulse periods, final |error|, pulses and time to settle, limit cycles, overshoots."""
+
 
 @dataclass(frozen=True)
 class Comparison:
@@ -60,7 +81,8 @@ class Comparison:
         One per controller, then the PID: the keys of :data:`COLUMNS` (None where a figure does
         not apply, such as the PID's nodes); pulses [-], final |error| [counts], time [s].
     settings : dict
-        rig, episodes, seed, targets [counts], accuracy [counts], pid_duration [s] or None.
+        rig, episodes, seed, targets [counts], accuracy [counts], pid_duration [s] or None (the
+        baselines' episode length), peers (the peer controllers run).
     """
 
     rows: tuple[dict[str, Any], ...]
@@ -77,28 +99,45 @@ class Comparison:
     def to_markdown(self) -> str:
         """The comparison as a Markdown table, with a line saying what it was measured on."""
         s = self.settings
-        head = [h.format(accuracy=s["accuracy"]) for _, h in COLUMNS]
-        lines = ["| " + " | ".join(head) + " |", "|" + " --- |" + " ---: |" * (len(head) - 1)]
-        for row in self.rows:
-            lines.append("| " + " | ".join(_cell(k, row[k]) for k, _ in COLUMNS) + " |")
-        pid = (
-            f"; the PID had {s['pid_duration']:g} s per episode (the first table's max_pulses "
-            "× pulse period) and gains searched for it"
-            if s["pid_duration"] is not None
-            else ""
-        )
+        lines = _markdown(COLUMNS, self.rows, s)
+        pid = ""
+        if s["pid_duration"] is not None:
+            who = "the baselines" if s.get("peers") else "the PID"
+            pid = (
+                f"; {who} had {s['pid_duration']:g} s per episode (the first table's max_pulses "
+                "× pulse period) and were tuned for it"
+            )
         lines.append("")
         lines.append(
             f"{s['episodes']} episodes on rig {s['rig']} (seed {s['seed']}, targets within "
             f"±{s['targets']} counts), the same for every row, through the reference runtime{pid}."
         )
+        if s.get("peers"):
+            lines += ["", *_markdown(LIKE_FOR_LIKE, self.rows, s), ""]
+            lines.append(
+                "Like for like: the same episodes, pulse period and torque limit, each baseline "
+                f"tuned by the PID's search budget, episodes of {s['pid_duration']:g} s; success "
+                "is inside the deadzone (each table's own, the first table's for the baselines) "
+                "within max_pulses pulse periods."
+            )
         return "\n".join(lines)
+
+
+def _markdown(
+    columns: Sequence[tuple[str, str]], rows: Sequence[Mapping[str, Any]], settings: Mapping
+) -> list[str]:
+    """A Markdown table of ``rows`` by ``columns``."""
+    head = [h.format(accuracy=settings["accuracy"]) for _, h in columns]
+    lines = ["| " + " | ".join(head) + " |", "|" + " --- |" + " ---: |" * (len(head) - 1)]
+    for row in rows:
+        lines.append("| " + " | ".join(_cell(k, row.get(k)) for k, _ in columns) + " |")
+    return lines
 
 
 def _cell(key: str, value: Any) -> str:
     if value is None:
         return "–"
-    if key == "within":
+    if key in ("within", "success"):
         return f"{value:.1%}"
     if isinstance(value, float):
         return f"{value:.3g}"
@@ -119,7 +158,7 @@ def compare(
     seed: int = 1,
     targets: int = 100,
     accuracy: int = ACCURACY,
-    pid: bool = True,
+    baselines: str | Sequence[str] = "all",
 ) -> Comparison:
     """Verify each controller table on the same episodes and lay the figures side by side.
 
@@ -138,8 +177,10 @@ def compare(
         Largest |target − start| [counts].
     accuracy : int
         The accuracy every row is measured against as well as its own deadzone [counts].
-    pid : bool
-        Add the PID baseline, with the first table's time budget.
+    baselines : str or sequence of str
+        The baselines to add (:data:`toolkit.verify.peers.BASELINES`: the PID and the peer
+        controllers of :mod:`toolkit.sim.peers`; "all", the default, or "none"), with the first
+        table's deadzone, pulse period and time budget.
 
     Returns
     -------
@@ -160,8 +201,11 @@ def compare(
     if not named:
         raise UsageError("compare needs at least one controller table")
     accuracy = check_count(accuracy, "accuracy")
+    chosen = parse_baselines(baselines)
+    pid = "pid" in chosen
+    chosen = tuple(b for b in chosen if b != "pid")
     rows: list[dict[str, Any]] = []
-    pid_row = None
+    baselines: list[dict[str, Any]] = []
     pid_duration = None
     for k, (name, source) in enumerate(named.items()):
         table = as_controller(source)
@@ -173,6 +217,7 @@ def compare(
             seed=seed,
             targets=targets,
             pid=pid and k == 0,
+            peers=chosen if k == 0 else (),
             min_success=0.0,
         )
         run = v.runs["reference"]
@@ -181,24 +226,13 @@ def compare(
                 "controller": name,
                 **_table_figures(table),
                 **_episode_figures(run.figures, np.abs(run.final_errors), accuracy),
+                **_like_for_like(_run_figures(run, table)),
             }
         )
-        if v.pid is not None:
-            pid_duration = v.pid.duration
-            final = np.abs(v.pid.final_errors)
-            pid_row = {
-                "controller": "PID",
-                **dict.fromkeys(
-                    ("nodes", "deadzone_design", "deadzone_certified", "max_pulses"), None
-                ),
-                "pulse_period": None,
-                "pulses_mean": None,
-                "pulses_max": None,
-                **_final(v.pid.figures["final_error"], final, accuracy),
-                **_times(v.pid.figures["time_to_position"]),
-            }
-    if pid_row is not None:
-        rows.append(pid_row)
+        if k == 0 and (v.pid is not None or v.peers):
+            pid_duration = v.settings["pid_duration"]
+            baselines = _baseline_rows(v, accuracy)
+    rows += baselines
     settings = {
         "rig": rig if isinstance(rig, str) else getattr(rig, "name", str(rig)),
         "episodes": episodes,
@@ -206,8 +240,81 @@ def compare(
         "targets": targets,
         "accuracy": accuracy,
         "pid_duration": pid_duration,
+        "peers": list(chosen),
     }
     return Comparison(tuple(rows), settings)
+
+
+_NOT_A_TABLE = ("nodes", "deadzone_design", "deadzone_certified", "max_pulses", "pulse_period")
+
+
+def _baseline_rows(v: Verification, accuracy: int) -> list[dict[str, Any]]:
+    """The rows of the PID and the peers of ``v``, the first table's verification."""
+    rows = []
+    dz = v.table.deadzone
+    if v.pid is not None:
+        final = np.abs(v.pid.final_errors)
+        like = controller_figures(None, final, v.pid.time_to_position, None, deadzone=dz)
+        rows.append(
+            {
+                "controller": "PID",
+                **dict.fromkeys(_NOT_A_TABLE, None),
+                "pulses_mean": None,
+                "pulses_max": None,
+                **_final(v.pid.figures["final_error"], final, accuracy),
+                **_times(v.pid.figures["time_to_position"]),
+                **_like_for_like(like),
+            }
+        )
+    for p in v.peers.values():
+        final = np.abs(p.final_errors)
+        rows.append(
+            {
+                "controller": p.name.upper() if p.name != "impulse" else "PID+impulse",
+                **dict.fromkeys(_NOT_A_TABLE, None),
+                "pulses_mean": None,
+                "pulses_max": p.figures["pulses"]["max"],
+                "final_mean": float(final.mean()) if final.size else None,
+                "final_p95": p.figures["final_error"]["p95"],
+                "final_max": p.figures["final_error"]["max"],
+                "within": float(np.mean(final <= accuracy)) if final.size else None,
+                **dict.fromkeys(("time_mean", "time_p95", "time_max"), None),
+                **_like_for_like(p.figures),
+            }
+        )
+    return rows
+
+
+def _run_figures(run: RuntimeRun, table: ControllerTable) -> dict[str, Any]:
+    """:func:`controller_figures` of a table's run: success within its ``max_pulses``."""
+    reach = np.array(
+        [next((k for k, e in enumerate(seq) if abs(e) <= table.deadzone), -1) for seq in run.errors]
+    )
+    settled = reach >= 0
+    time = np.where(settled, reach * table.pulse_period, np.nan)
+    success = settled & (reach <= table.max_pulses)
+    return controller_figures(
+        run.errors,
+        run.final_errors,
+        time,
+        np.where(settled, reach, 0),
+        deadzone=table.deadzone,
+        success=success,
+    )
+
+
+def _like_for_like(f: Mapping[str, Any]) -> dict[str, Any]:
+    """The keys of :data:`LIKE_FOR_LIKE` from :func:`controller_figures`."""
+    pulses = f["pulses"] or dict.fromkeys(("median", "p95", "max"))
+    return {
+        "success": f["success_rate"],
+        **{f"final_{k}": f["final_error"][k] for k in ("median",)},
+        "pulses_median": pulses["median"],
+        "pulses_p95": pulses["p95"],
+        **{f"settle_{k}": f["time_to_settle"][k] for k in ("median", "p95", "max")},
+        "limit_cycles": f["limit_cycles"],
+        "overshoots": f["overshoots"],
+    }
 
 
 def _table_figures(table: ControllerTable) -> dict[str, Any]:

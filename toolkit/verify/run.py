@@ -34,7 +34,7 @@ from toolkit.evidence import check_evidence
 from toolkit.export.c import find_compiler
 from toolkit.export.common import Runtime
 from toolkit.sim import Rig, load_rig, run_episodes
-from toolkit.sim.pid import run_pid, search
+from toolkit.sim.pid import PidSearch, run_pid, search
 from toolkit.sim.rig import PERTURBED
 from toolkit.verify.episodes import (
     RigGroup,
@@ -46,6 +46,7 @@ from toolkit.verify.episodes import (
     stats,
     trace_episodes,
 )
+from toolkit.verify.peers import parse_baselines, run_peers
 from toolkit.verify.runtimes import assign_exports, open_runtime, parse_runtimes, static_check
 from toolkit.verify.verification import Agreement, EpisodeCap, PidRun, RuntimeRun, Verification
 
@@ -514,11 +515,11 @@ def _run_pid(
     traces: list[Trace],
     duration: float,
     tick: Callable[[int], None],
+    found: PidSearch,
 ) -> PidRun:
-    """The PID baseline, its gains searched on the nominal rig for the episodes' budget, run on
-    every rig of the run; the traced episodes get the PID's traces."""
+    """The PID baseline, its gains searched on the nominal rig for the episodes' budget
+    (``found``), run on every rig of the run; the traced episodes get the PID's traces."""
     rig, table = inputs.rig, inputs.table
-    found = search(rig, duration, targets=inputs.targets, deadzone=table.deadzone)
     gains = found.gains
     n = starts.size
     final = np.zeros(n, dtype=np.int64)
@@ -595,6 +596,7 @@ def verify(
     rigs: int = PERTURBED_RIGS,
     pid_duration: float | None = None,
     max_episode_pulses: int | None = None,
+    peers: str | Sequence[str] = (),
 ) -> Verification:
     """Closed-loop Monte Carlo of a controller's runtimes on the bundled rig.
 
@@ -635,6 +637,11 @@ def verify(
         Pulses after which an episode stops, at least the table's ``max_pulses`` [-]; by
         default ``max_pulses`` + the coarse approach, and at least :data:`MAX_EPISODE_PULSES`
         (:func:`episode_cap`).
+    peers : str or sequence of str
+        Peer controllers to run beside it (:mod:`toolkit.sim.peers`: ``pwc``, ``papwc``,
+        ``impulse``; "all"), each tuned with the PID's search budget, on the same rigs, starts
+        and targets, with the table's pulse period and episodes of ``pid_duration``
+        (:func:`toolkit.verify.peers.run_peers`).
 
     Returns
     -------
@@ -661,15 +668,37 @@ def verify(
         max_episode_pulses=max_episode_pulses,
     )
     need = check_fraction(min_success, "min_success", interval="[0, 1]")
-    duration = _check_pid_duration(pid, pid_duration, inputs.table, inputs.rig)
+    names = tuple(b for b in parse_baselines(peers) if b != "pid") if peers else ()
+    duration = _check_pid_duration(pid or bool(names), pid_duration, inputs.table, inputs.rig)
     inputs = _with_runtimes(inputs, exports)
     groups = _rig_groups(inputs)
     check_can_move(inputs.table, groups)
 
     starts, goals = draw_episodes(inputs.rig, inputs.episodes, inputs.targets, inputs.seed)
-    tick = _Ticker(progress, inputs.episodes * (len(inputs.runtimes) + (1 if pid else 0)))
+    baselines = (1 if pid else 0) + len(names)
+    tick = _Ticker(progress, inputs.episodes * (len(inputs.runtimes) + baselines))
     runs, traces = _run_runtimes(inputs, groups, starts, goals, tick, trace_episodes(starts, goals))
-    pid_run = _run_pid(inputs, groups, starts, goals, traces, duration, tick) if pid else None
+    found = None
+    if pid or "impulse" in names:
+        found = search(inputs.rig, duration, targets=inputs.targets, deadzone=inputs.table.deadzone)
+    pid_run = None
+    if pid:
+        pid_run = _run_pid(inputs, groups, starts, goals, traces, duration, tick, found)
+    peer_runs = {}
+    if names:
+        peer_runs = run_peers(
+            names,
+            inputs.rig,
+            groups,
+            starts,
+            goals,
+            deadzone=inputs.table.deadzone,
+            pulse_period=inputs.table.pulse_period,
+            duration=duration,
+            targets=inputs.targets,
+            gains=None if found is None else found.gains,
+            tick=tick,
+        )
     return Verification(
         table=inputs.table,
         rig=inputs.rig,
@@ -684,8 +713,10 @@ def verify(
             **inputs.settings(groups),
             "min_success": need,
             "pid": bool(pid),
-            "pid_duration": duration if pid else None,
+            "pid_duration": duration if pid or names else None,
+            "peers": list(names),
         },
+        peers=peer_runs,
     )
 
 

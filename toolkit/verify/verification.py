@@ -26,6 +26,8 @@ from toolkit.verify.episodes import RigGroup, Trace
 if TYPE_CHECKING:
     import pandas as pd
 
+    from toolkit.verify.peers import PeerRun
+
 __all__ = ["Agreement", "EpisodeCap", "PidRun", "RuntimeRun", "Verification"]
 
 
@@ -348,6 +350,8 @@ class Verification(Agreement):
         Per runtime, in the order requested.
     pid : PidRun or None
         The conventional baseline.
+    peers : dict of str to PeerRun
+        The peer controllers run beside it (:mod:`toolkit.verify.peers`), by name.
     traces : list of Trace
         Episodes for the Fig. 8/9-like figure.
     starts, targets : ndarray of int64
@@ -374,6 +378,7 @@ class Verification(Agreement):
         targets: np.ndarray,
         cap: EpisodeCap,
         settings: dict[str, Any],
+        peers: dict[str, PeerRun] | None = None,
     ) -> None:
         super().__init__(
             table=table,
@@ -386,6 +391,7 @@ class Verification(Agreement):
             settings=settings,
         )
         self.pid = pid
+        self.peers = dict(peers or {})
         self.traces = traces
 
     min_success = property(lambda self: float(self.settings["min_success"]))
@@ -496,6 +502,16 @@ class Verification(Agreement):
                 f"mean {_fmt(fe['mean'])} p95 {_fmt(fe['p95'])} max {_fmt(fe['max'])} counts: "
                 f"{_fmt(ratio['mean'])}x the pulse controller's mean, {_fmt(ratio['p95'])}x its p95"
             )
+        for p in self.peers.values():
+            f = p.figures
+            fe, pu = f["final_error"], f["pulses"]
+            lines.append(
+                f"  {p.name:<9} {p.duration:g} s per episode, searched ({_params(p.parameters)}); "
+                f"within the deadzone {_fmt(f['success_rate'], '%')}; pulses median "
+                f"{_fmt(pu['median'])} p95 {_fmt(pu['p95'])} max {_fmt(pu['max'])}; final |e| "
+                f"median {_fmt(fe['median'])} p95 {_fmt(fe['p95'])} max {_fmt(fe['max'])} "
+                f"counts; limit cycles {f['limit_cycles']}, overshoots {f['overshoots']}"
+            )
         verdict = "PASSED" if self.passed else "FAILED"
         why = []
         low = [r.name for r in self.runs.values() if r.success_rate < self.min_success]
@@ -552,6 +568,7 @@ class Verification(Agreement):
                 **self.pid.figures,
                 "ratio_to_pulse": self.pid_ratio,
             }
+        out["peers"] = {name: p.to_dict() for name, p in self.peers.items()}
         return out
 
     def plot(self, kind: str = "episodes", ax: Any = None) -> Any:
@@ -607,6 +624,11 @@ def _group_rate(run: RuntimeRun, group: RigGroup, table: ControllerTable) -> flo
         inside = np.flatnonzero(a <= table.deadzone)
         ok += bool(inside.size and inside[0] <= table.max_pulses)
     return ok / group.episodes.size
+
+
+def _params(parameters: dict[str, float]) -> str:
+    """A peer's parameters as ``name value`` pairs."""
+    return ", ".join(f"{k} {v:.3g}" for k, v in parameters.items())
 
 
 def _fmt(value: float | None, unit: str = "") -> str:
