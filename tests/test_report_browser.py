@@ -27,7 +27,7 @@ import pytest
 
 from tests.conftest import IN_CI
 from tests.test_verify import certified_table
-from toolkit.report import FIGURES, write_report
+from toolkit.report import FIGURES, PEERS_FIGURE, write_report
 from toolkit.verify import verify
 
 CHROMIUM = shutil.which("chromium")
@@ -282,8 +282,9 @@ def _layout(page: Path, width: int, height: int, phone: bool, home: Path) -> dic
 
 @pytest.fixture(scope="module")
 def report(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A report with every section: two runtimes, the PID baseline and perturbed rigs."""
-    v = verify(certified_table(), runtimes="reference,python", episodes=30, seed=2, perturb=0.05)
+    """A report with every section: two runtimes, the PID and a peer, and perturbed rigs."""
+    v = verify(certified_table(), runtimes="reference,python", episodes=30, seed=2, perturb=0.05,
+               peers="pwc")  # fmt: skip
     return write_report(v, tmp_path_factory.mktemp("report") / "r")
 
 
@@ -311,14 +312,15 @@ def test_no_word_breaks_in_a_browser(
     # Nothing widens the page; each table fits its box or the box scrolls sideways.
     assert layout["scrollWidth"] <= layout["clientWidth"], layout["wide"]
     assert not layout["wide"]
-    assert len(layout["tables"]) == 7
+    assert len(layout["tables"]) == 8
     for t in layout["tables"]:
         assert t["in_scroll"] and t["right"] <= layout["clientWidth"] + 0.5, t
         assert t["table"] <= t["client"] + 0.5 or (
             t["scroll"] > t["client"] and t["overflow"] == "auto"
         ), t
     # The figures load and scale down to the page, never beyond it.
-    assert sorted(i["src"] for i in layout["images"]) == sorted(name for name, _ in FIGURES)
+    shown = sorted(i["src"] for i in layout["images"])
+    assert shown == sorted(name for name, _ in (*FIGURES, PEERS_FIGURE))
     for i in layout["images"]:
         assert i["natural"] > 0 and 0 <= i["left"] and i["right"] <= layout["clientWidth"], i
     if phone:

@@ -53,6 +53,7 @@ __all__ = [
     "DPI",
     "FIGURES",
     "KINDS",
+    "PEERS_FIGURE",
     "PID_COLOUR",
     "PULSE_COLOUR",
     "STYLE",
@@ -60,6 +61,7 @@ __all__ = [
     "episodes_figure",
     "final_error_histogram",
     "html_page",
+    "peers_figure",
     "plot",
     "pulses_histogram",
     "save_png",
@@ -99,6 +101,13 @@ FIGURES = (
 )
 """The report's PNG files and their captions."""
 
+PEERS_FIGURE = (
+    "peers.png",
+    "The table beside its baselines on the same episodes: the fraction of episodes ending "
+    "within each final |error|, and the pulses each needed to settle inside the deadzone.",
+)
+"""The PNG of a run with peer controllers (``verify --baseline``), and its caption."""
+
 
 class Verification(Protocol):
     """What the report reads of a :class:`toolkit.verify.Verification` (whose ``plot`` and
@@ -108,6 +117,7 @@ class Verification(Protocol):
     traces: Sequence[Any]
     runs: Mapping[str, Any]
     pid: Any
+    peers: Mapping[str, Any]
     rig: Any
 
     @property
@@ -278,6 +288,36 @@ def final_error_histogram(verification: Verification, ax: Axes | None = None) ->
     return ax
 
 
+def peers_figure(verification: Verification, fig: Figure | None = None) -> Figure:
+    """The table beside its baselines on the same episodes: the fraction of episodes with a
+    final |error| of at most x [counts] (left), and that settled inside the deadzone within n
+    pulses (right; the PID has no pulses). ``fig``: where to draw, a new figure when None."""
+    if fig is None:
+        fig = plots.new_figure(9.0, 3.6)
+    left, right = fig.subplots(1, 2)
+    v = verification
+    run, dz = v.runs[v.primary], v.table.deadzone
+    reach = [next((k for k, e in enumerate(seq) if abs(e) <= dz), np.nan) for seq in run.errors]
+    series = [(f"table ({run.name})", run.final_errors, np.array(reach, float), PULSE_COLOUR)]
+    if v.pid is not None:
+        series.append(("PID", v.pid.final_errors, None, PID_COLOUR))
+    for colour, p in zip(("C1", "C2", "C4"), v.peers.values(), strict=False):  # C0, C3 taken
+        shown = np.where(np.isfinite(p.settle_time), p.pulses, np.nan)
+        series.append((p.name, p.final_errors, shown.astype(float), colour))
+    for label, final, settle, colour in series:
+        e = np.sort(np.abs(final))
+        left.step(e, np.arange(1, e.size + 1) / e.size, where="post", color=colour, label=label)
+        if settle is not None:
+            n = np.sort(settle[np.isfinite(settle)])
+            right.step(n, np.arange(1, n.size + 1) / settle.size, where="post", color=colour)
+    left.axvline(dz, color="0.5", linestyle=":", label=f"deadzone {dz}")
+    left.set(xlabel="final |error| [counts]", ylabel="fraction of episodes")
+    left.legend(loc="lower right", fontsize=8)
+    right.axvline(v.table.max_pulses, color="0.5", linestyle=":")
+    right.set(xlabel="pulses to settle inside the deadzone", ylabel="fraction of episodes")
+    return fig
+
+
 def contraction_plot(verification: Verification, ax: Axes | None = None) -> Axes:
     """|e(n+1)| against |e(n)| for every pulse, with α|e(n)| (Theorem 2.1, eq. 8).
 
@@ -380,6 +420,8 @@ def save_png(fig: Figure, path: str | os.PathLike[str]) -> None:
 def _figure(verification: Verification, name: str) -> Figure:
     if name == "episodes.png":
         return episodes_figure(verification)
+    if name == PEERS_FIGURE[0]:
+        return peers_figure(verification)
     kind = name.removesuffix(".png")
     ax = plot(verification, kind)
     return ax.figure
@@ -517,7 +559,9 @@ def html_page(verification: Verification) -> str:
         parts += _pid_baseline(data, v.primary)
     if settings["perturb"]:
         parts += _rig_uncertainty(data)
-    parts += _figure_gallery()
+    if data.get("like_for_like"):
+        parts += _like_for_like(data)
+    parts += _figure_gallery(_figures(v))
     parts += _controller_table(table, v.table)
     parts += [
         '<p>Every figure of this page is in <a href="summary.json">summary.json</a>.</p>',
@@ -702,6 +746,37 @@ def _pid_baseline(data: Mapping[str, Any], primary: str) -> list[str]:
     ]
 
 
+def _like_for_like(data: Mapping[str, Any]) -> list[str]:
+    """The section of every controller by the same figures (the summary's ``like_for_like``),
+    with the peers' searched parameters."""
+    rows = []
+    for name, f in data["like_for_like"].items():
+        fe, pu, tt = f["final_error"], f["pulses"] or {}, f["time_to_settle"]
+        params = data["peers"].get(name, {}).get("parameters", {})
+        rows.append(
+            [
+                {"table": "table", "pid": "PID"}.get(name, name),
+                ", ".join(f"{k} {v:.3g}" for k, v in params.items()) or "–",
+                f["success_rate"],
+                *(fe[k] for k in ("median", "p95", "max")),
+                *(pu.get(k) for k in ("median", "p95", "max")),
+                *(tt[k] for k in ("median", "p95", "max")),
+                f["limit_cycles"],
+                f["overshoots"],
+            ]
+        )
+    header = ["controller", "parameters", "success", "final |e| median", "p95", "max [counts]"]
+    header += ["pulses median", "p95", "max", "settle median", "p95", "max [s]"]
+    return [
+        "<h2>Beside the baselines</h2>",
+        "<p>Every controller on the same rigs, starts and targets, with the table's pulse period "
+        "and torque limit; each baseline tuned on the nominal rig by the PID's search budget, in "
+        "episodes as long as the PID's. Success: inside the deadzone within max_pulses pulse "
+        "periods.</p>",
+        _table([*header, "limit cycles", "overshoots"], rows),
+    ]
+
+
 def _pid_gains(pid: Mapping[str, Any]) -> str:
     """The PID's rule, gains, sample period and episode length in a paragraph, and whether its
     torque can break static friction near the target (from the summary's ``pid``)."""
@@ -791,10 +866,16 @@ def _rig_uncertainty(data: Mapping[str, Any]) -> list[str]:
     ]
 
 
-def _figure_gallery() -> list[str]:
-    """The section of the figures: the PNG files of :data:`FIGURES` with their captions."""
+def _figures(verification: Verification) -> tuple[tuple[str, str], ...]:
+    """The PNG files of the report and their captions: :data:`FIGURES`, and
+    :data:`PEERS_FIGURE` when the run has peer controllers."""
+    return FIGURES + ((PEERS_FIGURE,) if verification.peers else ())
+
+
+def _figure_gallery(figures: Sequence[tuple[str, str]]) -> list[str]:
+    """The section of the figures: the PNG files with their captions."""
     parts = ["<h2>Figures</h2>"]
-    for name, caption in FIGURES:
+    for name, caption in figures:
         parts.append(
             f'<figure><img src="{name}" alt="{html.escape(caption)}">'
             f"<figcaption>{html.escape(caption)}</figcaption></figure>"
@@ -859,7 +940,7 @@ def write_report(
     check_output_folder(out, force=force)  # before the figures are drawn
     with atomic_directory(out, force=force) as tmp:
         os.chmod(tmp, 0o755)
-        for name, _ in FIGURES:
+        for name, _ in _figures(verification):
             save_png(_figure(verification, name), tmp / name)
         (tmp / "summary.json").write_text(verification.to_json(), encoding="utf-8")
         (tmp / "index.html").write_text(html_page(verification), encoding="utf-8")

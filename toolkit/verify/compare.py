@@ -24,8 +24,8 @@ from toolkit._checks import check_count
 from toolkit.controller import ControllerTable, as_controller
 from toolkit.errors import UsageError
 from toolkit.io import json_text
-from toolkit.verify.peers import controller_figures, parse_baselines
-from toolkit.verify.verification import RuntimeRun, Verification
+from toolkit.verify.peers import controller_figures, parse_baselines, table_figures
+from toolkit.verify.verification import Verification
 
 __all__ = ["ACCURACY", "Comparison", "compare"]
 
@@ -226,7 +226,9 @@ def compare(
                 "controller": name,
                 **_table_figures(table),
                 **_episode_figures(run.figures, np.abs(run.final_errors), accuracy),
-                **_like_for_like(_run_figures(run, table)),
+                **_like_for_like(
+                    table_figures(run.errors, table.deadzone, table.max_pulses, table.pulse_period)
+                ),
             }
         )
         if k == 0 and (v.pid is not None or v.peers):
@@ -283,24 +285,6 @@ def _baseline_rows(v: Verification, accuracy: int) -> list[dict[str, Any]]:
             }
         )
     return rows
-
-
-def _run_figures(run: RuntimeRun, table: ControllerTable) -> dict[str, Any]:
-    """:func:`controller_figures` of a table's run: success within its ``max_pulses``."""
-    reach = np.array(
-        [next((k for k, e in enumerate(seq) if abs(e) <= table.deadzone), -1) for seq in run.errors]
-    )
-    settled = reach >= 0
-    time = np.where(settled, reach * table.pulse_period, np.nan)
-    success = settled & (reach <= table.max_pulses)
-    return controller_figures(
-        run.errors,
-        run.final_errors,
-        time,
-        np.where(settled, reach, 0),
-        deadzone=table.deadzone,
-        success=success,
-    )
 
 
 def _like_for_like(f: Mapping[str, Any]) -> dict[str, Any]:

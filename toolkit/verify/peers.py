@@ -25,7 +25,14 @@ from toolkit.sim.pid import PidGains
 from toolkit.sim.rig import Rig
 from toolkit.verify.episodes import RigGroup, percentile
 
-__all__ = ["BASELINES", "PeerRun", "controller_figures", "parse_baselines", "run_peers"]
+__all__ = [
+    "BASELINES",
+    "PeerRun",
+    "controller_figures",
+    "parse_baselines",
+    "run_peers",
+    "table_figures",
+]
 
 BASELINES = ("pid", *PEERS)
 """The baselines a verification or a comparison can put beside the table."""
@@ -120,6 +127,43 @@ def controller_figures(
     }
 
 
+def table_figures(
+    errors: Sequence[Sequence[int]], deadzone: int, max_pulses: int, pulse_period: float
+) -> dict[str, Any]:
+    """:func:`controller_figures` of a table's episodes: success inside its ``deadzone`` within
+    its ``max_pulses``, time to settle pulses × ``pulse_period``.
+
+    Parameters
+    ----------
+    errors : sequence of sequences of int
+        Per episode the error at the start and after every pulse [counts].
+    deadzone : int
+        The table's deadzone [counts].
+    max_pulses : int
+        Its Corollary 2.1 bound [-].
+    pulse_period : float
+        Time between pulses [s].
+
+    Returns
+    -------
+    dict
+    """
+    reach = np.array(
+        [next((k for k, e in enumerate(seq) if abs(e) <= deadzone), -1) for seq in errors],
+        dtype=np.int64,
+    )
+    settled = reach >= 0
+    final = np.array([seq[-1] for seq in errors], dtype=np.int64)
+    return controller_figures(
+        errors,
+        final,
+        np.where(settled, reach * pulse_period, np.nan),
+        np.where(settled, reach, 0),
+        deadzone=deadzone,
+        success=settled & (reach <= max_pulses),
+    )
+
+
 @dataclass(frozen=True)
 class PeerRun:
     """A peer controller over every episode of a verification (all rigs).
@@ -136,6 +180,10 @@ class PeerRun:
         Length of each episode [s].
     final_errors : ndarray of int64
         Error at the end of each episode [counts].
+    pulses : ndarray of int64
+        Pulses (impulses) each episode applied [-].
+    settle_time : ndarray
+        Time from which each episode stayed inside the deadzone, NaN where it did not [s].
     figures : dict
         :func:`controller_figures` of its episodes.
     """
@@ -145,6 +193,8 @@ class PeerRun:
     search: dict[str, Any]
     duration: float
     final_errors: np.ndarray
+    pulses: np.ndarray
+    settle_time: np.ndarray
     figures: dict[str, Any]
 
     def to_dict(self) -> dict[str, Any]:
@@ -245,6 +295,8 @@ def run_peers(
             found.to_dict(),
             pulses_per_episode * pulse_period,
             final,
+            pulses,
+            times,
             figures,
         )
     return out

@@ -569,6 +569,24 @@ class Verification(Agreement):
                 "ratio_to_pulse": self.pid_ratio,
             }
         out["peers"] = {name: p.to_dict() for name, p in self.peers.items()}
+        out["like_for_like"] = self.like_for_like
+        return out
+
+    @property
+    def like_for_like(self) -> dict[str, dict[str, Any]]:
+        """Every controller of the run by the same figures (:mod:`toolkit.verify.peers`): the
+        table on its first runtime, the PID, the peers; empty without any baseline."""
+        if self.pid is None and not self.peers:
+            return {}
+        from toolkit.verify.peers import controller_figures, table_figures
+
+        t, run = self.table, self.runs[self.primary]
+        out = {"table": table_figures(run.errors, t.deadzone, t.max_pulses, t.pulse_period)}
+        if self.pid is not None:
+            reach = self.pid.time_to_position
+            out["pid"] = controller_figures(None, self.pid.final_errors, reach, None,
+                                            deadzone=t.deadzone)  # fmt: skip
+        out.update({name: p.figures for name, p in self.peers.items()})
         return out
 
     def plot(self, kind: str = "episodes", ax: Any = None) -> Any:
