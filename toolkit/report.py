@@ -101,11 +101,9 @@ FIGURES = (
 )
 """The report's PNG files and their captions."""
 
-PEERS_FIGURE = (
-    "peers.png",
-    "The table beside its baselines on the same episodes: the fraction of episodes ending "
-    "within each final |error|, and the pulses each needed to settle inside the deadzone.",
-)
+PEERS_FIGURE = ("peers.png", "The table beside its baselines on the same episodes: the "
+                "fraction of episodes ending within each final |error|, and the pulses each needed "
+                "to settle inside the deadzone.")  # fmt: skip
 """The PNG of a run with peer controllers (``verify --baseline``), and its caption."""
 
 
@@ -291,7 +289,15 @@ def final_error_histogram(verification: Verification, ax: Axes | None = None) ->
 def peers_figure(verification: Verification, fig: Figure | None = None) -> Figure:
     """The table beside its baselines on the same episodes: the fraction of episodes with a
     final |error| of at most x [counts] (left), and that settled inside the deadzone within n
-    pulses (right; the PID has no pulses). ``fig``: where to draw, a new figure when None."""
+    pulses (right; the PID has no pulses).
+
+    Parameters
+    ----------
+    verification : Verification
+        The run, with its PID and peers.
+    fig : matplotlib Figure, optional
+        Where to draw; a new figure when None.
+    """
     if fig is None:
         fig = plots.new_figure(9.0, 3.6)
     left, right = fig.subplots(1, 2)
@@ -628,15 +634,9 @@ def _results(v: Verification, data: Mapping[str, Any], need: float) -> list[str]
             f"<li><code>{html.escape(name)}</code>: success {shown} (threshold {limit}): "
             f"{_verdict(rate is not None and rate >= need)}</li>"
         )
-    results.append(
-        "<li>agreement: "
-        + (
-            "every runtime emits the reference's pulses"
-            if v.agreed
-            else "the runtimes emit different pulses"
-        )
-        + f": {_verdict(v.agreed)}</li>"
-    )
+    agreement = "every runtime emits the reference's pulses"
+    agreement = agreement if v.agreed else "the runtimes emit different pulses"
+    results.append(f"<li>agreement: {agreement}: {_verdict(v.agreed)}</li>")
     return results
 
 
@@ -765,15 +765,14 @@ def _like_for_like(data: Mapping[str, Any]) -> list[str]:
                 f["overshoots"],
             ]
         )
-    header = ["controller", "parameters", "success", "final |e| median", "p95", "max [counts]"]
-    header += ["pulses median", "p95", "max", "settle median", "p95", "max [s]"]
+    header = "controller,parameters,success,final |e| median,p95,max [counts],pulses median,p95"
+    header += ",max,settle median,p95,max [s],limit cycles,overshoots"
     return [
-        "<h2>Beside the baselines</h2>",
-        "<p>Every controller on the same rigs, starts and targets, with the table's pulse period "
-        "and torque limit; each baseline tuned on the nominal rig by the PID's search budget, in "
-        "episodes as long as the PID's. Success: inside the deadzone within max_pulses pulse "
-        "periods.</p>",
-        _table([*header, "limit cycles", "overshoots"], rows),
+        "<h2>Beside the baselines</h2><p>Every controller on the same rigs, starts and targets, "
+        "with the table's pulse period and torque limit, each baseline tuned on the nominal rig "
+        "by the PID's search budget, in episodes as long as the PID's. Success: inside the "
+        "deadzone within max_pulses pulse periods.</p>",
+        _table(header.split(","), rows),
     ]
 
 
@@ -867,8 +866,7 @@ def _rig_uncertainty(data: Mapping[str, Any]) -> list[str]:
 
 
 def _figures(verification: Verification) -> tuple[tuple[str, str], ...]:
-    """The PNG files of the report and their captions: :data:`FIGURES`, and
-    :data:`PEERS_FIGURE` when the run has peer controllers."""
+    """:data:`FIGURES`, and :data:`PEERS_FIGURE` for a run with peer controllers."""
     return FIGURES + ((PEERS_FIGURE,) if verification.peers else ())
 
 
