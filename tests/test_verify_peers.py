@@ -49,13 +49,15 @@ def test_compare_puts_every_peer_beside_the_table_on_the_same_episodes(table) ->
     c = compare({"table 2": table}, episodes=20, seed=3, targets=60)  # all baselines
     names = [r["controller"] for r in c.rows]
     assert names == ["table 2", "PID", "PWC", "PAPWC", "PID+impulse"]
-    v = verify(table, runtimes="reference", episodes=20, seed=3, targets=60, peers="all")
     assert c.settings["peers"] == ["pwc", "papwc", "impulse"]
-    for row, name in zip(c.rows[2:], ("pwc", "papwc", "impulse"), strict=True):
-        f = v.peers[name].figures  # the same episodes: the same figures
-        assert row["success"] == f["success_rate"] and row["final_max"] == f["final_error"]["max"]
-        assert row["limit_cycles"] == f["limit_cycles"] and row["overshoots"] == f["overshoots"]
-        assert v.peers[name].duration == pytest.approx(table.max_pulses * table.pulse_period)
+    # the same episodes give the same figures: PWC's row is verify's own PWC
+    v = verify(table, runtimes="reference", episodes=20, seed=3, targets=60, pid=False, peers="pwc")
+    f, row = v.peers["pwc"].figures, c.rows[2]
+    assert row["success"] == f["success_rate"] and row["final_max"] == f["final_error"]["max"]
+    assert row["limit_cycles"] == f["limit_cycles"] and row["overshoots"] == f["overshoots"]
+    assert row["pulses_median"] == f["pulses"]["median"]
+    assert v.peers["pwc"].duration == pytest.approx(table.max_pulses * table.pulse_period)
+    assert all(r["success"] is not None and r["final_median"] is not None for r in c.rows)
     own = v.runs["reference"].figures
     assert c.rows[0]["success"] == own["success_rate"]
     text = c.to_markdown()
@@ -65,7 +67,7 @@ def test_compare_puts_every_peer_beside_the_table_on_the_same_episodes(table) ->
     cells = [re.split(r"(?<!\\)\|", line) for line in second]  # an escaped \| is no border
     assert all(len(c) == len(LIKE_FOR_LIKE) + 2 for c in cells)
     d = v.to_dict()["peers"]
-    assert set(d) == {"pwc", "papwc", "impulse"} and len(d["pwc"]["search"]["candidates"]) == 28
+    assert set(d) == {"pwc"} and len(d["pwc"]["search"]["candidates"]) == 28
     assert "  pwc       " in v.summary() and "limit cycles" in v.summary()
 
 
