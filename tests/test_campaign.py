@@ -473,3 +473,52 @@ def test_an_adaptive_campaign_identifies_in_two_passes_and_spends_less_than_the_
     assert result.converged and result.certified.deadzone <= 4
     assert result.experiments < 4510
     assert result.certified.table.out_of_sample["bracketed"]  # some d were bracketed
+
+
+def _rig_that_breaks_its_first_design():
+    """Rig 2 of the ``around`` family of benchmarks/rig_families.py (drawn around the paper
+    model): at α 0.5 its first design is taken back by the fresh data."""
+    import dataclasses
+
+    from toolkit.sim import load_rig
+
+    return dataclasses.replace(
+        load_rig("paper"),
+        name="around02",
+        inertia=0.15745502878684522,
+        stribeck_velocity=0.001960506201624006,
+        breakaway_fraction=0.6614796052593317,
+        static_friction_positive=8.141415805818426,
+        coulomb_friction_positive=3.704724928491623,
+        viscous_friction_positive=177.7611132148584,
+        static_friction_negative=5.457867592339149,
+        coulomb_friction_negative=2.0739384844000632,
+        viscous_friction_negative=81.1032510306704,
+        roughness=0.148698873136376,
+        drift=0.034021841606531975,
+        surface_seed=1781048907,
+    )
+
+
+@pytest.mark.slow
+def test_a_design_taken_back_is_repaired_where_it_broke(tmp_path: Path) -> None:
+    from toolkit.plans import read_plan
+
+    rig = _rig_that_breaks_its_first_design()
+    c = campaign([], alpha=0.5, range=128, out=tmp_path / "c", runner=RigRunner(rig, 7))
+    kinds = [r.kind for r in c.rounds]
+    assert kinds[:3] == ["identify", "identify", "blends"]
+    repair = kinds.index("identify", 3)  # an identification pass after a validation
+    taken_back = c.rounds[repair - 1]
+    assert taken_back.kind == "validate" and taken_back.broken
+    assert taken_back.certified_deadzone > taken_back.design_deadzone  # the fresh data broke (10)
+    plan = read_plan(c.folder / c.rounds[repair].plan)
+    assert plan.metadata["pass"] == "repair"
+    # the repair measured shapes of the directions where it broke, none measured before
+    torque_sign = {1 if a > 0 else -1 for a in plan.frame["amplitude"]}
+    broke = {rig.encoder_direction * (1 if d > 0 else -1) for d in taken_back.broken}
+    assert torque_sign <= broke
+    # the next design learned from it: it holds on its fresh data, at a smaller deadzone
+    assert c.converged and c.stopped is None
+    assert c.certified.table.deadzone == c.rounds[-1].design_deadzone
+    assert c.certified.table.deadzone < taken_back.certified_deadzone
