@@ -1,12 +1,14 @@
 """Controllers held against each other on the same episodes: the like-for-like comparison.
 
 :func:`compare` verifies each controller table through the reference runtime on the same rig,
-starts, targets, sub-count positions and drifts (one seed), and the PID baseline once, with the
-time budget of the first table; :class:`Comparison` lays the figures side by side: nodes, the
-deadzone at design and after certification, pulses, final errors (mean, p95 and max, and within
-one stated accuracy for every row), time to position. Maxima are compared with maxima and p95s
+starts, targets, sub-count positions and drifts (one seed), and the baselines once (the PID and
+the peer controllers of :mod:`toolkit.sim.peers`), with the time budget of the first table;
+:class:`Comparison` lays the figures side by side: nodes, the deadzone at design and after
+certification, pulses, final errors (mean, p95 and max, and within one stated accuracy for every
+row), time to position. Maxima are compared with maxima and p95s
 with p95s; a row's deadzone is its own, so ``within`` the common accuracy is the column that
-compares them all.
+compares them all. A second table (:data:`LIKE_FOR_LIKE`) gives every controller, the baselines
+too, the figures of :func:`toolkit.verify.peers.controller_figures`.
 """
 
 from __future__ import annotations
