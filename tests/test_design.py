@@ -5,6 +5,7 @@ from __future__ import annotations
 import itertools
 import json
 import math
+import re
 import warnings
 from pathlib import Path
 
@@ -403,9 +404,15 @@ def test_fitted_statistics_with_an_amplitude_step() -> None:
     assert fine.table.statistics == "fitted"
     with pytest.raises(UsageError, match="fitted"):
         design(resp, alpha=0.5, range=128, statistics="raw", amplitude_step=0.25)
-    # a step too fine to search (0.01 N·m ran out of memory) is refused before anything is built
-    with pytest.raises(UsageError, match=r"beyond the 1000 a duration may have.*at least 0\.04"):
+    # a step too fine to search (0.01 N·m ran out of memory) is refused before anything is built,
+    # naming the smallest step that fits (to three digits), and that step is accepted
+    with pytest.raises(UsageError, match=r"than the 1000 a duration may have") as err:
         design(resp, alpha=0.5, range=128, statistics="fitted", amplitude_step=1e-9)
+    hinted = float(re.search(r"at least ([0-9.e-]+) N·m fits every duration", str(err.value))[1])
+    design(resp, alpha=0.5, range=128, statistics="fitted", amplitude_step=hinted)
+    finer = float(f"{hinted * 0.99:.3g}")
+    with pytest.raises(UsageError, match="than the 1000"):
+        design(resp, alpha=0.5, range=128, statistics="fitted", amplitude_step=finer)
 
 
 def test_durations_and_max_amplitude_restrict_the_nodes(toy: pd.DataFrame) -> None:
@@ -908,3 +915,21 @@ def test_a_graph_beyond_its_segment_limit_is_refused_before_it_is_built(
     text = str(err.value)
     assert "would have more than" in text and "beyond the 5000 it may have (MAX_SEGMENTS" in text
     assert "fewer durations (--durations)" in text and "--amplitude-step" in text
+
+
+def _mirrored(side: dict[float, tuple[float, float]]) -> dict[float, tuple[float, float]]:
+    """A sweep and its mirror image in the other direction."""
+    return {**side, **{-a: (-hi, -lo) for a, (lo, hi) in side.items()}}
+
+
+def test_the_step_an_amplitude_step_refusal_names_fits_every_duration() -> None:
+    # 1 ms measured on 1 N·m steps, 2 ms on 0.05 N·m steps: the 2 ms sweep needs the wider step
+    one = {a: (2.0 * a, 2.0 * a + 1) for a in np.arange(1.0, 20.5, 1.0)}
+    two = {round(a, 2): (4.0 * a, 4.0 * a + 1) for a in np.arange(1.0, 20.01, 0.05)}
+    data = as_response(exact_response({1: _mirrored(one), 2: _mirrored(two)}))
+    with pytest.raises(UsageError, match="than the 1000 a duration may have") as err:
+        ResponseModel(data, statistics="fitted", amplitude_step=1e-9)
+    hinted = float(re.search(r"at least ([0-9.e-]+) N·m fits every duration", str(err.value))[1])
+    assert ResponseModel(data, statistics="fitted", amplitude_step=hinted).n_candidates > 0
+    with pytest.raises(UsageError, match="than the 1000"):
+        ResponseModel(data, statistics="fitted", amplitude_step=float(f"{hinted * 0.99:.3g}"))

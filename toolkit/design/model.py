@@ -400,26 +400,24 @@ class ResponseModel:
         for n in self.allowed_samples:
             g = self.grids[n]
             measured = g.amplitude[g.shape >= 0]
-            cand = set(float(_f32(x)) for x in measured)
-            if self.amplitude_step is not None:
-                step = self.amplitude_step
-                for sign in (1.0, -1.0):
-                    side = measured[np.sign(measured) == sign]
-                    if side.size == 0:
-                        continue
-                    lo_a, hi_a = float(np.min(np.abs(side))), float(np.max(np.abs(side)))
-                    first, last = math.ceil(lo_a / step - 1e-9), math.floor(hi_a / step + 1e-9)
-                    if last - first + 1 + len(cand) > MAX_STEP_CANDIDATES:
-                        raise UsageError(
-                            f"amplitude_step {step:g} N·m places {last - first + 1} candidates "
-                            f"between {sign * lo_a:g} and {sign * hi_a:g} N·m at "
-                            f"{n * self.period:g} s, beyond the {MAX_STEP_CANDIDATES} a duration "
-                            "may have (MAX_STEP_CANDIDATES: the node graph grows with their "
-                            f"square); a step of at least {2 * hi_a / MAX_STEP_CANDIDATES:.3g} "
-                            "N·m fits"
-                        )
-                    k = np.arange(first, last + 1)
-                    cand.update(float(_f32(sign * x * step)) for x in k)
+            cand = (
+                set(float(_f32(x)) for x in measured)
+                if self.amplitude_step is None
+                else _stepped(measured, self.amplitude_step)
+            )
+            if cand is None:
+                assert self.amplitude_step is not None
+                fits = max(
+                    _fitting_step(m.amplitude[m.shape >= 0], self.amplitude_step)
+                    for m in (self.grids[k] for k in self.allowed_samples)
+                )
+                raise UsageError(
+                    f"amplitude_step {self.amplitude_step:g} N·m places more candidates "
+                    f"between {measured.min():g} and {measured.max():g} N·m at "
+                    f"{n * self.period:g} s than the {MAX_STEP_CANDIDATES} a duration may "
+                    "have (MAX_STEP_CANDIDATES: the node graph grows with their square); a "
+                    f"step of at least {fits:g} N·m fits every duration"
+                )
             values = np.array(sorted(c for c in cand if c != 0.0), dtype=np.float64)
             if self.max_amplitude is not None:
                 values = values[np.abs(values) <= self.max_amplitude * (1 + SNAP)]
@@ -587,6 +585,40 @@ class ResponseModel:
             dur,
             self.shape_ids[int(self.gen_row[j])],
         )
+
+
+def _stepped(measured: np.ndarray, step: float) -> set[float] | None:
+    """The candidate amplitudes of one duration with ``amplitude_step`` ``step`` [N·m]: the
+    measured ones and the multiples of ``step`` between the weakest and strongest measured in
+    each direction, as float32; None when they would be more than :data:`MAX_STEP_CANDIDATES`."""
+    cand = set(float(_f32(x)) for x in measured)
+    for sign in (1.0, -1.0):
+        side = np.abs(measured[np.sign(measured) == sign])
+        if side.size == 0:
+            continue
+        first = math.ceil(float(side.min()) / step - 1e-9)
+        last = math.floor(float(side.max()) / step + 1e-9)
+        if last - first + 1 + len(cand) > MAX_STEP_CANDIDATES:
+            return None
+        cand.update(float(_f32(sign * k * step)) for k in range(first, last + 1))
+    return cand if len(cand) <= MAX_STEP_CANDIDATES else None
+
+
+def _fitting_step(measured: np.ndarray, step: float) -> float:
+    """The smallest step of three significant digits that :func:`_stepped` accepts, at least
+    ``step`` [N·m] (bisected between ``step`` and the first doubling of it that fits)."""
+    high = step
+    while _stepped(measured, high) is None:
+        high *= 2.0
+    low = high / 2.0 if high > step else high
+    for _ in range(40):
+        mid = 0.5 * (low + high)
+        low, high = (low, mid) if _stepped(measured, mid) is not None else (mid, high)
+    digits = 10.0 ** (math.floor(math.log10(high)) - 2)
+    shown = math.ceil(high / digits) * digits
+    while _stepped(measured, float(f"{shown:.3g}")) is None:  # the figure printed must fit
+        shown += digits
+    return float(f"{shown:.3g}")
 
 
 def response_model(
