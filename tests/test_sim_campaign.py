@@ -76,6 +76,15 @@ def test_torque_above_saturation_is_refused() -> None:
         simulate_campaign(rig, rectangular([35.0], [0.002]), reps=1)
 
 
+def test_a_pulse_longer_than_the_record_is_refused_before_any_integration() -> None:
+    # 100 s (meant as 100 ms?) on the paper rig, whose record is 0.1 s: refused, not integrated
+    # for 20 million steps per experiment; a pulse of the whole record is still applied
+    rig = load_rig("paper")
+    with pytest.raises(UsageError, match=r"a pulse of 100 s is longer than the record.*0\.1 s"):
+        simulate_campaign(rig, grid_shapes("fine", durations=[100.0]), reps=1)
+    assert simulate_campaign(rig, rectangular([10.0], [rig.record_length]), reps=1).num_rows == 1
+
+
 def _write_plan(tmp_path: Path, columns: dict[str, pa.Array]) -> Path:
     path = tmp_path / "plan.parquet"
     pq.write_table(pa.table(columns), path)

@@ -264,7 +264,8 @@ def check_shapes(rig: Rig, shapes: Sequence[PulseShape]) -> list[np.ndarray]:
     Raises
     ------
     UsageError
-        For a grid shape that is not a whole number of sample periods or exceeds the saturation.
+        For a grid shape that is not a whole number of sample periods, lasts longer than the
+        rig's record (``record_length``) or exceeds the saturation.
     DataError
         The same for a shape read from a plan, naming the file, column and row.
     """
@@ -275,6 +276,15 @@ def check_shapes(rig: Rig, shapes: Sequence[PulseShape]) -> list[np.ndarray]:
             samples = shape.samples(rig.sample_period)
         except UsageError as err:
             _fail(shape, str(err), column)
+        if samples.size > rig.record_samples:
+            _fail(
+                shape,
+                f"a pulse of {samples.size * rig.sample_period:g} s is longer than the record of "
+                f"rig '{rig.name}' ({rig.record_length:g} s, control.record_length), within "
+                "which every pulse must end and the joint come to rest (a duration in ms given "
+                "in s?)",
+                column,
+            )
         peak = float(np.max(np.abs(samples))) if samples.size else 0.0
         if peak > rig.max_torque:
             _fail(
