@@ -44,6 +44,7 @@ from toolkit import plots
 from toolkit.controller import ControllerTable
 from toolkit.errors import UsageError
 from toolkit.io import atomic_directory, check_output_folder
+from toolkit.verify.episodes import settling_pulses
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -303,8 +304,9 @@ def peers_figure(verification: Verification, fig: Figure | None = None) -> Figur
     left, right = fig.subplots(1, 2)
     v = verification
     run, dz = v.runs[v.primary], v.table.deadzone
-    reach = [next((k for k, e in enumerate(seq) if abs(e) <= dz), np.nan) for seq in run.errors]
-    series = [(f"table ({run.name})", run.final_errors, np.array(reach, float), PULSE_COLOUR)]
+    reach = settling_pulses(run.errors, dz).astype(float)
+    reach[reach < 0] = np.nan  # never inside the deadzone
+    series = [(f"table ({run.name})", run.final_errors, reach, PULSE_COLOUR)]
     if v.pid is not None:
         series.append(("PID", v.pid.final_errors, None, PID_COLOUR))
     for colour, p in zip(("C1", "C2", "C4"), v.peers.values(), strict=False):  # C0, C3 taken

@@ -293,10 +293,9 @@ def _run_impulse(
     fired = np.zeros(n, dtype=np.int64)
     errors: list[list[int]] = [[int(t - s)] for s, t in zip(starts, targets, strict=True)]
     inside = np.where(np.abs(targets - starts) <= deadzone, 0.0, np.nan)
-    reading = starts.copy()
+    reading = after = encoder_reading(rig, loop.plant.theta)  # at rest: the starts
     for k in range(max(1, round(duration / ts))):
-        previous = reading
-        reading = encoder_reading(rig, loop.plant.theta)
+        previous, reading = reading, after  # the reading the last sample ended on
         error = targets - reading
         still = np.where(reading == previous, still + 1, 0)
         for i in np.flatnonzero((busy == 0) & (fired > 0) & (still == STUCK_SAMPLES)):
@@ -321,9 +320,10 @@ def _run_impulse(
         s.theta, s.velocity, s.bristle, s.torque = plant.integrate_sample(
             s.theta, s.velocity, s.bristle, s.torque, s.friction_scale, command
         )
-        now = np.abs(targets - encoder_reading(rig, s.theta)) <= deadzone
+        after = encoder_reading(rig, s.theta)
+        now = np.abs(targets - after) <= deadzone
         inside = np.where(now, np.where(np.isnan(inside), (k + 1) * ts, inside), np.nan)
-    final = targets - encoder_reading(rig, loop.plant.theta)
+    final = targets - after
     for i in range(n):
         if errors[i][-1] != int(final[i]):
             errors[i].append(int(final[i]))

@@ -294,7 +294,7 @@ def _like_for_like(f: Mapping[str, Any]) -> dict[str, Any]:
     pulses = f["pulses"] or dict.fromkeys(("median", "p95", "max"))
     return {
         "success": f["success_rate"],
-        **{f"final_{k}": f["final_error"][k] for k in ("median",)},
+        "final_median": f["final_error"]["median"],
         "pulses_median": pulses["median"],
         "pulses_p95": pulses["p95"],
         **{f"settle_{k}": f["time_to_settle"][k] for k in ("median", "p95", "max")},

@@ -29,6 +29,7 @@ __all__ = [
     "histogram",
     "percentile",
     "pulse_traces",
+    "settling_pulses",
     "stats",
     "trace_episodes",
 ]
@@ -124,6 +125,27 @@ def histogram(values: np.ndarray) -> dict[str, int]:
     return {str(int(k)): int(c) for k, c in zip(keys, counts, strict=True)}
 
 
+def settling_pulses(errors: Sequence[Sequence[int]], deadzone: int) -> np.ndarray:
+    """Pulses each episode applied before its error was first inside ``deadzone`` [-].
+
+    Parameters
+    ----------
+    errors : sequence of sequences of int
+        Per episode, the error before the first pulse and after every pulse [counts].
+    deadzone : int
+        The deadzone [counts].
+
+    Returns
+    -------
+    ndarray of int64
+        The index of the first error within the deadzone; -1 for an episode never inside.
+    """
+    return np.array(
+        [next((k for k, e in enumerate(seq) if abs(e) <= deadzone), -1) for seq in errors],
+        dtype=np.int64,
+    )
+
+
 def episode_figures(
     errors: Sequence[Sequence[int]], table: ControllerTable, pulse_period: float
 ) -> dict[str, Any]:
@@ -153,16 +175,13 @@ def episode_figures(
     """
     dz, alpha, rng, n_o = table.deadzone, table.alpha, table.range, table.max_pulses
     n = len(errors)
-    reach = np.full(n, -1, dtype=np.int64)
+    reach = settling_pulses(errors, dz)
     final = np.zeros(n, dtype=np.int64)
     exceeded = 0
     cycles = contracting = 0
     for i, seq in enumerate(errors):
         a = np.abs(np.asarray(seq, dtype=np.int64))
         final[i] = seq[-1]
-        inside = np.flatnonzero(a <= dz)
-        if inside.size:
-            reach[i] = int(inside[0])
         before, after = a[:-1], a[1:]
         counted = (before > dz) & (before <= rng)
         cycles += int(counted.sum())

@@ -23,7 +23,7 @@ from toolkit.errors import UsageError
 from toolkit.sim.peers import PEERS, limit_cycles, overshoots, run_peer, search
 from toolkit.sim.pid import PidGains
 from toolkit.sim.rig import Rig
-from toolkit.verify.episodes import RigGroup, percentile
+from toolkit.verify.episodes import RigGroup, percentile, settling_pulses
 
 __all__ = [
     "BASELINES",
@@ -148,10 +148,7 @@ def table_figures(
     -------
     dict
     """
-    reach = np.array(
-        [next((k for k, e in enumerate(seq) if abs(e) <= deadzone), -1) for seq in errors],
-        dtype=np.int64,
-    )
+    reach = settling_pulses(errors, deadzone)
     settled = reach >= 0
     final = np.array([seq[-1] for seq in errors], dtype=np.int64)
     return controller_figures(
